@@ -1,0 +1,36 @@
+"""The library's own exceptions.
+
+Every error that a user can cause (a bad URDF, an unreachable target, a failed solve)
+is raised as a subclass of :class:`FivebarPinError`, with a message that names the file,
+the element and the offending value. Errors from Pinocchio, CasADi or IPOPT are wrapped.
+"""
+
+from __future__ import annotations
+
+
+class FivebarPinError(Exception):
+    """Base class of every error raised by fivebar_pin."""
+
+
+class ModelError(FivebarPinError):
+    """A mechanism description (URDF / URDF+) is invalid or unsupported."""
+
+
+class AssemblyError(FivebarPinError):
+    """Loop closures cannot be satisfied (unreachable, singular, or no convergence)."""
+
+
+class ProblemError(FivebarPinError):
+    """An optimal control problem is ill-posed (bad boundary states, NaN inputs, ...)."""
+
+
+class SolveError(FivebarPinError):
+    """The NLP solver failed; the last iterate is kept on the exception as ``result``."""
+
+    def __init__(self, message: str, result=None):
+        super().__init__(message)
+        self.result = result
+
+
+class ResultFileError(FivebarPinError):
+    """A saved result is missing, truncated, corrupt, or from another mechanism."""
