@@ -1,0 +1,1 @@
+"""fivebar_pin: dynamic output-mode switching of closed-chain mechanisms."""

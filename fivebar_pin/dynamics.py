@@ -1,0 +1,303 @@
+"""The mechanism's dynamics as named CasADi functions, evaluated from Pinocchio's model.
+
+The PyPI wheel of Pinocchio has no ``pinocchio.casadi``; so this module walks Pinocchio's
+own model (tree ``parents``, ``jointPlacements``, joint axes, ``inertias``, ``gravity``) with
+CasADi SX symbols, running the recursive Newton-Euler algorithm (Featherstone, RBDA ch. 5)
+in each joint's local frame exactly as Pinocchio does. The tests compare every quantity with
+Pinocchio's numeric ``rnea``, ``crba``, ``computeGeneralizedGravity`` and frame Jacobians.
+
+Quantities (q, v, a in Pinocchio joint order; SI units; world frame for positions):
+- ``M(q)`` mass matrix (Eq. 7), ``C(q, v) v`` Coriolis/centrifugal term, ``G(q)`` gravity;
+- ``eta(q)`` closure residual [m] (Eq. 5), ``J(q) = d eta/dq``, ``Jdot(q, v) v``;
+- ``f(x, tau)`` constrained forward dynamics (Eq. 8), x = [q; v];
+- inverse dynamics on the manifold: tau and lambda from (q, v, a) solving
+  M a + C v + G = B tau + J^T lambda (Eq. 7);
+- total energy E(q, v) = T + V [J] and its rate dE/dt [W].
+
+Spatial vectors are [linear; angular], Pinocchio's order. Each ``*_fun()`` builds its
+``casadi.Function`` once and caches it.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+
+from .mechanism import Mechanism, joint_axis
+
+
+def _rotation(axis: np.ndarray, angle: ca.SX) -> ca.SX:
+    """Rodrigues' rotation about a unit axis (exact zeros kept for aligned axes)."""
+    k = ca.SX(ca.DM([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]]))
+    return ca.SX.eye(3) + ca.sin(angle) * k + (1 - ca.cos(angle)) * (k @ k)
+
+
+class _Pose:
+    """A rigid transform (R, p): maps a point x in the child frame to R x + p in the parent."""
+
+    def __init__(self, rotation, translation):
+        self.R, self.p = rotation, translation
+
+    def __mul__(self, other: "_Pose") -> "_Pose":
+        return _Pose(self.R @ other.R, self.R @ other.p + self.p)
+
+    def act_point(self, x):
+        return self.R @ x + self.p
+
+    def inv_act_motion(self, lin, ang):
+        """Motion [lin; ang] in the parent frame, expressed in the child frame."""
+        return self.R.T @ (lin - ca.cross(self.p, ang)), self.R.T @ ang
+
+    def act_force(self, f, n):
+        """Force [f; n] in the child frame, expressed in the parent frame."""
+        rf = self.R @ f
+        return rf, self.R @ n + ca.cross(self.p, rf)
+
+
+def _const_pose(m: pin.SE3) -> _Pose:
+    return _Pose(ca.SX(ca.DM(m.rotation)), ca.SX(ca.DM(m.translation)))
+
+
+class SymbolicDynamics:
+    """CasADi SX functions of a :class:`~fivebar_pin.mechanism.Mechanism`.
+
+    Args:
+        mechanism: the closed chain; its Pinocchio model is read, not modified.
+    """
+
+    def __init__(self, mechanism: Mechanism):
+        self.mechanism = mechanism
+        model = mechanism.model
+        self._model = model
+        self.nv = mechanism.nv
+        self.nc = mechanism.n_constraints
+        self.nu = mechanism.n_actuated
+        self._B = ca.DM(mechanism.actuation_matrix)
+        self._gravity = np.array(model.gravity.linear)
+        self._axes = [joint_axis(model.joints[j]) for j in range(1, model.njoints)]
+        self._q = ca.SX.sym("q", self.nv)
+        self._v = ca.SX.sym("v", self.nv)
+        self._a = ca.SX.sym("a", self.nv)
+        self._tau = ca.SX.sym("tau", self.nu)
+
+    # ------------------------------------------------------------------ kinematics
+    def _joint_pose(self, jid: int, q) -> _Pose:
+        """Placement of joint jid's frame in its parent joint's frame: placement * X_J(q)."""
+        ax = self._axes[jid - 1]
+        qi = q[self._model.joints[jid].idx_q]
+        axis = np.asarray(ax.axis)
+        motion = (_Pose(_rotation(axis, qi), ca.SX.zeros(3)) if ax.revolute
+                  else _Pose(ca.SX.eye(3), ca.SX(ca.DM(axis)) * qi))
+        return _const_pose(self._model.jointPlacements[jid]) * motion
+
+    def _subspace(self, jid: int):
+        ax = self._axes[jid - 1]
+        axis = ca.SX(ca.DM(np.asarray(ax.axis)))
+        return (ca.SX.zeros(3), axis) if ax.revolute else (axis, ca.SX.zeros(3))
+
+    def _world_poses(self, q) -> list[_Pose]:
+        poses: list[_Pose] = [_Pose(ca.SX.eye(3), ca.SX.zeros(3))]
+        for jid in range(1, self._model.njoints):
+            poses.append(poses[self._model.parents[jid]] * self._joint_pose(jid, q))
+        return poses
+
+    # ------------------------------------------------------------------ RNEA
+    def _rnea(self, q, v, a, with_gravity: bool = True):
+        """tau = M(q) a + C(q, v) v + G(q), by recursive Newton-Euler in local frames."""
+        model = self._model
+        n = model.njoints
+        vel = [(ca.SX.zeros(3), ca.SX.zeros(3))] * n
+        g = -self._gravity if with_gravity else np.zeros(3)
+        acc = [(ca.SX(ca.DM(g)), ca.SX.zeros(3))] * n  # base accelerates against gravity
+        force = [None] * n
+        poses = [None] * n
+        for jid in range(1, n):
+            par = model.parents[jid]
+            pose = self._joint_pose(jid, q)
+            poses[jid] = pose
+            s_lin, s_ang = self._subspace(jid)
+            idx = model.joints[jid].idx_v
+            vl, va = pose.inv_act_motion(*vel[par])
+            vl, va = vl + s_lin * v[idx], va + s_ang * v[idx]
+            al, aa = pose.inv_act_motion(*acc[par])
+            # a_i = X a_parent + S qdd + v_i x (S qd)
+            al = al + s_lin * a[idx] + ca.cross(va, s_lin * v[idx]) + ca.cross(vl, s_ang * v[idx])
+            aa = aa + s_ang * a[idx] + ca.cross(va, s_ang * v[idx])
+            vel[jid], acc[jid] = (vl, va), (al, aa)
+            inertia = model.inertias[jid]
+            m, c, ic = inertia.mass, ca.DM(inertia.lever), ca.DM(inertia.inertia)
+            # f = I a + v x* I v, with I v = (m (v - c x w), Ic w + c x m (v - c x w))
+            h_lin = m * (vl - ca.cross(c, va))
+            h_ang = ic @ va + ca.cross(c, h_lin)
+            ia_lin = m * (al - ca.cross(c, aa))
+            ia_ang = ic @ aa + ca.cross(c, ia_lin)
+            force[jid] = [ia_lin + ca.cross(va, h_lin),
+                          ia_ang + ca.cross(va, h_ang) + ca.cross(vl, h_lin)]
+        tau = [None] * self.nv
+        for jid in range(n - 1, 0, -1):
+            s_lin, s_ang = self._subspace(jid)
+            f_lin, f_ang = force[jid]
+            tau[model.joints[jid].idx_v] = ca.dot(s_lin, f_lin) + ca.dot(s_ang, f_ang)
+            par = model.parents[jid]
+            if par > 0:
+                pf_lin, pf_ang = poses[jid].act_force(f_lin, f_ang)
+                force[par] = [force[par][0] + pf_lin, force[par][1] + pf_ang]
+        return ca.vertcat(*tau)
+
+    # ------------------------------------------------------------------ expressions
+    def closure_expr(self, q):
+        """eta(q) [m], world frame, stacked over loops (Eq. 5)."""
+        poses = self._world_poses(q)
+        rows = []
+        for lc in self.mechanism.loops:
+            p1 = (poses[lc.joint1] * _const_pose(lc.placement1)).p
+            p2 = (poses[lc.joint2] * _const_pose(lc.placement2)).p
+            rows.append(ca.DM(lc.directions).T @ (p1 - p2))
+        return ca.vertcat(*rows) if rows else ca.SX.zeros(0)
+
+    def com_positions_expr(self, q) -> list:
+        """World positions [m] of each joint's body centre of mass (Pinocchio inertias)."""
+        poses = self._world_poses(q)
+        return [poses[j].act_point(ca.DM(self._model.inertias[j].lever))
+                for j in range(1, self._model.njoints)]
+
+    def potential_energy_expr(self, q):
+        """V(q) = -sum_i m_i g . c_i [J]."""
+        masses = [self._model.inertias[j].mass for j in range(1, self._model.njoints)]
+        return -sum(m * ca.dot(ca.DM(self._gravity), c)
+                    for m, c in zip(masses, self.com_positions_expr(q)))
+
+    # ------------------------------------------------------------------ functions
+    @functools.cache
+    def inverse_dynamics_fun(self) -> ca.Function:
+        """rnea(q, v, a) -> M a + C v + G [Nm or N], unconstrained open tree."""
+        q, v, a = self._q, self._v, self._a
+        return ca.Function("rnea", [q, v, a], [self._rnea(q, v, a)], ["q", "v", "a"], ["tau"])
+
+    @functools.cache
+    def mass_matrix_fun(self) -> ca.Function:
+        """M(q) (nv, nv) [kg m^2 ...]: exact, as d rnea / d a."""
+        q = self._q
+        m = ca.jacobian(self._rnea(q, ca.SX.zeros(self.nv), self._a, False), self._a)
+        return ca.Function("M", [q], [ca.densify(m)], ["q"], ["M"])
+
+    @functools.cache
+    def coriolis_fun(self) -> ca.Function:
+        """C(q, v) v (nv,): Coriolis and centrifugal generalized forces."""
+        q, v = self._q, self._v
+        return ca.Function("Cv", [q, v], [self._rnea(q, v, ca.SX.zeros(self.nv), False)],
+                           ["q", "v"], ["Cv"])
+
+    @functools.cache
+    def gravity_fun(self) -> ca.Function:
+        """G(q) (nv,): generalized gravity force, = dV/dq."""
+        q = self._q
+        zero = ca.SX.zeros(self.nv)
+        return ca.Function("G", [q], [self._rnea(q, zero, zero, True)], ["q"], ["G"])
+
+    @functools.cache
+    def closure_fun(self) -> ca.Function:
+        """eta(q) (nc,) [m]."""
+        return ca.Function("eta", [self._q], [self.closure_expr(self._q)], ["q"], ["eta"])
+
+    @functools.cache
+    def closure_jacobian_fun(self) -> ca.Function:
+        """J(q) = d eta / dq (nc, nv)."""
+        q = self._q
+        return ca.Function("J", [q], [ca.densify(ca.jacobian(self.closure_expr(q), q))],
+                           ["q"], ["J"])
+
+    @functools.cache
+    def closure_drift_fun(self) -> ca.Function:
+        """Jdot(q, v) v (nc,) [m/s^2]."""
+        q, v = self._q, self._v
+        jv = ca.jacobian(self.closure_expr(q), q) @ v
+        return ca.Function("Jdot_v", [q, v], [ca.jacobian(jv, q) @ v], ["q", "v"], ["Jdot_v"])
+
+    @functools.cache
+    def constraint_expr_fun(self) -> ca.Function:
+        """f_c(x) = [eta(q); J(q) v] (2 nc,), the kinematic constraints of Eq. (10)."""
+        q, v = self._q, self._v
+        eta = self.closure_expr(q)
+        return ca.Function("f_c", [ca.vertcat(q, v)],
+                           [ca.vertcat(eta, ca.jacobian(eta, q) @ v)], ["x"], ["f_c"])
+
+    @functools.cache
+    def implicit_dynamics_fun(self) -> ca.Function:
+        """Residuals of Eq. (7) and of the acceleration-level closure, for collocation.
+
+        (q, v, a, tau, lambda) -> [M a + C v + G - B tau - J^T lambda;  J a + Jdot v].
+        Both are zero exactly when a = f(x, tau) of Eq. (8) and lambda is the constraint force.
+        """
+        q, v, a, tau = self._q, self._v, self._a, self._tau
+        lam = ca.SX.sym("lam", self.nc)
+        eta = self.closure_expr(q)
+        jac = ca.jacobian(eta, q)
+        drift = ca.jacobian(jac @ v, q) @ v
+        r_dyn = self._rnea(q, v, a) - self._B @ tau - jac.T @ lam
+        r_acc = jac @ a + drift
+        return ca.Function("implicit_dynamics", [q, v, a, tau, lam], [r_dyn, r_acc],
+                           ["q", "v", "a", "tau", "lam"], ["r_dyn", "r_acc"])
+
+    @functools.cache
+    def forward_dynamics_fun(self) -> ca.Function:
+        """Eq. (8): (x, tau) -> (x_dot, lambda), from the KKT system of Eq. (7) and J a = -Jdot v.
+
+        Equivalent to a = M^-1 (h1 - J^T A^-1 h2) of Eq. (8) with A = J M^-1 J^T; solved as
+        one linear system, which stays well defined wherever [M J^T; J 0] is invertible.
+        """
+        x = ca.SX.sym("x", 2 * self.nv)
+        tau = self._tau
+        q, v = x[: self.nv], x[self.nv:]
+        m = self.mass_matrix_fun()(q)
+        h = self._rnea(q, v, ca.SX.zeros(self.nv))
+        eta = self.closure_expr(q)
+        jac = ca.jacobian(eta, q)
+        drift = ca.jacobian(jac @ v, q) @ v
+        nc = self.nc
+        kkt = ca.blockcat([[m, jac.T], [jac, ca.SX.zeros(nc, nc)]])
+        rhs = ca.vertcat(self._B @ tau - h, -drift)
+        sol = ca.solve(kkt, rhs)
+        a, lam = sol[: self.nv], -sol[self.nv:]
+        return ca.Function("f", [x, tau], [ca.vertcat(v, a), lam], ["x", "tau"],
+                           ["x_dot", "lam"])
+
+    @functools.cache
+    def constrained_inverse_dynamics_fun(self) -> ca.Function:
+        """(q, v, a) -> (tau, lambda): the least-squares solution of B tau + J^T lambda = rnea.
+
+        Unique where [B J^T] has full column rank (e.g. the five-bar away from input
+        singularities); for a consistent (q, v, a) on the manifold the residual is zero.
+        """
+        q, v, a = self._q, self._v, self._a
+        jac = ca.jacobian(self.closure_expr(q), q)
+        basis = ca.horzcat(self._B, jac.T)
+        rhs = self._rnea(q, v, a)
+        sol = ca.solve(basis.T @ basis, basis.T @ rhs)
+        return ca.Function("inverse_dynamics", [q, v, a], [sol[: self.nu], sol[self.nu:]],
+                           ["q", "v", "a"], ["tau", "lam"])
+
+    @functools.cache
+    def energy_fun(self) -> ca.Function:
+        """E(q, v) = 1/2 v^T M v + V(q) [J]."""
+        q, v = self._q, self._v
+        kinetic = 0.5 * ca.dot(v, self.mass_matrix_fun()(q) @ v)
+        return ca.Function("E", [q, v], [kinetic + self.potential_energy_expr(q)], ["q", "v"],
+                           ["E"])
+
+    @functools.cache
+    def energy_rate_fun(self) -> ca.Function:
+        """dE/dt (q, v, a) = dE/dq v + dE/dv a [W]."""
+        q, v, a = self._q, self._v, self._a
+        e = self.energy_fun()(q, v)
+        rate = ca.jacobian(e, q) @ v + ca.jacobian(e, v) @ a
+        return ca.Function("E_dot", [q, v, a], [rate], ["q", "v", "a"], ["E_dot"])
+
+    def static_torques(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Holding torques [Nm or N] and constraint forces at rest: Eq. (8) with x_dot = 0."""
+        zero = np.zeros(self.nv)
+        tau, lam = self.constrained_inverse_dynamics_fun()(q, zero, zero)
+        return np.array(tau).ravel(), np.array(lam).ravel()

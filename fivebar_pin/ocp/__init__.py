@@ -1,0 +1,1 @@
+"""Optimal control problem transcription: collocation schemes, NLP assembly and solve."""
