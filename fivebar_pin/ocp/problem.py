@@ -1,0 +1,78 @@
+"""What to solve: a minimum-Joule-heat transfer of a closed chain between two rest states.
+
+Paper Eqs. (12)-(13): minimise (R/Kt^2) * integral of tau^T tau dt over [0, T] subject to
+the constrained dynamics x_dot = f(x, tau), from x(0) = x_start to x(T) = x_goal.
+States x = [q; v] in Pinocchio joint order [rad, rad/s]; torques tau in actuated-joint order.
+How the problem is discretised is chosen separately (:mod:`fivebar_pin.ocp.transcription`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ProblemError
+from ..mechanism import Mechanism
+
+MANIFOLD_TOL = 1e-9  # [m], [m/s]: boundary states must satisfy Eq. (10) this well
+
+
+def _frozen(a) -> np.ndarray:
+    out = np.array(a, dtype=float).ravel()
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class SwitchProblem:
+    """The optimal control problem of Eqs. (12)-(13).
+
+    Attributes:
+        mechanism: the closed chain.
+        x_start, x_goal: (2 nv,) boundary states [q; v] on the closure manifold (Eq. 10).
+        horizon: T [s].
+        joule_coefficient: R / Kt^2 [W / (N m)^2] of Eq. (11).
+        torque_bound: optional |tau_i| <= bound [N m] at every collocation point.
+        velocity_bound: optional |v_i| <= bound [rad/s] at every collocation point.
+    """
+
+    mechanism: Mechanism
+    x_start: np.ndarray
+    x_goal: np.ndarray
+    horizon: float
+    joule_coefficient: float = 1.0
+    torque_bound: float | None = None
+    velocity_bound: float | None = None
+    labels: dict = field(default_factory=dict)  # free-form provenance (example, paper q)
+
+    def __post_init__(self):
+        n = self.mechanism.nv
+        for name in ("x_start", "x_goal"):
+            x = _frozen(getattr(self, name))
+            if x.shape != (2 * n,):
+                raise ProblemError(f"{name} has {x.size} entries, expected 2 nv = {2 * n}")
+            if not np.all(np.isfinite(x)):
+                raise ProblemError(f"{name} contains NaN or inf: {x}")
+            object.__setattr__(self, name, x)
+            gap = self.closure_gap(x)
+            if gap > MANIFOLD_TOL:
+                raise ProblemError(
+                    f"{name} is off the closure manifold by {gap:.3g} (|eta| [m] and |J v| "
+                    f"[m/s], tolerance {MANIFOLD_TOL:g}); project it first")
+        if not (np.isfinite(self.horizon) and self.horizon > 0):
+            raise ProblemError(f"horizon T must be a positive number of seconds, got {self.horizon}")
+        if not (np.isfinite(self.joule_coefficient) and self.joule_coefficient > 0):
+            raise ProblemError(f"joule_coefficient must be positive, got {self.joule_coefficient}")
+        for name in ("torque_bound", "velocity_bound"):
+            b = getattr(self, name)
+            if b is not None and not (np.isfinite(b) and b > 0):
+                raise ProblemError(f"{name} must be positive, got {b}")
+
+    def closure_gap(self, x: np.ndarray) -> float:
+        """max(|eta(q)|, |J(q) v|) of a state."""
+        n = self.mechanism.nv
+        q, v = x[:n], x[n:]
+        eta = self.mechanism.closure_residual(q)
+        jv = self.mechanism.closure_jacobian(q) @ v
+        return float(max(np.max(np.abs(eta), initial=0.0), np.max(np.abs(jv), initial=0.0)))

@@ -1,0 +1,1 @@
+"""Visualisation: Meshcat scenes, animations and self-contained HTML players."""
