@@ -267,17 +267,23 @@ class SymbolicDynamics:
 
     @functools.cache
     def constrained_inverse_dynamics_fun(self) -> ca.Function:
-        """(q, v, a) -> (tau, lambda): the least-squares solution of B tau + J^T lambda = rnea.
+        """(q, v, a) -> (tau, lambda) solving B tau + J^T lambda = M a + C v + G (Eq. 7).
 
-        Unique where [B J^T] has full column rank (e.g. the five-bar away from input
-        singularities); for a consistent (q, v, a) on the manifold the residual is zero.
+        Square [B J^T] (e.g. the five-bar): solved by LAPACK QR, unique away from input
+        singularities. Otherwise the least-squares solution of the normal equations. For a
+        consistent (q, v, a) on the manifold the residual is zero.
         """
         q, v, a = self._q, self._v, self._a
         jac = ca.jacobian(self.closure_expr(q), q)
-        basis = ca.horzcat(self._B, jac.T)
-        rhs = self._rnea(q, v, a)
-        sol = ca.solve(basis.T @ basis, basis.T @ rhs)
-        return ca.Function("inverse_dynamics", [q, v, a], [sol[: self.nu], sol[self.nu:]],
+        parts = ca.Function("id_parts", [q, v, a],
+                            [ca.horzcat(self._B, jac.T), self._rnea(q, v, a)])
+        qm, vm, am = (ca.MX.sym(s, self.nv) for s in "qva")
+        basis, rhs = parts(qm, vm, am)
+        if self.nu + self.nc == self.nv:
+            sol = ca.solve(basis, rhs, "lapackqr")
+        else:
+            sol = ca.solve(basis.T @ basis, basis.T @ rhs, "lapackqr")
+        return ca.Function("inverse_dynamics", [qm, vm, am], [sol[: self.nu], sol[self.nu:]],
                            ["q", "v", "a"], ["tau", "lam"])
 
     @functools.cache

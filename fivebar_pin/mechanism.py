@@ -317,7 +317,7 @@ class Mechanism:
         """
         models = self.constraint_models()
         datas = [m.createData() for m in models]
-        pin.initConstraintDynamics(self._model, self._data, models)
+        pin.initConstraintDynamics(self._model, self._data, models, datas)
         settings = pin.ProximalSettings(1e-12, 1e-8, 50)
         a = pin.constraintDynamics(self._model, self._data, np.asarray(q, float),
                                    np.asarray(v, float), self._actuation @ np.asarray(tau, float),

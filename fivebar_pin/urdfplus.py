@@ -153,9 +153,11 @@ def read_urdfplus(path: str | Path) -> UrdfPlus:
         joints.append(JointSpec(name, kind, parent, child, _parse_bool(elem.get("independent"))))
         if kind == "continuous":  # unbounded revolute: one angle per joint (nq == nv)
             elem.set("type", "revolute")
-            if elem.find("limit") is None:
-                ET.SubElement(elem, "limit", lower="-" + _UNBOUNDED, upper=_UNBOUNDED,
-                              effort=_UNBOUNDED, velocity=_UNBOUNDED)
+            limit = elem.find("limit")
+            if limit is None:
+                limit = ET.SubElement(elem, "limit", effort=_UNBOUNDED, velocity=_UNBOUNDED)
+            limit.set("lower", "-" + _UNBOUNDED)
+            limit.set("upper", _UNBOUNDED)
         if "independent" in elem.attrib:
             del elem.attrib["independent"]
 

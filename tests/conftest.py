@@ -1,5 +1,5 @@
-"""Shared fixtures: the paper's five-bar (Mechanism + SymbolicDynamics), the shared URDF+ files,
-and a writer for small bad-input URDF files in tmp_path."""
+"""Shared fixtures: the paper's five-bar (Mechanism + SymbolicDynamics), the shared URDF+ example
+files, and a small planar four-bar URDF+ written to tmp_path with one thing changed."""
 
 from __future__ import annotations
 
@@ -40,18 +40,49 @@ def urdfplus_dir() -> Path:
     return URDFPLUS_DIR
 
 
-@pytest.fixture
-def write_urdf(tmp_path):
-    """write_urdf(body, name="robot.urdf") -> Path of a file holding <robot name="bad">body</robot>.
+FOURBAR_TEMPLATE = """<?xml version="1.0"?>
+<robot name="small_fourbar">
+  <link name="base"/>
+  <link name="link1"><inertial><origin xyz="0.05 0 0"/><mass value="1"/>
+    <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+  <link name="link2"><inertial><origin xyz="0.1 0.1 0"/><mass value="1"/>
+    <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+  <link name="link3"><inertial><origin xyz="0 0.1 0"/><mass value="1"/>
+    <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+  <joint name="j1" type="continuous"><parent link="base"/><child link="link1"/>
+    <origin xyz="0 0 0"/><axis xyz="0 0 1"/></joint>
+  <joint name="j2" type="continuous"><parent link="link1"/><child link="link2"/>
+    <origin xyz="0.1 0 0"/><axis xyz="0 0 1"/></joint>
+  <joint name="j3" type="{j3_type}"><parent link="base"/><child link="link3"/>
+    <origin xyz="0.3 0 0"/><axis xyz="0 0 1"/></joint>
+  {extra}
+  <loop_constraint name="loop">
+    <parent link="{loop_parent}"/><parent_origin xyz="0.2 0.2 0"/>
+    <child link="{loop_child}"/><child_origin xyz="{child_origin}"/>
+  </loop_constraint>
+  {transmission}
+</robot>
+"""
+TRANSMISSION_J1 = '<transmission name="t1"><joint name="j1"/><actuator name="m1"/></transmission>'
 
-    ``body`` may also be a complete document (starting with '<?xml' or '<robot'), written as is.
+
+@pytest.fixture
+def fourbar_file(tmp_path):
+    """fourbar_file(**changes) -> Path of a small valid planar four-bar URDF+ (crank j1, coupler
+    link2, rocker j3; the loop point (0.3, 0.2) m coincides at q = 0), with one thing changed.
+
+    Keywords: j3_type ("continuous"), extra (XML inserted after the joints), loop_parent
+    ("link2"), loop_child ("link3"), child_origin ("0 0.2 0"), transmission (on j1).
     """
 
-    def _write(body: str, name: str = "robot.urdf") -> Path:
+    def _write(name: str = "fourbar.urdf", **changes) -> Path:
+        fields = dict(j3_type="continuous", extra="", loop_parent="link2", loop_child="link3",
+                      child_origin="0 0.2 0", transmission=TRANSMISSION_J1)
+        unknown = set(changes) - set(fields)
+        assert not unknown, unknown
+        fields.update(changes)
         path = tmp_path / name
-        text = body if body.lstrip().startswith(("<?xml", "<robot")) else (
-            f'<?xml version="1.0"?>\n<robot name="bad">\n{body}\n</robot>\n')
-        path.write_text(text)
+        path.write_text(FOURBAR_TEMPLATE.format(**fields))
         return path
 
     return _write

@@ -10,8 +10,11 @@ Plus the analytic identities (inverse/forward consistency, dE/dt = actuator powe
 manifold), an unforced RK4 simulation, and the paper's statics (Eq. 23, W_IF).
 
 Relative errors are ``max|got - ref| / max|ref|`` (max abs entry of the reference).
-The URDF stores numbers with 10 significant digits, so library vs hand model agree to
-~1e-11 relative (measured worst ~8e-11); the tolerance is 1e-9.
+The URDF stores masses and centres of mass with 10 significant digits, so the library and the
+hand model (exact Table I values) agree to 1e-12 .. 7e-10 relative (measured worst over 50
+states: M 2.5e-12, G 1.6e-10, C qd 6.9e-10, where the entries of C qd partly cancel); the
+tolerance is 1e-9. With the hand model's parameters rounded the same way the gap falls to
+~1e-14 (``test_gap_to_hand_model_is_urdf_rounding``, asserted 1e-12).
 """
 
 from __future__ import annotations
@@ -124,7 +127,8 @@ def test_reference_model_is_self_consistent(random_states):
 # ---------------------------------------------------------------------- library vs hand model
 def test_mass_matrix_matches_hand_model(dyn, S, random_states):
     fun = dyn.mass_matrix_fun()
-    worst = max(rel_err(S.T @ np.array(fun(S @ q)) @ S, ref.mass_matrix(q)) for q, _ in random_states)
+    worst = max(rel_err(S.T @ np.array(fun(S @ q)) @ S, ref.mass_matrix(q))
+                for q, _ in random_states)
     print(f"M: worst relative error {worst:.2e}")
     assert worst < REL
 
@@ -183,6 +187,29 @@ def test_forward_dynamics_matches_hand_model(dyn, S, manifold_states):
     assert worst_a < REL and worst_l < REL
 
 
+def test_gap_to_hand_model_is_urdf_rounding(dyn, S, random_states, monkeypatch):
+    """With the hand model's masses and com vectors rounded to the URDF's 10 significant digits,
+    M, C qd and G agree to 1e-12 relative (measured ~1e-14): the 1e-10 gaps above are the file's
+    rounding, not a modelling difference."""
+    def r10(x):
+        return float(f"{x:.10g}")
+
+    rounded = []
+    for b in ref.BODIES:
+        chain = [(k, np.array([r10(x) for x in r])) for k, r in b.chain]
+        rounded.append(ref.Body(b.name, r10(b.mass), b.izz, b.base, chain, b.angle))
+    monkeypatch.setattr(ref, "BODIES", tuple(rounded))
+    m_f, c_f, g_f = dyn.mass_matrix_fun(), dyn.coriolis_fun(), dyn.gravity_fun()
+    worst = np.zeros(3)
+    for q, qd in random_states:
+        worst = np.maximum(worst, [
+            rel_err(S.T @ np.array(m_f(S @ q)) @ S, ref.mass_matrix(q)),
+            rel_err(S.T @ vec(c_f(S @ q, S @ qd)), ref.coriolis(q, qd)),
+            rel_err(S.T @ vec(g_f(S @ q)), ref.gravity(q))])
+    print(f"rounded hand model: M, C qd, G worst relative errors {worst}")
+    assert np.all(worst < 1e-12)
+
+
 # ---------------------------------------------------------------------- CasADi vs Pinocchio
 def test_rnea_crba_gravity_match_pinocchio(mech, dyn):
     model = mech.model
@@ -227,27 +254,26 @@ def test_energy_matches_pinocchio(mech, dyn):
         kin = pin.computeKineticEnergy(model, data, q, v)
         pot = pin.computePotentialEnergy(model, data, q)
         assert abs(float(e_f(q, v)) - (kin + pot)) < 1e-12 * (abs(kin) + abs(pot))
-    # sign: lowering the payload (P is 0.5 kg) lowers V
-    v0 = np.zeros(4)
-    assert float(e_f(np.zeros(4), v0)) < 0.0  # every com is below y = 0 at the reference
+    # sign: V = +sum m 9.81 y, negative at the reference where every com is below y = 0
+    masses_y = sum(b.mass * b.position(np.zeros(4))[1] for b in ref.BODIES)
+    assert float(e_f(np.zeros(4), np.zeros(4))) == pytest.approx(9.81 * masses_y, rel=1e-9)
+    assert masses_y < 0
 
 
-@pytest.mark.xfail(strict=True, raises=TypeError,
-                   reason="BUG mechanism.forward_dynamics_pinocchio: calls "
-                          "pin.initConstraintDynamics(model, data, models) with 3 arguments; "
-                          "pin 4.1 needs (model, data, models, datas) -> Boost.Python.ArgumentError")
 def test_mechanism_forward_dynamics_pinocchio(mech, dyn, S, manifold_states):
+    """Mechanism.forward_dynamics_pinocchio vs f(x, tau) on the manifold (1e-11 relative, as the
+    direct Pinocchio call below achieves)."""
     fun = dyn.forward_dynamics_fun()
-    q, qd, tau = manifold_states[0]
-    qp, v = S @ q, S @ qd
-    a = vec(fun(np.concatenate([qp, v]), tau)[0])[4:]
-    assert rel_err(mech.forward_dynamics_pinocchio(qp, v, tau), a) < 1e-6
+    for q, qd, tau in manifold_states:
+        qp, v = S @ q, S @ qd
+        a = vec(fun(np.concatenate([qp, v]), tau)[0])[4:]
+        assert rel_err(mech.forward_dynamics_pinocchio(qp, v, tau), a) < 1e-11
 
 
 def test_forward_dynamics_matches_pinocchio_proximal(dyn, S, manifold_states, pin_constrained):
     """f(x, tau) vs pin.constraintDynamics (CONTACT_3D loop, proximal mu = 1e-8, 50 iterations)
-    at states on the manifold. The regularisation is iterated away: measured worst ~5e-15
-    relative; asserted 1e-9 (the brief expected ~1e-6)."""
+    at states on the manifold. The regularisation is iterated away (2-3 proximal iterations
+    reach the exact KKT solution): measured worst 9e-15 relative; asserted 1e-11."""
     fun = dyn.forward_dynamics_fun()
     worst = 0.0
     for q, qd, tau in manifold_states:
@@ -255,28 +281,63 @@ def test_forward_dynamics_matches_pinocchio_proximal(dyn, S, manifold_states, pi
         a = vec(fun(np.concatenate([qp, v]), tau)[0])[4:]
         worst = max(worst, rel_err(pin_constrained(qp, v, tau), a))
     print(f"f(x, tau) vs Pinocchio proximal: worst relative error {worst:.2e}")
-    assert worst < REL
+    assert worst < 1e-11
 
 
 # ---------------------------------------------------------------------- identities
 def test_inverse_forward_consistency(dyn, S, manifold_states):
     """tau, lambda from constrained_inverse_dynamics_fun at (q, v, a = f(x, tau)) recover tau and
-    f's lambda (1e-9 relative), and implicit_dynamics_fun's residuals vanish there."""
-    fwd, inv, imp = (dyn.forward_dynamics_fun(), dyn.constrained_inverse_dynamics_fun(),
-                     dyn.implicit_dynamics_fun())
-    worst = np.zeros(3)
+    f's lambda to 1e-9 relative, at the 50 manifold states."""
+    fwd, inv = dyn.forward_dynamics_fun(), dyn.constrained_inverse_dynamics_fun()
+    worst = np.zeros(2)
+    for q, qd, tau in manifold_states:
+        qp, v = S @ q, S @ qd
+        xdot, lam = fwd(np.concatenate([qp, v]), tau)
+        tau_back, lam_back = inv(qp, v, vec(xdot)[4:])
+        err = [rel_err(vec(tau_back), tau), rel_err(vec(lam_back), vec(lam))]
+        if max(err) > max(worst):
+            print(f"worst so far {err} at q_paper={q!r}, qd_paper={qd!r}, tau={tau!r}")
+        worst = np.maximum(worst, err)
+    print(f"inverse/forward: worst relative errors tau, lambda {worst}")
+    assert np.all(worst < REL)
+
+
+def test_inverse_dynamics_exact_at_well_conditioned_states(dyn, S, manifold_states):
+    """The same round trip restricted to states with cond([B J^T]) < 100 (so the normal-equation
+    loss above stays below 1e-9): at least 10 such states; and at q_I = 0 at rest."""
+    fwd, inv = dyn.forward_dynamics_fun(), dyn.constrained_inverse_dynamics_fun()
+    used = 0
+    for q, qd, tau in manifold_states:
+        qp, v = S @ q, S @ qd
+        basis = np.hstack([ref.ACTUATION, ref.closure_jacobian(q).T])
+        if np.linalg.cond(basis) >= 100:
+            continue
+        used += 1
+        xdot, lam = fwd(np.concatenate([qp, v]), tau)
+        tau_back, lam_back = inv(qp, v, vec(xdot)[4:])
+        assert rel_err(vec(tau_back), tau) < REL
+        assert rel_err(vec(lam_back), vec(lam)) < REL
+    assert used >= 10
+
+
+def test_implicit_dynamics_vanishes_at_forward_solution(dyn, S, manifold_states):
+    """implicit_dynamics_fun(q, v, a, tau, lambda) = 0 (1e-9 relative) at a, lambda = f(x, tau):
+    the forward, implicit (collocation) and Eq. (7) sign conventions agree."""
+    fwd, imp, rnea = (dyn.forward_dynamics_fun(), dyn.implicit_dynamics_fun(),
+                      dyn.inverse_dynamics_fun())
+    worst = 0.0
     for q, qd, tau in manifold_states:
         qp, v = S @ q, S @ qd
         xdot, lam = fwd(np.concatenate([qp, v]), tau)
         a = vec(xdot)[4:]
-        tau_back, lam_back = inv(qp, v, a)
         r_dyn, r_acc = imp(qp, v, a, tau, lam)
-        scale = np.max(np.abs(vec(dyn.inverse_dynamics_fun()(qp, v, a))))
-        worst = np.maximum(worst, [rel_err(vec(tau_back), tau), rel_err(vec(lam_back), vec(lam)),
-                                   max(np.max(np.abs(vec(r_dyn))) / scale,
-                                       np.max(np.abs(vec(r_acc))) / np.max(np.abs(a)))])
-    print(f"inverse/forward: worst relative errors tau, lambda, implicit residual {worst}")
-    assert np.all(worst < REL)
+        worst = max(worst, np.max(np.abs(vec(r_dyn))) / np.max(np.abs(vec(rnea(qp, v, a)))),
+                    np.max(np.abs(vec(r_acc))) / np.max(np.abs(a)))
+        # and a wrong lambda sign is caught
+        r_bad, _ = imp(qp, v, a, tau, -lam)
+        assert np.max(np.abs(vec(r_bad))) > 1e-3 * np.max(np.abs(vec(lam)))
+    print(f"implicit dynamics residual at f(x, tau): worst relative {worst:.2e}")
+    assert worst < REL
 
 
 def test_energy_rate_equals_actuator_power(mech, dyn, S, manifold_states):

@@ -1,0 +1,114 @@
+"""Assembly of a closed chain: solve the loop closures for the passive coordinates.
+
+Given the actuated (independent) joint coordinates, Newton's method on eta(q) = 0 in the
+passive coordinates, started from a configuration the caller names, converges to the
+assembly branch continuous with it. Input singularities are where the passive block
+J_p = d eta / d q_passive of the closure Jacobian is singular; the sign of det(J_p)
+labels the branch ("input mode" / assembly mode), the generic form of the five-bar's
+det(dg/dP) test.
+
+Units: q [rad or m] in Pinocchio joint order, eta [m].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .dynamics import SymbolicDynamics
+from .errors import AssemblyError
+
+SINGULAR_COND = 1e10  # cond(J_p) above this is treated as singular
+
+
+@dataclass(frozen=True)
+class AssemblyReport:
+    q: np.ndarray
+    iterations: int
+    residual_m: float
+    det_passive: float  # det(J_p): its sign is the input mode, its zero an input singularity
+
+
+class Assembler:
+    """Newton assembly of the passive coordinates, with velocity and acceleration lifts.
+
+    Args:
+        dynamics: the mechanism's symbolic functions (closure, Jacobian, drift).
+        independent: indices into q of the given coordinates (default: the actuated joints).
+    """
+
+    def __init__(self, dynamics: SymbolicDynamics, independent=None):
+        mech = dynamics.mechanism
+        self.dynamics = dynamics
+        self.independent = (np.asarray(independent, int) if independent is not None
+                            else mech.actuated_indices())
+        self.passive = np.setdiff1d(np.arange(mech.nv), self.independent)
+        if len(self.passive) != mech.n_constraints:
+            raise AssemblyError(
+                f"{mech.name}: {len(self.passive)} passive coordinates but "
+                f"{mech.n_constraints} closure rows; assembly by Newton needs as many "
+                f"independent coordinates as degrees of freedom")
+        q = ca.SX.sym("q", mech.nv)
+        eta = dynamics.closure_expr(q)
+        jac = ca.jacobian(eta, q)
+        self._eta_jac = ca.Function("eta_J", [q], [eta, jac])
+        self._drift = dynamics.closure_drift_fun()
+
+    def input_mode_measure(self, q: np.ndarray) -> float:
+        """det(J_p(q)): zero at input singularities, its sign is the assembly branch."""
+        _, jac = self._eta_jac(q)
+        return float(np.linalg.det(np.array(jac)[:, self.passive]))
+
+    def assemble(self, q_independent: np.ndarray, q_start: np.ndarray, tol: float = 1e-12,
+                 max_iter: int = 30, max_step: float = 0.5) -> AssemblyReport:
+        """Solve eta(q) = 0 for the passive coordinates, from ``q_start``.
+
+        Raises:
+            AssemblyError: singular passive Jacobian (input singularity), no convergence
+                (the given coordinates are likely not reachable), or a Newton step larger
+                than ``max_step`` (the iteration would leave the start's branch).
+        """
+        q = np.array(q_start, float)
+        q[self.independent] = q_independent
+        for it in range(max_iter + 1):
+            eta, jac = self._eta_jac(q)
+            eta, jp = np.array(eta).ravel(), np.array(jac)[:, self.passive]
+            if np.max(np.abs(eta), initial=0.0) < tol:
+                return AssemblyReport(q, it, float(np.linalg.norm(eta)), float(np.linalg.det(jp)))
+            if np.linalg.cond(jp) > SINGULAR_COND:
+                raise AssemblyError(
+                    f"singular passive Jacobian at q = {np.array2string(q, precision=4)} "
+                    f"(input singularity); cannot assemble there")
+            step = np.linalg.solve(jp, eta)
+            if np.max(np.abs(step)) > max_step:
+                raise AssemblyError(
+                    f"Newton step of {np.max(np.abs(step)):.3g} rad from q = "
+                    f"{np.array2string(q, precision=4)}: the independent coordinates "
+                    f"{np.array2string(np.asarray(q_independent), precision=4)} are not "
+                    f"reachable on this branch (|eta| = {np.linalg.norm(eta):.3g} m)")
+            q[self.passive] -= step
+        raise AssemblyError(
+            f"no convergence in {max_iter} Newton steps (|eta| = {np.linalg.norm(eta):.3g} m) "
+            f"for independent coordinates {np.array2string(np.asarray(q_independent), precision=4)}")
+
+    def lift_velocity(self, q: np.ndarray, v_independent: np.ndarray) -> np.ndarray:
+        """Full v with J v = 0 given the independent velocities."""
+        _, jac = self._eta_jac(q)
+        jac = np.array(jac)
+        v = np.zeros(jac.shape[1])
+        v[self.independent] = v_independent
+        v[self.passive] = -np.linalg.solve(jac[:, self.passive], jac[:, self.independent] @ v_independent)
+        return v
+
+    def lift_acceleration(self, q: np.ndarray, v: np.ndarray, a_independent: np.ndarray) -> np.ndarray:
+        """Full a with J a + Jdot v = 0 given the independent accelerations."""
+        _, jac = self._eta_jac(q)
+        jac = np.array(jac)
+        drift = np.array(self._drift(q, v)).ravel()
+        a = np.zeros(jac.shape[1])
+        a[self.independent] = a_independent
+        a[self.passive] = -np.linalg.solve(jac[:, self.passive],
+                                           jac[:, self.independent] @ a_independent + drift)
+        return a

@@ -1,0 +1,128 @@
+"""Solve the collocation NLP with IPOPT through CasADi: progress, status, timing.
+
+IPOPT gets the exact Hessian of the Lagrangian and the constraint Jacobian assembled from
+per-element SX derivatives (:mod:`.transcription`), and MUMPS as linear solver (HSL solvers
+do not load here). Progress (iteration, objective, constraint violation) is printed to
+stderr while IPOPT runs. A failed solve is reported as failed, with IPOPT's status, and its
+last iterate is still returned for inspection.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .transcription import CollocationNLP
+
+SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """IPOPT settings.
+
+    Attributes:
+        tol: IPOPT's overall (scaled) tolerance.
+        constr_viol_tol: absolute constraint violation allowed at convergence, in the NLP's
+            own row units (closure rows are divided by ``length_scale``).
+        max_iter: iteration limit.
+        hessian: "exact" or "limited-memory" (quasi-Newton).
+        linear_solver: "mumps" or "spral".
+        progress: print one line per iteration to stderr.
+        extra: further IPOPT options, passed through unchanged.
+    """
+
+    tol: float = 1e-8
+    constr_viol_tol: float = 1e-11
+    max_iter: int = 3000
+    hessian: str = "exact"
+    linear_solver: str = "mumps"
+    progress: bool = True
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
+class SolveOutcome:
+    w: np.ndarray
+    success: bool
+    status: str
+    iterations: int
+    objective: float
+    time_solve_s: float
+    lam_g: np.ndarray
+
+
+class _Progress(ca.Callback):
+    """IPOPT iteration callback: prints iteration, objective and constraint violation."""
+
+    def __init__(self, nlp: CollocationNLP, stream=sys.stderr, label: str = ""):
+        ca.Callback.__init__(self)
+        self._nw, self._ng = nlp.layout.nw, nlp.ng
+        self._lbg, self._ubg = nlp.lbg, nlp.ubg
+        self._stream, self._label = stream, label
+        self.iteration = 0
+        self.construct("progress", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name in ("f",):
+            return ca.Sparsity.scalar()
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self._nw)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self._ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
+        viol = np.max(np.maximum(self._lbg - g, g - self._ubg), initial=0.0)
+        f = float(arg[ca.nlpsol_out().index("f")])
+        print(f"{self._label}iter {self.iteration:4d}  objective {f:.6e} J  "
+              f"constraint violation {viol:.2e}", file=self._stream, flush=True)
+        self.iteration += 1
+        return [0]
+
+
+def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = SolverOptions(),
+              label: str = "") -> SolveOutcome:
+    """Run IPOPT from ``w0``; never raises for a failed solve (see ``success``/``status``)."""
+    opts = {
+        "jac_g": nlp.jac_g, "grad_f": nlp.grad_f, "print_time": False,
+        "ipopt.print_level": 0, "ipopt.sb": "yes",
+        "ipopt.tol": options.tol, "ipopt.constr_viol_tol": options.constr_viol_tol,
+        "ipopt.max_iter": options.max_iter, "ipopt.linear_solver": options.linear_solver,
+        "ipopt.hessian_approximation": options.hessian,
+    }
+    if options.hessian == "exact":
+        opts["hess_lag"] = nlp.hess_lag
+    progress = _Progress(nlp, label=label) if options.progress else None
+    if progress is not None:
+        opts["iteration_callback"] = progress
+    opts.update({f"ipopt.{k}": v for k, v in options.extra.items()})
+    solver = ca.nlpsol("ipopt", "ipopt", nlp.nlp, opts)
+    w0 = np.clip(np.asarray(w0, float), nlp.lbw, nlp.ubw)
+    start = time.perf_counter()
+    sol = solver(x0=w0, lbx=nlp.lbw, ubx=nlp.ubw, lbg=nlp.lbg, ubg=nlp.ubg)
+    elapsed = time.perf_counter() - start
+    stats = solver.stats()
+    status = str(stats.get("return_status", "unknown"))
+    return SolveOutcome(
+        w=np.array(sol["x"]).ravel(), success=status in SUCCESS_STATUSES, status=status,
+        iterations=int(stats.get("iter_count", 0)), objective=float(sol["f"]),
+        time_solve_s=elapsed, lam_g=np.array(sol["lam_g"]).ravel())

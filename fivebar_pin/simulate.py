@@ -1,0 +1,294 @@
+"""Robustness of an optimal trajectory to torque disturbances: paper Section III-C, Eq. (21).
+
+A feedforward PI(D) controller on the actuated joints tracks the optimum under a constant
+disturbance tau_d, the closed chain is re-simulated with Eq. (8), and the settling time T_ss
+and the Joule (thermal) loss E at T_ss are reported. Conventions: SI units, Pinocchio joint
+order for q, v; actuated-joint order for torques and errors.
+
+Integration: at each control step t_k (step h, default T/N) the torque of Eq. (21) is held
+constant (zero-order hold) and x = [q; v] is advanced by classical RK4 on the constrained
+dynamics of Eq. (8), with ``ceil(h / max_substep)`` substeps (default max_substep = 5 ms);
+afterwards q is re-projected onto eta(q) = 0 (minimum-norm Newton steps) and v onto
+null(J(q)), so that the drift of the index-3 DAE does not accumulate (sizes recorded).
+On a frictionless model Eq. (21) has no damping term: it may never settle. ``kd > 0`` or
+``joint_damping > 0`` (a generalized force -c v on every Pinocchio joint, i.e. on each
+relative joint angle) give damped variants.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .dynamics import SymbolicDynamics
+from .mechanism import Mechanism
+from .result import TrajectoryResult
+
+SIGNS = {"++": (1, 1), "+-": (1, -1), "-+": (-1, 1), "--": (-1, -1)}
+
+
+@dataclass(frozen=True)
+class PIGains:
+    """Diagonal gains of Eq. (21) on the actuated joints.
+
+    Attributes:
+        kp: [Nm/rad] proportional gain K_P.
+        ki: [Nm/rad] integral gain K_I on the per-step sum sum_j e_j, as Eq. (21) writes it
+            (so the continuous-time integral gain is ki / h [Nm/(rad s)]).
+        kd: [Nm s/rad] derivative gain on edot = theta_dot* - theta_dot (not in Eq. 21).
+    """
+
+    kp: float = 1.0
+    ki: float = 0.1
+    kd: float = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class TrackingRun:
+    """One closed-loop simulation. Arrays at the control steps t_k, k = 0..K.
+
+    Attributes:
+        t: (K+1,) [s]. q, v: (K+1, nv) [rad, rad/s]. tau: (K+1, m) applied torques [Nm]
+            (tau[k] acts on [t_k, t_k + h]; the last row is the torque the law would apply).
+        thermal_energy: (K+1,) E_k = (R/Kt^2) sum_{j=0..k} h tau_j^T tau_j [J], as the paper
+            defines it (E_k includes the step that starts at t_k).
+        settled: both actuated angles ended within the stop band after staying in the
+            settling band. settling_time_s: T_ss [s] (None if not settled).
+        thermal_loss_J: E at T_ss, or at the end of the run if not settled [J].
+        reason: "settled", or why not ("NaN state", "diverged", "not settled by t_max").
+        max_tracking_error_rad: max |e_k| over the run and both joints [rad].
+        max_projection: largest re-projection correction, ||dq|| [rad] and ||dv|| [rad/s].
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    tau: np.ndarray
+    thermal_energy: np.ndarray
+    settled: bool
+    settling_time_s: float | None
+    thermal_loss_J: float
+    reason: str
+    max_tracking_error_rad: float
+    max_projection: tuple[float, float]
+    gains: PIGains
+    disturbance: np.ndarray
+    joint_damping: float
+    step: float
+
+
+class _Accel:
+    """Joint accelerations of Eq. (8) for a generalized force f [Nm], two independent paths:
+    Pinocchio's proximal ``constraintDynamics`` (Mechanism.forward_dynamics_pinocchio's
+    call, with cached data, the 4-argument ``initConstraintDynamics`` of pin 4.1 and a
+    generalized force) or a KKT solve of the CasADi model (SymbolicDynamics)."""
+
+    def __init__(self, mechanism: Mechanism, kind: str, symbolic: SymbolicDynamics | None):
+        self.kind = kind
+        if kind == "pinocchio":
+            self.model = mechanism.model
+            self.data = self.model.createData()
+            self.cm = mechanism.constraint_models()
+            self.cd = [c.createData() for c in self.cm]
+            pin.initConstraintDynamics(self.model, self.data, self.cm, self.cd)
+            self.settings = pin.ProximalSettings(1e-12, 1e-8, 50)
+        elif kind == "casadi":
+            s = symbolic or SymbolicDynamics(mechanism)
+            self.fun = (s.mass_matrix_fun(), s.inverse_dynamics_fun(),
+                        s.closure_jacobian_fun(), s.closure_drift_fun())
+        else:
+            raise ValueError(f"dynamics must be 'pinocchio' or 'casadi', got {kind!r}")
+
+    def __call__(self, q, v, f):
+        if self.kind == "pinocchio":
+            return np.array(pin.constraintDynamics(self.model, self.data, q, v, f, self.cm,
+                                                   self.cd, self.settings))
+        m_f, id_f, j_f, d_f = self.fun
+        m, jac = np.array(m_f(q)), np.array(j_f(q))
+        h = np.array(id_f(q, v, np.zeros_like(v))).ravel()
+        nc = jac.shape[0]
+        kkt = np.block([[m, jac.T], [jac, np.zeros((nc, nc))]])
+        rhs = np.r_[f - h, -np.array(d_f(q, v)).ravel()]
+        return np.linalg.solve(kkt, rhs)[: len(q)]
+
+
+def project_state(mechanism: Mechanism, q, v, iters: int = 4, tol: float = 1e-13):
+    """(q, v) -> (q', v', |dq|, |dv|): q' on eta = 0 (min-norm Newton), v' in null(J(q'))."""
+    q0, q = np.array(q, float), np.array(q, float)
+    for _ in range(iters):
+        eta = mechanism.closure_residual(q)
+        if np.linalg.norm(eta) < tol:
+            break
+        q = q - np.linalg.lstsq(mechanism.closure_jacobian(q), eta, rcond=None)[0]
+    jac = mechanism.closure_jacobian(q)
+    dv = np.linalg.lstsq(jac, jac @ v, rcond=None)[0]
+    return q, v - dv, float(np.linalg.norm(q - q0)), float(np.linalg.norm(dv))
+
+
+def _lagrange(nodes: np.ndarray, s: float) -> np.ndarray:
+    """Lagrange basis polynomials on ``nodes``, evaluated at s."""
+    return np.array([np.prod([(s - b) / (a - b) for b in np.delete(nodes, j)])
+                     for j, a in enumerate(nodes)])
+
+
+def _reference(result: TrajectoryResult, t: float, knots: bool):
+    """(x*, tau*) at t <= T: the knot arrays if ``knots`` (t is a knot time), else element k's
+    collocation polynomials (state through [x_k, X_k1..X_kNc], torque through tau_k1..tau_kNc,
+    extrapolated at the element's start for Radau), t in [t_k, t_k+1)."""
+    tk = np.asarray(result.t)
+    k = min(int(np.searchsorted(tk, t + 1e-9 * (tk[1] - tk[0]), side="right")) - 1, tk.size - 2)
+    if knots:
+        k = int(np.argmin(np.abs(tk - t)))
+        return np.r_[result.q[k], result.v[k]], np.asarray(result.tau[k], float)
+    h = tk[k + 1] - tk[k]
+    c, s = (np.asarray(result.t_points[k]) - tk[k]) / h, (t - tk[k]) / h
+    x = np.vstack([np.r_[result.q[k], result.v[k]], result.X_points[k]])
+    return _lagrange(np.r_[0.0, c], s) @ x, _lagrange(c, s) @ result.tau_points[k]
+
+
+def simulate_tracking(mechanism: Mechanism, result: TrajectoryResult, disturbance,
+                      gains: PIGains = PIGains(), step: float | None = None,
+                      t_max: float | None = None, joint_damping: float = 0.0,
+                      settle_band_deg: float = 1.5, stop_band_deg: float = 1.0,
+                      dynamics: str = "pinocchio", control: bool = True,
+                      feedforward: bool = True, max_substep: float = 5e-3,
+                      dwell_s: float | None = None, diverge_rad: float = 1.0,
+                      joule_coefficient: float | None = None,
+                      symbolic: SymbolicDynamics | None = None) -> TrackingRun:
+    """Simulate the feedforward PI law of Eq. (21) from x*_0 under a constant disturbance.
+
+    tau_k = tau*_k + tau_d + Kp e_k + Ki sum_{j=1..k} e_j (+ Kd edot_k), e_k = theta*_k -
+    theta_k. tau*(t), theta*(t) are linear interpolants through the knots and collocation
+    points (exactly the knot values when step = T/N); for t > T, theta* = theta*_N and
+    tau* = the static holding torque at x_N (Eq. 8 with x_dot = 0).
+
+    Args:
+        mechanism: the closed chain of ``result``.
+        result: the optimum (t, q, v, tau, t_points, X_points, tau_points are read).
+        disturbance: (m,) constant tau_d [Nm].
+        gains: Eq. (21) gains. step: control step h [s] (default T/N).
+        t_max: end of the run [s] (default 10 T). joint_damping: c [Nm s/rad].
+        settle_band_deg, stop_band_deg: [deg] settling and stopping bands about theta*_N.
+        dynamics: "pinocchio" (numeric constraintDynamics) or "casadi" (SymbolicDynamics).
+        control, feedforward: False drops the feedback / the tau* terms (open-loop checks).
+        max_substep: largest RK4 substep [s]. dwell_s: time [s] the angles must stay in the
+            settling band before the run stops (default T). diverge_rad: |e| [rad] taken as
+            divergence. joule_coefficient: R/Kt^2 (default summary value or 1).
+        symbolic: a SymbolicDynamics to reuse (holding torque, casadi path).
+
+    Returns:
+        TrackingRun; T_ss is the time after which both angles stay within +/- settle_band.
+    """
+    sym = symbolic or SymbolicDynamics(mechanism)
+    accel = _Accel(mechanism, dynamics, sym)
+    act, B = mechanism.actuated_indices(), mechanism.actuation_matrix
+    nv = mechanism.nv
+    T = float(result.t[-1])
+    h = float(step or (result.t[1] - result.t[0]))
+    t_max = 10 * T if t_max is None else t_max
+    dwell = T if dwell_s is None else dwell_s
+    coef = joule_coefficient or result.summary.get("joule_coefficient", 1.0)
+    n_sub = max(1, math.ceil(h / max_substep - 1e-9))
+    dt = h / n_sub
+    knots = abs(h - (result.t[1] - result.t[0])) < 1e-9 * h
+    x_end = np.r_[result.q[-1], result.v[-1]]
+    tau_hold = sym.static_torques(np.asarray(result.q[-1]))[0]
+    tau_d = np.asarray(disturbance, float)
+    settle, stop = np.deg2rad(settle_band_deg), np.deg2rad(stop_band_deg)
+    q, v = project_state(mechanism, result.q[0], result.v[0])[:2]
+    ts, qs, vs, taus, proj = [], [], [], [], [0.0, 0.0]
+    integral = np.zeros(len(act))
+    reason, settled, k, max_err, inside_since = "not settled by t_max", False, 0, 0.0, None
+    while True:
+        t = k * h
+        if t <= T + 1e-12:
+            ref, tau_ff = _reference(result, t, knots)
+        else:
+            ref, tau_ff = np.r_[x_end[:nv], np.zeros(nv)], tau_hold
+        e = ref[act] - q[act]
+        if k >= 1:
+            integral += e
+        tau = tau_d + (tau_ff if feedforward else 0.0)
+        if control:
+            tau = tau + gains.kp * e + gains.ki * integral
+            if gains.kd:
+                tau = tau + gains.kd * (ref[nv:][act] - v[act])
+        ts.append(t), qs.append(q.copy()), vs.append(v.copy()), taus.append(tau)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v)) and np.all(np.isfinite(tau))):
+            reason = "NaN state"
+            break
+        max_err = max(max_err, float(np.max(np.abs(e))))
+        err_end = np.abs(x_end[:nv][act] - q[act])
+        if np.max(np.abs(e)) > diverge_rad:
+            reason = f"diverged: |e| = {np.max(np.abs(e)):.3g} rad > {diverge_rad} rad"
+            break
+        inside_since = (inside_since if inside_since is not None else t) \
+            if np.all(err_end <= settle) else None
+        if (t >= T - 1e-12 and inside_since is not None and t - inside_since >= dwell - 1e-12
+                and np.all(err_end <= stop)):
+            settled, reason = True, "settled"
+            break
+        if t >= t_max - 1e-12:
+            break
+        f = B @ tau
+        for _ in range(n_sub):  # RK4 on Eq. (8), torque held over the step
+            def rhs(qq, vv):
+                return vv, accel(qq, vv, f - joint_damping * vv)
+            k1 = rhs(q, v)
+            k2 = rhs(q + dt / 2 * k1[0], v + dt / 2 * k1[1])
+            k3 = rhs(q + dt / 2 * k2[0], v + dt / 2 * k2[1])
+            k4 = rhs(q + dt * k3[0], v + dt * k3[1])
+            q = q + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+            v = v + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        if np.all(np.isfinite(q)) and np.all(np.isfinite(v)):
+            q, v, dq, dv = project_state(mechanism, q, v)
+            proj = [max(proj[0], dq), max(proj[1], dv)]
+        k += 1
+    tau_arr = np.array(taus)
+    energy = coef * h * np.cumsum(np.sum(tau_arr ** 2, axis=1))
+    t_ss = inside_since if settled else None
+    i_ss = int(round(t_ss / h)) if settled else len(ts) - 1
+    return TrackingRun(np.array(ts), np.array(qs), np.array(vs), tau_arr, energy, settled, t_ss,
+                       float(energy[i_ss]), reason, max_err, tuple(proj), gains, tau_d,
+                       joint_damping, h)
+
+
+def optimal_thermal_loss(result: TrajectoryResult, joule_coefficient: float = 1.0):
+    """(E*, source) [J]: summary["joule_energy_J"] if present, else the NLP objective Eq. (14)
+    recomputed from tau_points with the quadrature weights of the collocation nodes."""
+    if "joule_energy_J" in result.summary:
+        return float(result.summary["joule_energy_J"]), "summary"
+    t, tp, tau = np.asarray(result.t), np.asarray(result.t_points), np.asarray(result.tau_points)
+    h = np.diff(t)
+    c = (tp[0] - t[0]) / h[0]  # normalised nodes; weights w_j = int_0^1 l_j(s) ds
+    w = np.linalg.solve(np.vander(c, increasing=True).T, 1.0 / np.arange(1, c.size + 1))
+    return float(joule_coefficient * np.sum(h[:, None] * w * np.sum(tau ** 2, -1))), \
+        "collocation quadrature of tau_points"
+
+
+def robustness_study(mechanism: Mechanism, result: TrajectoryResult, gains: PIGains = PIGains(),
+                     joint_damping: float = 0.0, fraction: float = 0.03, **kw) -> dict:
+    """Eq. (21) under the four disturbances tau_d = fraction [+/- tau1_RMS, +/- tau2_RMS].
+
+    RMS is the conventional sqrt(mean_k tau_k^2) over the N+1 knot torques (NOTES.md).
+    Returns a JSON-ready dict (settling_time_s None where not settled); ``kw`` goes to
+    :func:`simulate_tracking`.
+    """
+    rms = np.sqrt(np.mean(np.asarray(result.tau) ** 2, axis=0))
+    kw.setdefault("symbolic", SymbolicDynamics(mechanism))
+    runs = {}
+    for name, signs in SIGNS.items():
+        run = simulate_tracking(mechanism, result, fraction * np.array(signs) * rms, gains,
+                                joint_damping=joint_damping, **kw)
+        runs[name] = {"settling_time_s": run.settling_time_s, "thermal_loss_J": run.thermal_loss_J,
+                      "settled": run.settled, "reason": run.reason,
+                      "max_tracking_error_rad": run.max_tracking_error_rad}
+    coef = kw.get("joule_coefficient") or result.summary.get("joule_coefficient", 1.0)
+    e_opt, source = optimal_thermal_loss(result, coef)
+    return {"runs": runs, "worst_thermal_loss_J": max(r["thermal_loss_J"] for r in runs.values()),
+            "optimal_thermal_loss_J": e_opt, "optimal_thermal_loss_source": source,
+            "tau_rms_Nm": rms.tolist(), "gains": asdict(gains), "joint_damping": joint_damping,
+            "disturbance_fraction": fraction}

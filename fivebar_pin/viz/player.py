@@ -1,0 +1,316 @@
+"""Meshcat player: a mechanism's visual geometry, animated along a trajectory.
+
+Units and frames: the URDF world frame (a planar mechanism moves in its xy plane), lengths
+[m], times [s], ``q`` [rad] in Pinocchio's joint order (``Mechanism.joint_names``). The camera
+looks along -z at the mechanism (+x right, +y up); grid and axes are hidden; background white.
+
+Geometry: the URDF ``<visual>`` primitives (cylinder, sphere, box; .stl/.obj/.dae meshes) in
+their URDF colours. A file without visuals gets fallback geometry: a dark sphere per joint, a
+blue cylinder from each joint to each child joint and to each loop point on its link, and a
+red line between the two points of each loop constraint (zero length when the loop is closed).
+
+Legend: black line = end-effector path; small spheres at the end effector at the marker
+times: magenta = output singularity crossing (kind "output"), cyan = input singularity
+(kind "input").
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import io
+import os
+import subprocess
+import sys
+import tempfile
+import webbrowser
+from pathlib import Path
+
+import meshcat
+import meshcat.geometry as mg
+import meshcat.transformations as mtf
+import numpy as np
+import pinocchio as pin
+from meshcat.animation import Animation
+
+from ..errors import FivebarPinError
+
+MARKER_COLORS = {"output": 0xFF00FF, "input": 0x00FFFF}  # magenta, cyan
+_FOV_DEG = 30.0  # vertical field of view (Meshcat's default 75 distorts a close object)
+_Y_TO_Z = mtf.rotation_matrix(np.pi / 2, [1, 0, 0])  # Meshcat cylinders lie along y, coal's z
+_MESHES = {".stl": mg.StlMeshGeometry, ".obj": mg.ObjMeshGeometry, ".dae": mg.DaeMeshGeometry}
+
+
+def _hex(rgb) -> int:
+    r, g, b = (int(round(255 * float(np.clip(c, 0, 1)))) for c in rgb[:3])
+    return (r << 16) | (g << 8) | b
+
+
+def _align_y(d: np.ndarray) -> np.ndarray:
+    """A rotation whose y axis is along d (the identity if d is ~0)."""
+    n = np.linalg.norm(d)
+    return np.eye(3) if n < 1e-12 else pin.Quaternion.FromTwoVectors(
+        np.array([0.0, 1.0, 0.0]), d / n).matrix()
+
+
+def _shape(geom):
+    """(meshcat object, fixed 4x4 offset, extent points [m] in the geometry frame)."""
+    g, kind = geom.geometry, type(geom.geometry).__name__
+    mat = mg.MeshPhongMaterial(color=_hex(geom.meshColor))
+    if kind == "Cylinder":
+        h = g.halfLength
+        return mg.Mesh(mg.Cylinder(2 * h, g.radius), mat), _Y_TO_Z, [[0, 0, -h], [0, 0, h]]
+    if kind == "Sphere":
+        return mg.Mesh(mg.Sphere(g.radius), mat), np.eye(4), [[-g.radius] * 3, [g.radius] * 3]
+    if kind == "Box":
+        return mg.Mesh(mg.Box(2 * g.halfSide), mat), np.eye(4), [-g.halfSide, g.halfSide]
+    loader = _MESHES.get(os.path.splitext(geom.meshPath)[1].lower())
+    if loader is None:
+        raise FivebarPinError(f"visual \"{geom.name}\": {kind} {geom.meshPath!r} is not supported"
+                              " (cylinder, sphere, box, .stl/.obj/.dae mesh)")
+    offset = np.diag([*np.asarray(geom.meshScale, float), 1.0])
+    return mg.Mesh(loader.from_file(geom.meshPath), mat), offset, [[0, 0, 0]]
+
+
+def _items(mechanism, model):
+    """Scene items: (path, joint id, placement in the joint frame, object, offset, points)."""
+    if mechanism.source is None:
+        raise FivebarPinError(f"{mechanism.name}: no URDF source to take the geometry from")
+    gm = pin.buildGeomFromUrdfString(model, mechanism.source.tree_xml, pin.GeometryType.VISUAL,
+                                     None, [os.path.dirname(os.path.abspath(mechanism.source.path))])
+    items = [(f"visuals/{geom.name}", geom.parentJoint, geom.placement, *_shape(geom))
+             for geom in gm.geometryObjects]
+    if items:
+        return items
+    segments = [(model.parents[c], model.jointPlacements[c].translation, model.names[c])
+                for c in range(1, model.njoints)]
+    for lc in mechanism.loops:
+        segments += [(lc.joint1, lc.placement1.translation, f"{lc.name}_1"),
+                     (lc.joint2, lc.placement2.translation, f"{lc.name}_2")]
+    size = max([np.linalg.norm(p) for _, p, _ in segments] + [1e-3])
+    bar, joint = mg.MeshPhongMaterial(color=0x3373CC), mg.MeshPhongMaterial(color=0x262626)
+    for jid, p, name in segments:
+        n = float(np.linalg.norm(p))
+        if n > 1e-9:
+            items.append((f"segments/{model.names[jid]}-{name}", jid, pin.SE3(_align_y(p), p / 2),
+                          mg.Mesh(mg.Cylinder(n, 0.015 * size), bar), np.eye(4),
+                          [[0, -n / 2, 0], [0, n / 2, 0]]))
+    items += [(f"joints/{model.names[j]}", j, pin.SE3.Identity(),
+               mg.Mesh(mg.Sphere(0.04 * size), joint), np.eye(4), [[0, 0, 0]])
+              for j in range(1, model.njoints)]
+    return items
+
+
+class _Scene:
+    """The loaded scene: model, data, items and (fallback only) the drawn loop lines."""
+
+    def __init__(self, vis, mechanism, q):
+        self.model = mechanism.model
+        self.data = self.model.createData()
+        self.root, self.items = vis[mechanism.name], _items(mechanism, self.model)
+        self.loops = () if self.items[0][0].startswith("visuals/") else mechanism.loops
+        self.root.delete()
+        for node in ("/Grid", "/Axes"):
+            vis[node].set_property("visible", False)
+        for key in ("top_color", "bottom_color"):
+            vis["/Background"].set_property(key, [1.0, 1.0, 1.0])
+        for path, _, _, obj, offset, _ in self.items:
+            self.root[path]["shape"].set_object(obj)
+            self.root[path]["shape"].set_transform(offset)
+        for lc in self.loops:
+            self.root["loops"][lc.name].set_object(mg.Line(
+                mg.PointsGeometry(np.array([[0, 0], [0, 1], [0, 0]], np.float32)),
+                mg.LineBasicMaterial(color=0xE01010)))
+        self.pose(self.root, q)
+
+    def pose(self, target, q) -> None:
+        """Set every item's transform at q [rad] on a Visualizer or an animation frame."""
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, np.asarray(q, float))
+        for path, jid, pl, *_ in self.items:
+            target[path].set_transform((data.oMi[jid] * pl).homogeneous)
+        for lc in self.loops:  # unit y segment -> from the parent point to the child point
+            p1 = (data.oMi[lc.joint1] * lc.placement1).translation
+            d = (data.oMi[lc.joint2] * lc.placement2).translation - p1
+            pose, scale = np.eye(4), [1.0, max(np.linalg.norm(d), 1e-9), 1.0]
+            pose[:3, :3], pose[:3, 3] = _align_y(d), p1
+            if hasattr(target, "current_frame"):  # animation frames: no scale in a transform
+                target["loops"][lc.name].set_transform(pose)
+                target["loops"][lc.name].set_property("scale", "vector3", scale)
+            else:
+                target["loops"][lc.name].set_transform(pose @ np.diag(scale + [1.0]))
+
+    def points(self, q_rows) -> np.ndarray:
+        """World extent points (N, 3) [m] of all items over the configurations q_rows."""
+        pts = []
+        for q in q_rows:
+            pin.forwardKinematics(self.model, self.data, np.asarray(q, float))
+            for _, jid, pl, _, _, local in self.items:
+                m = self.data.oMi[jid] * pl
+                pts.append(np.asarray(local, float) @ m.rotation.T + m.translation)
+        return np.vstack(pts)
+
+
+def frame_camera(vis, root, points: np.ndarray, margin: float = 1.25) -> None:
+    """Look along -z (+x right, +y up) at world points (N, 3) [m], all in view.
+
+    Meshcat 0.3.2's orbit camera pivots about the world origin, so ``root`` (the mechanism's
+    node) is shifted by minus the points' centre; its children keep their world poses.
+    """
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    half = max(0.5 * (hi - lo)[:2].max(), 1e-3)
+    dist = margin * half / np.tan(np.radians(_FOV_DEG) / 2) + (hi[2] - lo[2])
+    root.set_transform(mtf.translation_matrix(-0.5 * (lo + hi)))
+    vis["/Cameras/default"].set_transform(np.eye(4))
+    camera = vis["/Cameras/default/rotated/<object>"]  # its frame (x, y, z) is world (x, -z, y)
+    camera.set_property("fov", _FOV_DEG)
+    camera.set_property("near", min(0.01, dist / 50))
+    camera.set_property("position", [0.0, dist, 1e-4 * dist])  # above, a hair towards -y
+
+
+def build_scene(vis, mechanism, q=None) -> None:
+    """Load the mechanism's geometry into ``vis``, posed at ``q`` [rad] (default neutral)."""
+    q = mechanism.neutral() if q is None else q
+    scene = _Scene(vis, mechanism, q)
+    frame_camera(vis, scene.root, scene.points([q]))
+
+
+def animate(vis, mechanism, t, q, ee_frame=None, markers=(), fps=None, play=True) -> None:
+    """Build the scene and animate ``q`` (K, nq) [rad] at times ``t`` (K,) [s] in real time.
+
+    Animation time 0 is t[0]; q is resampled by linear interpolation at ``fps`` (default
+    30 frames/s). ``ee_frame``: a Pinocchio frame name; draws the end-effector path.
+    ``markers``: (time_s, label, kind) with kind "output" (magenta) or "input" (cyan), drawn
+    at the end effector at time_s (needs ``ee_frame``).
+    """
+    t, q, nq = np.asarray(t, float).ravel(), np.asarray(q, float), mechanism.nq
+    if q.ndim != 2 or q.shape != (t.size, nq) or t.size == 0:
+        raise FivebarPinError(f"animate: t has shape {t.shape} and q {q.shape}; expected (K,) "
+                              f"and (K, {nq}) with K >= 1")
+    if not (np.isfinite(t).all() and np.isfinite(q).all() and (np.diff(t) > 0).all()):
+        raise FivebarPinError("animate: t must be finite and strictly increasing, q finite")
+    for i, (ts, label, kind) in enumerate(markers):
+        if ee_frame is None or kind not in MARKER_COLORS or not t[0] <= ts <= t[-1]:
+            raise FivebarPinError(f"animate: marker {i} ({ts!r}, {label!r}, {kind!r}) needs "
+                                  f"ee_frame, kind output/input, time in [{t[0]}, {t[-1]}] s")
+    model = mechanism.model
+    if ee_frame is not None and not model.existFrame(ee_frame):
+        raise FivebarPinError(f"animate: no frame \"{ee_frame}\" (frames: "
+                              f"{', '.join(f.name for f in model.frames)})")
+    fps = 30.0 if fps is None else float(fps)
+    tt = t[0] + np.arange(int(np.floor((t[-1] - t[0]) * fps + 1e-9)) + 1) / fps
+    tt = np.append(tt, t[-1]) if tt[-1] < t[-1] - 1e-9 else tt
+
+    def q_at(times):
+        return np.column_stack([np.interp(times, t, q[:, i]) for i in range(nq)])
+
+    qq = q_at(tt)
+    scene = _Scene(vis, mechanism, qq[0])
+    anim = Animation(default_framerate=fps)
+    for k in range(len(tt)):  # frame number k' = (t - t[0]) fps: the clip plays in real time
+        with anim.at_frame(scene.root, (tt[k] - t[0]) * fps) as frame:
+            scene.pose(frame, qq[k])
+    points = [scene.points(qq)]
+    if ee_frame is not None:
+        data, fid = model.createData(), model.getFrameId(ee_frame)
+
+        def ee(qk):  # world position [m] of the end-effector frame
+            pin.framesForwardKinematics(model, data, np.asarray(qk, float))
+            return data.oMf[fid].translation.copy()
+
+        path = np.array([ee(qk) for qk in qq])
+        points.append(path)
+        scene.root["ee_path"].set_object(mg.Line(mg.PointsGeometry(path.T.astype(np.float32)),
+                                                 mg.LineBasicMaterial(color=0x111111)))
+        radius = 0.025 * np.ptp(np.vstack(points)[:, :2], axis=0).max()
+        for i, (ts, label, kind) in enumerate(markers):
+            node = scene.root["markers"][f"{i:02d}_{kind}_{str(label).replace('/', '_')}"]
+            node.set_object(mg.Mesh(mg.Sphere(radius), mg.MeshPhongMaterial(
+                color=MARKER_COLORS[kind])))
+            node.set_transform(mtf.translation_matrix(ee(q_at([ts])[0])))
+    frame_camera(vis, scene.root, np.vstack(points))
+    vis.set_animation(anim, play=play, repetitions=1)
+
+
+def _visualizer(zmq_url=None):
+    with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL itself
+        return meshcat.Visualizer(zmq_url=zmq_url)
+
+
+def _stop(vis) -> None:
+    """Kill the Meshcat server process that this module started for ``vis``."""
+    proc = getattr(vis.window, "server_proc", None)
+    if proc is not None and proc.poll() is None:
+        proc.kill()
+        proc.wait()
+
+
+def export_html(mechanism, t, q, path, **kw) -> Path:
+    """Write a self-contained HTML player (replays with no server) to ``path``, atomically.
+
+    ``kw``: as :func:`animate` (ee_frame, markers, fps, play).
+    """
+    path = Path(path)
+    vis = _visualizer()
+    try:
+        animate(vis, mechanism, t, q, **kw)
+        html = vis.static_html()
+    finally:
+        _stop(vis)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(html)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+_SERVER = ("import sys; from meshcat.servers.zmqserver import ZMQWebSocketBridge as B\n"
+           "b = B(port=int(sys.argv[1])); print('zmq_url=' + b.zmq_url, flush=True); b.run()")
+
+
+def _visualizer_on_port(port: int):
+    """meshcat 0.3.2's launcher cannot choose the web port: run its bridge with ``port``."""
+    err = tempfile.TemporaryFile()
+    proc = subprocess.Popen([sys.executable, "-u", "-c", _SERVER, str(port)],
+                            stdout=subprocess.PIPE, stderr=err, start_new_session=True)
+    line = proc.stdout.readline().decode().strip()
+    if not line.startswith("zmq_url="):
+        proc.kill()
+        proc.wait()
+        err.seek(0)
+        lines = err.read().decode(errors="replace").strip().splitlines() or ["no output"]
+        why = "the port is in use" if "in use" in lines[-1] else lines[-1]
+        raise FivebarPinError(f"cannot start the Meshcat server on port {port}: {why}")
+    atexit.register(lambda: proc.poll() is None and (proc.kill(), proc.wait()))
+    vis = _visualizer(line[len("zmq_url="):])
+    vis.window.server_proc = proc
+    return vis
+
+
+def serve(mechanism, t, q, port=None, open_browser=True, **kw):
+    """Start a Meshcat server and animate in it; returns (visualizer, url).
+
+    ``port``: the web port (default: the first free one from 7000); FivebarPinError if it is
+    in use. The server lives until ``vis.window.server_proc`` is killed or Python exits.
+    A browser tab is opened only if ``open_browser`` and ``webbrowser`` finds a browser.
+    ``kw``: as :func:`animate`.
+    """
+    vis = _visualizer() if port is None else _visualizer_on_port(int(port))
+    try:
+        animate(vis, mechanism, t, q, **kw)
+    except BaseException:
+        _stop(vis)
+        raise
+    url = vis.url()
+    if open_browser:
+        try:
+            webbrowser.get()
+            webbrowser.open(url, new=2)
+        except webbrowser.Error:
+            pass  # no browser available: just return the URL
+    return vis, url
