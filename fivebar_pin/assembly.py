@@ -112,3 +112,32 @@ class Assembler:
         a[self.passive] = -np.linalg.solve(jac[:, self.passive],
                                            jac[:, self.independent] @ a_independent + drift)
         return a
+
+
+def project_configuration(dynamics: SymbolicDynamics, q_approx: np.ndarray,
+                          max_distance: float = 0.05, tol: float = 1e-13,
+                          max_iter: int = 50) -> tuple[np.ndarray, float]:
+    """Nearest-ish point on eta(q) = 0 by minimum-norm Newton steps q <- q - J^+ eta.
+
+    Returns (q, distance moved [rad or m]). Raises AssemblyError when it does not converge
+    or when the configuration is farther than ``max_distance`` from the manifold (then it is
+    not an approximation of an assembled configuration).
+    """
+    eta_fun, jac_fun = dynamics.closure_fun(), dynamics.closure_jacobian_fun()
+    q0 = np.asarray(q_approx, float)
+    if not np.all(np.isfinite(q0)):
+        raise AssemblyError(f"configuration contains NaN or inf: {q0}")
+    q = q0.copy()
+    for _ in range(max_iter):
+        eta = np.array(eta_fun(q)).ravel()
+        if np.max(np.abs(eta), initial=0.0) < tol:
+            break
+        q = q - np.linalg.pinv(np.array(jac_fun(q))) @ eta
+    else:
+        raise AssemblyError(f"projection onto the closure manifold did not converge from "
+                            f"q = {np.array2string(q0, precision=4)} (|eta| = {np.linalg.norm(eta):.3g} m)")
+    dist = float(np.linalg.norm(q - q0))
+    if dist > max_distance:
+        raise AssemblyError(f"q = {np.array2string(q0, precision=4)} is {dist:.3g} from the closure "
+                            f"manifold (more than {max_distance:g}): not an assembled configuration")
+    return q, dist

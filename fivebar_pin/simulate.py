@@ -77,7 +77,7 @@ class TrackingRun:
     gains: PIGains
     disturbance: np.ndarray
     joint_damping: float
-    step: float
+    step: float  # control step h [s]
 
 
 class _Accel:
@@ -89,10 +89,8 @@ class _Accel:
     def __init__(self, mechanism: Mechanism, kind: str, symbolic: SymbolicDynamics | None):
         self.kind = kind
         if kind == "pinocchio":
-            self.model = mechanism.model
-            self.data = self.model.createData()
-            self.cm = mechanism.constraint_models()
-            self.cd = [c.createData() for c in self.cm]
+            self.model, self.cm = mechanism.model, mechanism.constraint_models()
+            self.data, self.cd = self.model.createData(), [c.createData() for c in self.cm]
             pin.initConstraintDynamics(self.model, self.data, self.cm, self.cd)
             self.settings = pin.ProximalSettings(1e-12, 1e-8, 50)
         elif kind == "casadi":
@@ -106,12 +104,10 @@ class _Accel:
         if self.kind == "pinocchio":
             return np.array(pin.constraintDynamics(self.model, self.data, q, v, f, self.cm,
                                                    self.cd, self.settings))
-        m_f, id_f, j_f, d_f = self.fun
-        m, jac = np.array(m_f(q)), np.array(j_f(q))
-        h = np.array(id_f(q, v, np.zeros_like(v))).ravel()
-        nc = jac.shape[0]
+        m_f, id_f, j_f, d_f = self.fun  # [M J^T; J 0] [a; -lam] = [f - C v - G; -Jdot v]
+        m, jac, nc = np.array(m_f(q)), np.array(j_f(q)), self.fun[2].size1_out(0)
         kkt = np.block([[m, jac.T], [jac, np.zeros((nc, nc))]])
-        rhs = np.r_[f - h, -np.array(d_f(q, v)).ravel()]
+        rhs = np.r_[f - np.array(id_f(q, v, 0 * v)).ravel(), -np.array(d_f(q, v)).ravel()]
         return np.linalg.solve(kkt, rhs)[: len(q)]
 
 
@@ -126,6 +122,18 @@ def project_state(mechanism: Mechanism, q, v, iters: int = 4, tol: float = 1e-13
     jac = mechanism.closure_jacobian(q)
     dv = np.linalg.lstsq(jac, jac @ v, rcond=None)[0]
     return q, v - dv, float(np.linalg.norm(q - q0)), float(np.linalg.norm(dv))
+
+
+def _rk4(accel, q, v, f, c, dt):
+    """One classical RK4 step of q' = v, v' = a(q, v, f - c v)."""
+    def rhs(qq, vv):
+        return vv, accel(qq, vv, f - c * vv)
+    k1 = rhs(q, v)
+    k2 = rhs(q + dt / 2 * k1[0], v + dt / 2 * k1[1])
+    k3 = rhs(q + dt / 2 * k2[0], v + dt / 2 * k2[1])
+    k4 = rhs(q + dt * k3[0], v + dt * k3[1])
+    return (q + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),
+            v + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]))
 
 
 def _lagrange(nodes: np.ndarray, s: float) -> np.ndarray:
@@ -161,9 +169,11 @@ def simulate_tracking(mechanism: Mechanism, result: TrajectoryResult, disturbanc
     """Simulate the feedforward PI law of Eq. (21) from x*_0 under a constant disturbance.
 
     tau_k = tau*_k + tau_d + Kp e_k + Ki sum_{j=1..k} e_j (+ Kd edot_k), e_k = theta*_k -
-    theta_k. tau*(t), theta*(t) are linear interpolants through the knots and collocation
-    points (exactly the knot values when step = T/N); for t > T, theta* = theta*_N and
-    tau* = the static holding torque at x_N (Eq. 8 with x_dot = 0).
+    theta_k. At the knot step (step = T/N) tau*_k, theta*_k are the knot arrays, as in the
+    paper; on any other step, the collocation polynomials of the element holding t_k. For
+    t > T, theta* = theta*_N and tau* = the static holding torque at x_N (Eq. 8, x_dot = 0).
+    The run stops when both angles are within stop_band of theta*_N after staying within
+    settle_band for dwell_s (settled), at t_max, on a NaN, or once |e| > diverge_rad.
 
     Args:
         mechanism: the closed chain of ``result``.
@@ -185,22 +195,19 @@ def simulate_tracking(mechanism: Mechanism, result: TrajectoryResult, disturbanc
     sym = symbolic or SymbolicDynamics(mechanism)
     accel = _Accel(mechanism, dynamics, sym)
     act, B = mechanism.actuated_indices(), mechanism.actuation_matrix
-    nv = mechanism.nv
-    T = float(result.t[-1])
-    h = float(step or (result.t[1] - result.t[0]))
+    nv, T, h_knot = mechanism.nv, float(result.t[-1]), float(result.t[1] - result.t[0])
+    h = float(step or h_knot)
     t_max = 10 * T if t_max is None else t_max
     dwell = T if dwell_s is None else dwell_s
     coef = joule_coefficient or result.summary.get("joule_coefficient", 1.0)
     n_sub = max(1, math.ceil(h / max_substep - 1e-9))
-    dt = h / n_sub
-    knots = abs(h - (result.t[1] - result.t[0])) < 1e-9 * h
+    dt, knots = h / n_sub, abs(h - h_knot) < 1e-9 * h
     x_end = np.r_[result.q[-1], result.v[-1]]
     tau_hold = sym.static_torques(np.asarray(result.q[-1]))[0]
     tau_d = np.asarray(disturbance, float)
     settle, stop = np.deg2rad(settle_band_deg), np.deg2rad(stop_band_deg)
     q, v = project_state(mechanism, result.q[0], result.v[0])[:2]
-    ts, qs, vs, taus, proj = [], [], [], [], [0.0, 0.0]
-    integral = np.zeros(len(act))
+    ts, qs, vs, taus, proj, integral = [], [], [], [], [0.0, 0.0], np.zeros(len(act))
     reason, settled, k, max_err, inside_since = "not settled by t_max", False, 0, 0.0, None
     while True:
         t = k * h
@@ -217,7 +224,7 @@ def simulate_tracking(mechanism: Mechanism, result: TrajectoryResult, disturbanc
             if gains.kd:
                 tau = tau + gains.kd * (ref[nv:][act] - v[act])
         ts.append(t), qs.append(q.copy()), vs.append(v.copy()), taus.append(tau)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v)) and np.all(np.isfinite(tau))):
+        if not np.all(np.isfinite(np.r_[q, v, tau])):
             reason = "NaN state"
             break
         max_err = max(max_err, float(np.max(np.abs(e))))
@@ -233,23 +240,15 @@ def simulate_tracking(mechanism: Mechanism, result: TrajectoryResult, disturbanc
             break
         if t >= t_max - 1e-12:
             break
-        f = B @ tau
-        for _ in range(n_sub):  # RK4 on Eq. (8), torque held over the step
-            def rhs(qq, vv):
-                return vv, accel(qq, vv, f - joint_damping * vv)
-            k1 = rhs(q, v)
-            k2 = rhs(q + dt / 2 * k1[0], v + dt / 2 * k1[1])
-            k3 = rhs(q + dt / 2 * k2[0], v + dt / 2 * k2[1])
-            k4 = rhs(q + dt * k3[0], v + dt * k3[1])
-            q = q + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-            v = v + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-        if np.all(np.isfinite(q)) and np.all(np.isfinite(v)):
+        for _ in range(n_sub):  # RK4 on Eq. (8), torque held over the step (zero-order hold)
+            q, v = _rk4(accel, q, v, B @ tau, joint_damping, dt)
+        if np.all(np.isfinite(np.r_[q, v])):
             q, v, dq, dv = project_state(mechanism, q, v)
             proj = [max(proj[0], dq), max(proj[1], dv)]
         k += 1
     tau_arr = np.array(taus)
     energy = coef * h * np.cumsum(np.sum(tau_arr ** 2, axis=1))
-    t_ss = inside_since if settled else None
+    t_ss = round(inside_since, 12) if settled else None
     i_ss = int(round(t_ss / h)) if settled else len(ts) - 1
     return TrackingRun(np.array(ts), np.array(qs), np.array(vs), tau_arr, energy, settled, t_ss,
                        float(energy[i_ss]), reason, max_err, tuple(proj), gains, tau_d,
@@ -278,7 +277,8 @@ def robustness_study(mechanism: Mechanism, result: TrajectoryResult, gains: PIGa
     :func:`simulate_tracking`.
     """
     rms = np.sqrt(np.mean(np.asarray(result.tau) ** 2, axis=0))
-    kw.setdefault("symbolic", SymbolicDynamics(mechanism))
+    if kw.get("symbolic") is None:
+        kw["symbolic"] = SymbolicDynamics(mechanism)
     runs = {}
     for name, signs in SIGNS.items():
         run = simulate_tracking(mechanism, result, fraction * np.array(signs) * rms, gains,
@@ -288,7 +288,8 @@ def robustness_study(mechanism: Mechanism, result: TrajectoryResult, gains: PIGa
                       "max_tracking_error_rad": run.max_tracking_error_rad}
     coef = kw.get("joule_coefficient") or result.summary.get("joule_coefficient", 1.0)
     e_opt, source = optimal_thermal_loss(result, coef)
-    return {"runs": runs, "worst_thermal_loss_J": max(r["thermal_loss_J"] for r in runs.values()),
+    return {"runs": runs, "all_settled": all(r["settled"] for r in runs.values()),
+            "worst_thermal_loss_J": max(r["thermal_loss_J"] for r in runs.values()),
             "optimal_thermal_loss_J": e_opt, "optimal_thermal_loss_source": source,
             "tau_rms_Nm": rms.tolist(), "gains": asdict(gains), "joint_damping": joint_damping,
             "disturbance_fraction": fraction}

@@ -4,10 +4,10 @@ Units and frames: the URDF world frame (a planar mechanism moves in its xy plane
 [m], times [s], ``q`` [rad] in Pinocchio's joint order (``Mechanism.joint_names``). The camera
 looks along -z at the mechanism (+x right, +y up); grid and axes are hidden; background white.
 
-Geometry: the URDF ``<visual>`` primitives (cylinder, sphere, box; .stl/.obj/.dae meshes) in
-their URDF colours. A file without visuals gets fallback geometry: a dark sphere per joint, a
-blue cylinder from each joint to each child joint and to each loop point on its link, and a
-red line between the two points of each loop constraint (zero length when the loop is closed).
+Geometry: the URDF ``<visual>`` primitives (cylinder, sphere, box; no meshes) in their URDF
+colours. A file without visuals gets fallback geometry: a dark sphere per joint, a blue
+cylinder from each joint to each child joint and to each loop point on its link, and a red
+line between the two points of each loop constraint (zero length when the loop is closed).
 
 Legend: black line = end-effector path; small spheres at the end effector at the marker
 times: magenta = output singularity crossing (kind "output"), cyan = input singularity
@@ -23,10 +23,13 @@ import os
 import subprocess
 import sys
 import tempfile
+import warnings
 import webbrowser
 from pathlib import Path
 
-import meshcat
+with warnings.catch_warnings():  # meshcat 0.3.2 imports the deprecated zmq.eventloop.ioloop
+    warnings.simplefilter("ignore", DeprecationWarning)
+    import meshcat
 import meshcat.geometry as mg
 import meshcat.transformations as mtf
 import numpy as np
@@ -38,7 +41,6 @@ from ..errors import FivebarPinError
 MARKER_COLORS = {"output": 0xFF00FF, "input": 0x00FFFF}  # magenta, cyan
 _FOV_DEG = 30.0  # vertical field of view (Meshcat's default 75 distorts a close object)
 _Y_TO_Z = mtf.rotation_matrix(np.pi / 2, [1, 0, 0])  # Meshcat cylinders lie along y, coal's z
-_MESHES = {".stl": mg.StlMeshGeometry, ".obj": mg.ObjMeshGeometry, ".dae": mg.DaeMeshGeometry}
 
 
 def _hex(rgb) -> int:
@@ -64,20 +66,18 @@ def _shape(geom):
         return mg.Mesh(mg.Sphere(g.radius), mat), np.eye(4), [[-g.radius] * 3, [g.radius] * 3]
     if kind == "Box":
         return mg.Mesh(mg.Box(2 * g.halfSide), mat), np.eye(4), [-g.halfSide, g.halfSide]
-    loader = _MESHES.get(os.path.splitext(geom.meshPath)[1].lower())
-    if loader is None:
-        raise FivebarPinError(f"visual \"{geom.name}\": {kind} {geom.meshPath!r} is not supported"
-                              " (cylinder, sphere, box, .stl/.obj/.dae mesh)")
-    offset = np.diag([*np.asarray(geom.meshScale, float), 1.0])
-    return mg.Mesh(loader.from_file(geom.meshPath), mat), offset, [[0, 0, 0]]
+    raise FivebarPinError(f"visual \"{geom.name}\": {kind} ({geom.meshPath!r}) is not supported "
+                          "(the player draws URDF cylinders, spheres and boxes)")
 
 
 def _items(mechanism, model):
     """Scene items: (path, joint id, placement in the joint frame, object, offset, points)."""
     if mechanism.source is None:
         raise FivebarPinError(f"{mechanism.name}: no URDF source to take the geometry from")
-    gm = pin.buildGeomFromUrdfString(model, mechanism.source.tree_xml, pin.GeometryType.VISUAL,
-                                     None, [os.path.dirname(os.path.abspath(mechanism.source.path))])
+    try:
+        gm = pin.buildGeomFromUrdfString(model, mechanism.source.tree_xml, pin.GeometryType.VISUAL)
+    except (ValueError, RuntimeError) as exc:
+        raise FivebarPinError(f"{mechanism.source.path}: visual geometry: {exc}") from None
     items = [(f"visuals/{geom.name}", geom.parentJoint, geom.placement, *_shape(geom))
              for geom in gm.geometryObjects]
     if items:
@@ -219,15 +219,19 @@ def animate(vis, mechanism, t, q, ee_frame=None, markers=(), fps=None, play=True
             return data.oMf[fid].translation.copy()
 
         path = np.array([ee(qk) for qk in qq])
+        lift = np.zeros(3)  # a path in an xy plane is drawn just in front of the geometry
+        if np.ptp(path[:, 2]) < 1e-9:
+            lift[2] = points[0][:, 2].max() + 1e-3 - path[0, 2]
+        path += lift
         points.append(path)
         scene.root["ee_path"].set_object(mg.Line(mg.PointsGeometry(path.T.astype(np.float32)),
                                                  mg.LineBasicMaterial(color=0x111111)))
-        radius = 0.025 * np.ptp(np.vstack(points)[:, :2], axis=0).max()
+        radius = 0.02 * np.ptp(np.vstack(points)[:, :2], axis=0).max()
         for i, (ts, label, kind) in enumerate(markers):
             node = scene.root["markers"][f"{i:02d}_{kind}_{str(label).replace('/', '_')}"]
             node.set_object(mg.Mesh(mg.Sphere(radius), mg.MeshPhongMaterial(
                 color=MARKER_COLORS[kind])))
-            node.set_transform(mtf.translation_matrix(ee(q_at([ts])[0])))
+            node.set_transform(mtf.translation_matrix(ee(q_at([ts])[0]) + lift + [0, 0, radius]))
     frame_camera(vis, scene.root, np.vstack(points))
     vis.set_animation(anim, play=play, repetitions=1)
 
@@ -279,6 +283,7 @@ def _visualizer_on_port(port: int):
     proc = subprocess.Popen([sys.executable, "-u", "-c", _SERVER, str(port)],
                             stdout=subprocess.PIPE, stderr=err, start_new_session=True)
     line = proc.stdout.readline().decode().strip()
+    proc.stdout.close()
     if not line.startswith("zmq_url="):
         proc.kill()
         proc.wait()
@@ -286,6 +291,7 @@ def _visualizer_on_port(port: int):
         lines = err.read().decode(errors="replace").strip().splitlines() or ["no output"]
         why = "the port is in use" if "in use" in lines[-1] else lines[-1]
         raise FivebarPinError(f"cannot start the Meshcat server on port {port}: {why}")
+    err.close()
     atexit.register(lambda: proc.poll() is None and (proc.kill(), proc.wait()))
     vis = _visualizer(line[len("zmq_url="):])
     vis.window.server_proc = proc

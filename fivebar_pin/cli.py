@@ -1,0 +1,293 @@
+"""The ``fivebar-pin`` command line: parse, call the library, print. No logic of its own.
+
+Commands: ``statics``, ``switch``, ``play``, ``plot``, ``robustness``. Errors of the library
+(bad URDF, unreachable goal, failed solve, corrupt result) print one clear line on stderr
+and exit non-zero (2 for bad input, 1 for a solve that did not succeed or was not accepted).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FivebarPinError
+
+
+def _json_default(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer, np.bool_)):
+        return obj.item()
+    raise TypeError(type(obj))
+
+
+def _print_json(obj) -> None:
+    print(json.dumps(obj, indent=2, default=_json_default))
+
+
+def _finite_floats(values, what: str) -> np.ndarray:
+    arr = np.asarray(values, float)
+    if not np.all(np.isfinite(arr)):
+        raise FivebarPinError(f"{what}: NaN or inf in {values}")
+    return arr
+
+
+def _mechanism(args):
+    from .examples import FIVEBAR_URDF
+    from .mechanism import Mechanism
+
+    path = Path(args.urdf) if getattr(args, "urdf", None) else FIVEBAR_URDF
+    gravity = _finite_floats(args.gravity, "--gravity") if getattr(args, "gravity", None) else None
+    kw = {"gravity": gravity} if gravity is not None else {}
+    return Mechanism.from_urdf(path, actuated=getattr(args, "actuated", None) or None, **kw)
+
+
+# ---------------------------------------------------------------------- statics
+def cmd_statics(args) -> int:
+    from .statics import fivebar_statics_report, generic_statics_report, format_statics
+
+    mech = _mechanism(args)
+    if args.actuated_q is not None or not _is_fivebar(mech):
+        q_act = None if args.actuated_q is None else _finite_floats(args.actuated_q, "--actuated-q")
+        report = generic_statics_report(mech, q_act, end_effector=args.end_effector)
+    else:
+        report = fivebar_statics_report(mech)
+    if args.json:
+        _print_json(report)
+    else:
+        print(format_statics(report))
+    return 0
+
+
+def _is_fivebar(mech) -> bool:
+    from .examples import is_paper_fivebar
+
+    return is_paper_fivebar(mech)
+
+
+# ---------------------------------------------------------------------- switch
+def cmd_switch(args) -> int:
+    from . import examples as ex
+    from .ocp.collocation import CollocationScheme
+    from .ocp.problem import SwitchProblem
+    from .ocp.solve import SolverOptions
+    from .ocp.transcription import Method, TranscriptionSettings
+    from .planner import plan_switch
+    from .result import TrajectoryResult
+    from .switch_targets import resolve_targets
+
+    mech = _mechanism(args)
+    start, goal, labels = resolve_targets(mech, args)
+    problem = SwitchProblem(mech, start, goal, args.T, labels=labels,
+                            torque_bound=args.torque_bound, velocity_bound=args.velocity_bound)
+    settings = TranscriptionSettings(method=Method(args.transcription), N=args.N, Nc=args.Nc,
+                                     scheme=CollocationScheme(args.scheme))
+    guess = args.guess
+    if guess not in ("auto", "linear"):
+        guess = TrajectoryResult.load(guess)
+        guess.check_mechanism(mech)
+    result = plan_switch(problem, settings, guess=guess,
+                         options=SolverOptions(max_iter=args.max_iter, progress=not args.quiet),
+                         quiet=args.quiet)
+    name = args.name or (f"example{args.example}" if args.example else "switch")
+    path = result.save(Path(args.out) / name)
+    result.summary["result_file"] = str(path)
+    result.save(path)  # the summary now names its own file
+    s = result.summary
+    if args.json:
+        _print_json({k: v for k, v in s.items() if k != "guess"} | {"guess_case": s["guess"]["case"]})
+    else:
+        print(_format_switch(s, ex))
+    return 0 if s["accepted"] else 1
+
+
+def _format_switch(s: dict, ex) -> str:
+    lines = [
+        f"status      {s['status']}  ({s['iterations']} iterations, build {s['time_build_s']:.2f} s,"
+        f" guess {s['time_guess_s']:.2f} s, solve {s['time_solve_s']:.2f} s)",
+        f"accepted    {s['accepted']}" + ("" if s["accepted"] else
+                                          f"  ({'; '.join(s['rejection_reasons'])})"),
+        f"Joule heat  {s['joule_energy_J']:.4f} J (guess {s['guess_joule_energy_J']:.4f} J, "
+        f"Case {s['guess']['case']}), W_IF = {s['W_IF_J']:.4f} J",
+        f"RMS torque  {np.round(s['rms_torque_Nm'], 4).tolist()} Nm",
+        f"residuals   r_p = {s['r_p_m']:.2e} m, r_v = {s['r_v_mps']:.2e} m/s, e = {s['e_W']:.2e} W"
+        f" (paper definition); projection jump {s['max_projection_jump']:.2e}",
+        f"checks      element energy balance max {s['energy_balance_max_J']:.2e} J, "
+        f"re-simulation error {s['resim_max_error_q']:.2e} rad",
+        "crossings   " + ", ".join(f"{k}: {[round(t, 3) for t in v]} s"
+                                   for k, v in s["crossings_s"].items()),
+        f"result      {s.get('result_file')}",
+        f"watch it    fivebar-pin play {s.get('result_file')}   "
+        f"(or --html FILE for a page to share)",
+    ]
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------- play / plot / robustness
+def _load_result(args, mech):
+    from .result import TrajectoryResult
+
+    result = TrajectoryResult.load(args.result)
+    result.check_mechanism(mech)
+    return result
+
+
+def cmd_play(args) -> int:
+    from .viz.player import export_html, serve
+
+    mech = _mechanism(args)
+    result = _load_result(args, mech)
+    kw = _player_kwargs(mech, result)
+    if args.html:
+        path = export_html(mech, result.t, result.q, args.html, **kw)
+        print(f"wrote {path} (open it in a browser: it replays with no server)")
+        return 0
+    vis, url = serve(mech, result.t, result.q, port=args.port, open_browser=not args.no_browser,
+                     **kw)
+    print(f"Meshcat viewer: {url}  (play/pause/scrub under Animations; Ctrl-C to stop)")
+    if args.no_wait:
+        return 0
+    try:
+        import time
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        return 0
+
+
+def _player_kwargs(mech, result) -> dict:
+    markers = []
+    for name, times in result.summary.get("crossings_s", {}).items():
+        kind = "input" if name.startswith("input") else "output"
+        markers += [(t, name, kind) for t in times]
+    frame = "link_payload" if mech.model.existFrame("link_payload") else None
+    return {"ee_frame": frame, "markers": markers}
+
+
+def cmd_plot(args) -> int:
+    from .viz.plots import plot_result
+
+    mech = _mechanism(args)
+    result = _load_result(args, mech)
+    for path in plot_result(mech, result, out_dir=args.out):
+        print(f"wrote {path}")
+    return 0
+
+
+def cmd_robustness(args) -> int:
+    from .simulate import PIGains, robustness_study
+
+    mech = _mechanism(args)
+    result = _load_result(args, mech)
+    report = robustness_study(mech, result, gains=PIGains(kp=args.kp, ki=args.ki, kd=args.kd),
+                              joint_damping=args.joint_damping)
+    if args.json:
+        _print_json(report)
+    else:
+        for sign, run in report["runs"].items():
+            ts = run["settling_time_s"]
+            print(f"tau_d {sign}: settling {'never' if ts is None else f'{ts:.3f} s'}, "
+                  f"thermal loss {run['thermal_loss_J']:.4f} J  {run.get('reason', '')}")
+        print(f"worst thermal loss {report['worst_thermal_loss_J']:.4f} J, optimum "
+              f"{report['optimal_thermal_loss_J']:.4f} J")
+    return 0
+
+
+# ---------------------------------------------------------------------- parser
+def _add_model_args(p) -> None:
+    p.add_argument("--urdf", help="URDF+ file of the mechanism (default: models/fivebar.urdf)")
+    p.add_argument("--actuated", nargs="+", metavar="NAME",
+                   help="actuated joints (default: those with a <transmission>)")
+    p.add_argument("--gravity", nargs=3, type=float, metavar=("GX", "GY", "GZ"),
+                   help="world gravity [m/s^2] (default 0 -9.81 0)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fivebar-pin",
+        description="Dynamic output-mode switching of closed-chain mechanisms "
+                    "(Pinocchio + CasADi + IPOPT).")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("statics", help="static holding torques, energies, modes")
+    _add_model_args(p)
+    p.add_argument("--actuated-q", nargs="+", type=float, metavar="V",
+                   help="actuated coordinates [rad or m]: assemble and report (any mechanism)")
+    p.add_argument("--end-effector", metavar="FRAME", help="frame for output singularities")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_statics)
+
+    p = sub.add_parser("switch", help="plan a minimum-Joule-heat switch and save the result")
+    _add_model_args(p)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--example", type=int, choices=(1, 2), help="the paper's Example 1 or 2")
+    g.add_argument("--from", dest="q_from", nargs="+", type=float, metavar="Q",
+                   help="start configuration (five-bar: paper angles phi psi rho theta [rad]; "
+                        "other mechanisms: Pinocchio joint order); default: q_I = 0")
+    p.add_argument("--to", dest="q_to", nargs="+", type=float, metavar="Q",
+                   help="goal configuration, same convention as --from")
+    p.add_argument("--to-point", nargs=2, type=float, metavar=("X", "Y"),
+                   help="five-bar: goal end-effector point P [m] ...")
+    p.add_argument("--output-mode", nargs=2, type=int, metavar=("SA", "SB"),
+                   help="... and the wanted output mode (signs of dyads A0CP, B0DF: +1/-1)")
+    p.add_argument("--N", type=int, default=100, help="elements (default 100)")
+    p.add_argument("--Nc", type=int, default=4, help="collocation points per element (default 4)")
+    p.add_argument("--T", type=float, default=1.5, help="horizon [s] (default 1.5)")
+    p.add_argument("--transcription", choices=("projection", "plain"), default="projection")
+    p.add_argument("--scheme", choices=("radau", "legendre"), default="radau")
+    p.add_argument("--guess", default="auto", help="auto | linear | a saved result (.npz)")
+    p.add_argument("--torque-bound", type=float, help="|tau| bound [N m]")
+    p.add_argument("--velocity-bound", type=float, help="|v| bound [rad/s]")
+    p.add_argument("--max-iter", type=int, default=3000)
+    p.add_argument("--out", default="results", help="output directory (default results/)")
+    p.add_argument("--name", help="result file stem (default exampleK or switch)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=cmd_switch)
+
+    p = sub.add_parser("play", help="Meshcat playback of a result in a browser tab")
+    _add_model_args(p)
+    p.add_argument("result")
+    p.add_argument("--html", metavar="FILE", help="write a self-contained HTML replay instead")
+    p.add_argument("--port", type=int, help="Meshcat server port")
+    p.add_argument("--no-browser", action="store_true", help="do not open a browser tab")
+    p.add_argument("--no-wait", action="store_true", help="return after starting the server")
+    p.set_defaults(func=cmd_play)
+
+    p = sub.add_parser("plot", help="figures of a result (PNG and SVG next to it)")
+    _add_model_args(p)
+    p.add_argument("result")
+    p.add_argument("--out", help="directory (default: beside the result)")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("robustness", help="feedforward + PI under torque disturbances (Eq. 21)")
+    _add_model_args(p)
+    p.add_argument("result")
+    p.add_argument("--kp", type=float, default=1.0, help="[N m/rad] (paper: 1)")
+    p.add_argument("--ki", type=float, default=0.1, help="[N m/rad] (paper: 0.1)")
+    p.add_argument("--kd", type=float, default=0.0, help="[N m s/rad] (paper: none)")
+    p.add_argument("--joint-damping", type=float, default=0.0, help="[N m s/rad] on every joint")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_robustness)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except FivebarPinError as exc:
+        print(f"fivebar-pin {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"fivebar-pin {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

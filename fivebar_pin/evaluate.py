@@ -1,0 +1,66 @@
+"""How good is a trajectory? Joule heat, RMS torques, work W_IF, singularity crossings.
+
+Paper Sec. III-C and IV. Units: torques [N m], energies [J], time [s].
+- Joule energy, Eq. (14): (R/Kt^2) sum_k h sum_j w_j tau_kj^T tau_kj (the NLP objective,
+  evaluated on the collocation torques).
+- RMS torque per actuator: "RMS" is the conventional sqrt(mean_k tau_k^2) over the N+1 knot
+  torques, which is what the paper's table reports; the paper's printed formula
+  (1/N) sqrt(sum_k tau_k^2) is about sqrt(N) times smaller and is reported as
+  ``rms_torque_paper_formula_Nm``.
+- W_IF = E(x_N) - E(x_0), the net mechanical work, trajectory-independent.
+- Crossings: times where a signed singularity measure changes sign along the trajectory
+  (knots and collocation points, linear interpolation between samples).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Mapping
+
+import numpy as np
+
+from .dynamics import SymbolicDynamics
+from .verify import paper_aggregate, rms
+
+
+def joule_energy(tau_points: np.ndarray, h: float, w: np.ndarray, coefficient: float = 1.0) -> float:
+    """Eq. (14) [J] from collocation torques (N, Nc, m), element length h [s], weights w."""
+    return float(coefficient * h * np.einsum("j,kjm->", np.asarray(w), np.square(tau_points)))
+
+
+def work_between(dynamics: SymbolicDynamics, x_start: np.ndarray, x_goal: np.ndarray) -> float:
+    """W_IF = E(x_goal) - E(x_start) [J]."""
+    n = dynamics.nv
+    e = dynamics.energy_fun()
+    return float(e(x_goal[:n], x_goal[n:])) - float(e(x_start[:n], x_start[n:]))
+
+
+def torque_metrics(tau_knots: np.ndarray) -> dict:
+    n_el = tau_knots.shape[0] - 1
+    return {
+        "rms_torque_Nm": rms(tau_knots, axis=0).tolist(),
+        "rms_torque_paper_formula_Nm": [paper_aggregate(tau_knots[:, i], n_el)
+                                        for i in range(tau_knots.shape[1])],
+        "max_abs_torque_Nm": np.max(np.abs(tau_knots), axis=0).tolist(),
+    }
+
+
+def sign_crossings(times: np.ndarray, values: np.ndarray) -> list[float]:
+    """Times [s] at which ``values`` changes sign (linear interpolation)."""
+    out = []
+    for i in range(len(values) - 1):
+        a, b = values[i], values[i + 1]
+        if a == 0.0 and i > 0:
+            continue
+        if a * b < 0 or (b == 0.0 and a != 0.0):
+            out.append(float(times[i] + (times[i + 1] - times[i]) * a / (a - b)))
+    return out
+
+
+def crossings(times: np.ndarray, q: np.ndarray,
+              measures: Mapping[str, Callable[[np.ndarray], float]]) -> dict[str, list[float]]:
+    """For each named signed measure of q, the times at which it changes sign."""
+    order = np.argsort(times, kind="stable")
+    t = np.asarray(times)[order]
+    qs = np.asarray(q)[order]
+    return {name: sign_crossings(t, np.array([fun(qi) for qi in qs]))
+            for name, fun in measures.items()}

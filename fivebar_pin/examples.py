@@ -1,0 +1,103 @@
+"""The paper's five-bar and its two examples (Sec. IV), with the numbers the paper reports.
+
+Configurations are given in the paper's absolute angles q = [phi, psi, rho, theta] [rad]
+and mapped to Pinocchio's relative joint angles by :mod:`fivebar_pin.fivebar`. The paper's
+q_F are rounded to three decimals and lie 0.2-0.4 mm off the loop closure; they are
+projected onto the manifold (nearest point) and the distance moved is reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import fivebar as fb
+from .mechanism import Mechanism
+
+MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+FIVEBAR_URDF = MODELS_DIR / "fivebar.urdf"
+
+Q_I_PAPER = np.zeros(4)
+Q_F_PAPER = {
+    1: np.array([-3.250, 1.509, -0.789, -1.468]),  # Eq. (22)
+    2: np.array([0.204, -3.733, 2.172, -1.181]),  # Eq. (24)
+}
+HORIZON_S = 1.5
+N_ELEMENTS = 100
+N_COLLOCATION = 4
+
+# What the paper reports (Sec. IV), for side-by-side comparison only.
+PAPER_REPORTED = {
+    "tau_I_Nm": [-0.47, 0.13],
+    "tau_F_Nm": {1: [0.21, 0.04]},
+    "holding_power_drop_percent": {1: 80.0},
+    "W_IF_J": {1: 0.062, 2: 1.24},
+    "guess_joule_energy_J": {1: 0.621},
+    "joule_energy_J": {1: 0.413, 2: 0.117},
+    "guess_rms_torque_Nm": {1: [0.578, 0.275]},
+    "rms_torque_Nm": {1: [0.386, 0.354], 2: [0.162, 0.228]},
+    "r_p_m": {1: 5.57e-11, 2: 3.78e-10},
+    "r_v_mps": {1: 7.82e-11, 2: 4.36e-10},
+    "e_W": {1: 2.33e-6, 2: 3.09e-5},
+    "settling_time_s": {1: 1.725, 2: 1.875},
+    "pi_thermal_loss_J": {1: 0.434},
+    "pi_thermal_excess_J": {1: 0.021, 2: 0.027},
+}
+
+
+def load_fivebar(path: str | Path = FIVEBAR_URDF) -> Mechanism:
+    """The paper's five-bar (models/fivebar.urdf), gravity (0, -9.81, 0) m/s^2."""
+    return Mechanism.from_urdf(path)
+
+
+@dataclass(frozen=True, eq=False)
+class PaperConfiguration:
+    name: str
+    q_paper_given: np.ndarray  # as printed [rad]
+    q_paper: np.ndarray  # projected onto the closure manifold [rad]
+    q: np.ndarray  # Pinocchio joint order [rad]
+    projection_distance_rad: float
+
+
+def paper_configuration(mechanism: Mechanism, name: str, q_paper_given) -> PaperConfiguration:
+    """Project a configuration given in paper angles and map it to Pinocchio's order."""
+    q_given = np.asarray(q_paper_given, float)
+    q_paper, dist = fb.project_to_manifold(q_given)
+    return PaperConfiguration(name, q_given, q_paper,
+                              fb.q_paper_to_pinocchio(q_paper, mechanism.joint_names), float(dist))
+
+
+def example_configurations(mechanism: Mechanism) -> dict[str, PaperConfiguration]:
+    """q_I and the q_F of Examples 1 and 2, keyed as in ``fivebar-pin statics --json``."""
+    return {
+        "q_I": paper_configuration(mechanism, "q_I", Q_I_PAPER),
+        "example1_q_F": paper_configuration(mechanism, "example1_q_F", Q_F_PAPER[1]),
+        "example2_q_F": paper_configuration(mechanism, "example2_q_F", Q_F_PAPER[2]),
+    }
+
+
+def fivebar_measures(mechanism: Mechanism) -> dict:
+    """Signed singularity measures of the five-bar as functions of Pinocchio's q.
+
+    ``output_A0CP`` / ``output_B0DF``: the dyad cross products whose zeros are the output
+    singularities (det(dg/dTheta) is their product); ``input_CFD``: the measure whose zero
+    is the input singularity (C, F, D collinear; det(dg/dP)).
+    """
+    names = mechanism.joint_names
+
+    def paper(q):
+        return fb.q_pinocchio_to_paper(q, names)
+
+    return {
+        "output_A0CP": lambda q: float(fb.output_mode_measures(paper(q))[0]),
+        "output_B0DF": lambda q: float(fb.output_mode_measures(paper(q))[1]),
+        "input_CFD": lambda q: float(fb.input_mode_measure(paper(q))),
+    }
+
+
+def is_paper_fivebar(mechanism: Mechanism) -> bool:
+    """True when the mechanism has the five-bar's joints (A0, C, B0, D), actuated A0, B0."""
+    return (sorted(mechanism.joint_names) == sorted(fb.PINOCCHIO_JOINT_NAMES)
+            and tuple(mechanism.actuated_joints) == ("A0", "B0"))

@@ -1,0 +1,197 @@
+"""Plan a switch end to end: transcribe, guess, solve, verify, evaluate, package a result.
+
+This is the library's one-call entry point (the CLI's ``switch`` is a thin wrapper):
+
+    result = plan_switch(problem, TranscriptionSettings(N=100, Nc=4))
+    result.save("out/example1")
+
+Convergence strategy (documented in docs/results.md): IPOPT with the exact Hessian from the
+requested guess. If that fails, a coarse-to-fine continuation: the same problem on a mesh
+of N/5 elements (cheaper, wider basin), its solution resampled as the guess on the full
+mesh. A solve that still fails is returned with ``status`` and ``accepted = False`` and its
+last iterate, never silently as a success; :class:`~fivebar_pin.errors.SolveError` is raised
+only by callers that ask for it (``raise_on_failure``).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import asdict, replace
+
+import numpy as np
+
+from . import fivebar as fb
+from .dynamics import SymbolicDynamics
+from .errors import SolveError
+from .evaluate import crossings, joule_energy, torque_metrics, work_between
+from .examples import fivebar_measures, is_paper_fivebar
+from .ocp.guess import Guess, automatic_guess, warm_start_guess
+from .ocp.problem import SwitchProblem
+from .ocp.solve import SolveOutcome, SolverOptions, solve_nlp
+from .ocp.transcription import CollocationNLP, Method, TranscriptionSettings
+from .result import TrajectoryResult
+from .verify import Verifier
+from .assembly import Assembler
+
+
+def _log(msg: str, quiet: bool) -> None:
+    if not quiet:
+        print(msg, file=sys.stderr, flush=True)
+
+
+def knot_torques(nlp: CollocationNLP, tau_points: np.ndarray) -> np.ndarray:
+    """(N+1, m) torques at the knots: each element's torque polynomial (Lagrange through its
+    collocation torques) evaluated at the element's end, and the first one's at t = 0."""
+    nodes = nlp.colloc.tau
+
+    def basis(s):
+        out = np.ones(len(nodes))
+        for j in range(len(nodes)):
+            for i in range(len(nodes)):
+                if i != j:
+                    out[j] *= (s - nodes[i]) / (nodes[j] - nodes[i])
+        return out
+
+    start = basis(0.0) @ tau_points[0]
+    ends = np.einsum("j,kjm->km", basis(1.0), tau_points)
+    return np.vstack([start, ends])
+
+
+def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
+                   time_build_s: float, time_guess_s: float, verifier: Verifier | None = None,
+                   ) -> TrajectoryResult:
+    """Arrays, verification and evaluation of a solve, as a :class:`TrajectoryResult`."""
+    prob, s, lay = nlp.problem, nlp.settings, nlp.layout
+    mech = prob.mechanism
+    parts = lay.unpack(outcome.w)
+    n = lay.n
+    tau_knots = knot_torques(nlp, parts["tau"])
+    x_tilde = nlp.x_tilde(outcome.w)
+    arrays = {
+        "t": nlp.times_knots, "q": parts["x"][:, :n], "v": parts["x"][:, n:], "tau": tau_knots,
+        "t_points": nlp.times_points, "X_points": parts["X"], "a_points": parts["a"],
+        "tau_points": parts["tau"], "lam_points": parts["lam"], "mu": parts["mu"],
+        "x_tilde": x_tilde, "w": outcome.w, "lam_g": outcome.lam_g,
+    }
+    paper = is_paper_fivebar(mech)
+    if paper:
+        arrays["q_paper"] = fb.q_pinocchio_to_paper(arrays["q"].T, mech.joint_names).T
+    verifier = verifier or Verifier(nlp.dynamics, nlp.colloc.tau, nlp.colloc.w)
+    check = verifier.verify(arrays["t"], arrays["q"], arrays["v"], tau_knots, parts["X"],
+                            parts["tau"], x_tilde, check_jump=s.method is Method.PROJECTION)
+    w_if = work_between(nlp.dynamics, prob.x_start, prob.x_goal)
+    joule = joule_energy(parts["tau"], nlp.h, nlp.colloc.w, prob.joule_coefficient)
+    guess_parts = lay.unpack(guess.w)
+    guess_joule = joule_energy(guess_parts["tau"], nlp.h, nlp.colloc.w, prob.joule_coefficient)
+    times = np.concatenate([nlp.times_knots, nlp.times_points.ravel()])
+    qs = np.vstack([parts["x"][:, :n], parts["X"][:, :, :n].reshape(-1, n)])
+    measures = fivebar_measures(mech) if paper else {}
+    asm = Assembler(nlp.dynamics) if len(mech.actuated_joints) == mech.nv - mech.n_constraints \
+        else None
+    if asm is not None and not paper:
+        measures["input_det_Jp"] = asm.input_mode_measure
+    solved = outcome.success
+    summary = {
+        "mechanism": mech.name,
+        "urdf": mech.source.path if mech.source else None,
+        "joint_names": list(mech.joint_names),
+        "actuated_joints": list(mech.actuated_joints),
+        "status": outcome.status,
+        "solved": solved,
+        "accepted": bool(solved and check.accepted),
+        "rejection_reasons": ([] if solved else [f"IPOPT: {outcome.status}"])
+        + list(check.reasons),
+        "iterations": outcome.iterations,
+        "time_build_s": time_build_s,
+        "time_guess_s": time_guess_s,
+        "time_solve_s": outcome.time_solve_s,
+        "time_per_iteration_s": outcome.time_solve_s / max(outcome.iterations, 1),
+        "joule_energy_J": joule,
+        "guess_joule_energy_J": guess_joule,
+        "W_IF_J": w_if,
+        "joule_over_W_IF": joule / w_if if w_if else None,
+        "guess_joule_over_W_IF": guess_joule / w_if if w_if else None,
+        **torque_metrics(tau_knots),
+        "guess_rms_torque_Nm": torque_metrics(knot_torques(nlp, guess_parts["tau"]))["rms_torque_Nm"],
+        **check.as_dict(),
+        "crossings_s": crossings(times, qs, measures),
+        "guess": {"case": guess.case, "arc_gamma_deg": (None if guess.arc_gamma_rad is None
+                                                         else float(np.rad2deg(guess.arc_gamma_rad))),
+                  "arc_family": [{"gamma_deg": float(np.rad2deg(c.gamma_rad)),
+                                  "assembled": c.assembled, "objective_J": c.objective_J,
+                                  "reason": c.reason} for c in guess.family]},
+        "settings": {"method": s.method.value, "N": s.N, "Nc": s.Nc, "scheme": s.scheme.value,
+                     "jump_bound": s.jump_bound, "length_scale": s.length_scale,
+                     "T_s": prob.horizon, "joule_coefficient": prob.joule_coefficient,
+                     "torque_bound": prob.torque_bound, "velocity_bound": prob.velocity_bound},
+        "x_start": prob.x_start.tolist(), "x_goal": prob.x_goal.tolist(),
+        "labels": dict(prob.labels),
+    }
+    summary["accepted"] = bool(solved and check.accepted)
+    return TrajectoryResult(arrays, summary)
+
+
+def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings = TranscriptionSettings(),
+                guess: Guess | TrajectoryResult | str = "auto",
+                options: SolverOptions = SolverOptions(), continuation: bool = True,
+                quiet: bool = False, raise_on_failure: bool = False) -> TrajectoryResult:
+    """Transcribe, guess, solve, verify and evaluate a switch.
+
+    Args:
+        problem: what to solve.
+        settings: mesh and method.
+        guess: "auto" (Case I arcs if start and goal share an input mode, else Case II),
+            "linear" (Case II), a :class:`Guess`, or a saved result (warm start).
+        options: IPOPT settings.
+        continuation: on failure, retry from a solution on a 5x coarser mesh.
+        quiet: no progress on stderr.
+        raise_on_failure: raise SolveError (with ``.result``) instead of returning a failed
+            result.
+    """
+    dyn = SymbolicDynamics(problem.mechanism)
+    t0 = time.perf_counter()
+    nlp = CollocationNLP(problem, settings, dyn)
+    time_build = time.perf_counter() - t0
+    _log(f"NLP: {nlp.layout.nw} variables, {nlp.ng} constraints, built in {time_build:.3f} s",
+         quiet)
+    t0 = time.perf_counter()
+    if isinstance(guess, TrajectoryResult):
+        g = warm_start_guess(nlp, guess)
+    elif isinstance(guess, Guess):
+        g = guess
+    elif guess == "linear":
+        from .ocp.guess import case_two_guess
+        g = case_two_guess(nlp)
+    else:
+        g = automatic_guess(nlp)
+    time_guess = time.perf_counter() - t0
+    _log(f"guess: Case {g.case}" + (f", arc of {np.rad2deg(g.arc_gamma_rad):.0f} deg"
+                                   if g.arc_gamma_rad is not None else "")
+         + (f", objective {g.objective_J:.4f} J" if g.objective_J else "")
+         + f" ({time_guess:.2f} s)", quiet)
+    opts = replace(options, progress=options.progress and not quiet)
+    outcome = solve_nlp(nlp, g.w, opts)
+    _log(f"IPOPT: {outcome.status} after {outcome.iterations} iterations, "
+         f"{outcome.time_solve_s:.2f} s", quiet)
+    if not outcome.success and continuation and settings.N >= 10:
+        coarse_settings = replace(settings, N=max(settings.N // 5, 2))
+        _log(f"retrying: coarse mesh N = {coarse_settings.N}, then N = {settings.N}", quiet)
+        coarse = plan_switch(problem, coarse_settings, guess if not isinstance(guess, Guess)
+                             else "auto", options, continuation=False, quiet=quiet)
+        if coarse.summary["solved"]:
+            g2 = warm_start_guess(nlp, coarse)
+            retry = solve_nlp(nlp, g2.w, opts)
+            retry = replace(retry, time_solve_s=retry.time_solve_s + outcome.time_solve_s
+                            + coarse.summary["time_solve_s"],
+                            iterations=retry.iterations + outcome.iterations
+                            + coarse.summary["iterations"])
+            _log(f"IPOPT (continued): {retry.status} after {retry.iterations} iterations in "
+                 "all", quiet)
+            if retry.success:
+                outcome = retry
+    result = package_result(nlp, outcome, g, time_build, time_guess)
+    result.summary["solver_options"] = {k: v for k, v in asdict(options).items() if k != "extra"}
+    if raise_on_failure and not result.summary["solved"]:
+        raise SolveError(f"IPOPT failed: {outcome.status}", result=result)
+    return result

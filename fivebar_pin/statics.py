@@ -1,0 +1,171 @@
+"""Static holding torques, energies and modes (paper Eq. 8 with x_dot = 0, Eq. 11).
+
+Two reports: the paper's five-bar at q_I and the q_F of Examples 1 and 2, and a generic one
+for any mechanism assembled from given actuated coordinates. Units: torques [N m] (or [N]
+for prismatic joints), energies [J], Joule power (R/Kt^2) tau^T tau [W] with R/Kt^2 = 1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import examples as ex
+from . import fivebar as fb
+from .assembly import Assembler
+from .dynamics import SymbolicDynamics
+from .errors import AssemblyError, ModelError
+from .mechanism import Mechanism
+
+SINGULAR_DET_RTOL = 1e-8  # |det J_p| / (product of column norms) below this: singular
+
+
+def _holding(dyn: SymbolicDynamics, q: np.ndarray) -> dict:
+    tau, lam = dyn.static_torques(q)
+    energy = float(dyn.energy_fun()(q, np.zeros(dyn.nv)))
+    return {"tau_Nm": tau.tolist(), "joule_power_W": float(tau @ tau),
+            "lambda_N": lam.tolist(), "energy_J": energy}
+
+
+def fivebar_statics_report(mechanism: Mechanism) -> dict:
+    """q_I, example1_q_F, example2_q_F: torques, Joule power, energy, modes; W_IF."""
+    dyn = SymbolicDynamics(mechanism)
+    report: dict = {"mechanism": mechanism.name, "joint_names": list(mechanism.joint_names),
+                    "gravity_mps2": mechanism.gravity.tolist(), "joule_coefficient": 1.0}
+    for key, cfg in ex.example_configurations(mechanism).items():
+        m = fb.modes(cfg.q_paper)
+        report[key] = {
+            "q_paper_given": cfg.q_paper_given.tolist(), "q_paper": cfg.q_paper.tolist(),
+            "q": cfg.q.tolist(), "projection_distance_rad": cfg.projection_distance_rad,
+            **_holding(dyn, cfg.q),
+            "end_effector_m": fb.end_effector(cfg.q_paper).tolist(),
+            "input_mode": m.input_mode, "output_mode": list(m.output_mode),
+            "output_singularity_measure": fb.output_singularity_measure(cfg.q_paper),
+            "input_singularity_measure": fb.input_singularity_measure(cfg.q_paper),
+        }
+    e_i = report["q_I"]["energy_J"]
+    report["W_IF_J"] = {"example1": report["example1_q_F"]["energy_J"] - e_i,
+                        "example2": report["example2_q_F"]["energy_J"] - e_i}
+    p_i = report["q_I"]["joule_power_W"]
+    report["holding_power_drop_percent"] = {
+        k: 100 * (1 - report[f"{k}_q_F"]["joule_power_W"] / p_i) for k in ("example1", "example2")}
+    report["paper_reported"] = {"tau_I_Nm": ex.PAPER_REPORTED["tau_I_Nm"],
+                                "tau_F_example1_Nm": ex.PAPER_REPORTED["tau_F_Nm"][1],
+                                "W_IF_J": {"example1": 0.062, "example2": 1.24},
+                                "holding_power_drop_percent": {"example1": 80.0}}
+    return report
+
+
+def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
+                           end_effector: str | None = None) -> dict:
+    """Assemble from actuated coordinates (default: those of the reference configuration),
+    then holding torques, closure residual and singularity tests.
+
+    Input singularity: the passive block J_p of the closure Jacobian is singular. Output
+    singularity (with ``end_effector``, a Pinocchio frame, and as many actuators as planar
+    output coordinates): the actuator-to-output Jacobian J_out = J_P,a - J_P,p J_p^-1 J_a is
+    singular.
+    """
+    dyn = SymbolicDynamics(mechanism)
+    asm = Assembler(dyn)
+    q0 = mechanism.neutral() if q_start is None else np.asarray(q_start, float)
+    if q_actuated is None:
+        q_actuated = q0[asm.independent]
+    q_actuated = np.asarray(q_actuated, float)
+    if q_actuated.shape != (len(asm.independent),):
+        raise AssemblyError(f"--actuated-q needs {len(asm.independent)} values (joints "
+                            f"{', '.join(mechanism.actuated_joints)}), got {q_actuated.size}")
+    jac = mechanism.closure_jacobian(q0)
+    jp = jac[:, asm.passive]
+    singular_here = _is_singular(jp)
+    try:
+        rep = asm.assemble(q_actuated, q0)
+    except AssemblyError as exc:
+        if singular_here and np.allclose(q_actuated, q0[asm.independent]) and \
+                np.max(np.abs(mechanism.closure_residual(q0)), initial=0) < 1e-12:
+            rep = None  # assembled already, but singular: report it as such
+        else:
+            raise AssemblyError(f"{mechanism.name}: cannot assemble at actuated coordinates "
+                                f"{q_actuated.tolist()}: {exc}") from None
+    q = q0 if rep is None else rep.q
+    jp = mechanism.closure_jacobian(q)[:, asm.passive]
+    singular = _is_singular(jp)
+    report = {
+        "mechanism": mechanism.name, "joint_names": list(mechanism.joint_names),
+        "actuated_joints": list(mechanism.actuated_joints), "q": q.tolist(),
+        "closure_residual": float(np.linalg.norm(mechanism.closure_residual(q))),
+        "det_passive_jacobian": float(np.linalg.det(jp)) if jp.size else 1.0,
+        "input_singular": bool(singular),
+    }
+    if singular:
+        report["tau"] = None
+        report["note"] = ("input singularity: the passive joints are not determined by the "
+                          "actuated ones here, holding torques are not unique")
+    else:
+        tau, lam = dyn.static_torques(q)
+        report["tau"] = tau.tolist()
+        report["lambda"] = lam.tolist()
+        report["joule_power_W"] = float(tau @ tau)
+    if end_effector is not None:
+        report.update(_output_singularity(mechanism, q, asm, end_effector))
+    return report
+
+
+def _is_singular(jp: np.ndarray) -> bool:
+    if jp.size == 0:
+        return False
+    scale = np.prod(np.linalg.norm(jp, axis=0)) or 1.0
+    return bool(abs(np.linalg.det(jp)) / scale < SINGULAR_DET_RTOL)
+
+
+def _output_singularity(mechanism: Mechanism, q, asm: Assembler, frame: str) -> dict:
+    import pinocchio as pin
+
+    model = mechanism.model
+    if not model.existFrame(frame):
+        raise ModelError(f"{mechanism.name}: no frame named \"{frame}\" "
+                         f"(frames: {', '.join(f.name for f in model.frames)})")
+    data = model.createData()
+    fid = model.getFrameId(frame)
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    jp_out = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+    jac = mechanism.closure_jacobian(q)
+    rows = mechanism.loops[0].directions.T if mechanism.loops else np.eye(3)
+    jp_out = rows @ jp_out  # planar: in-plane output coordinates
+    a, p = asm.independent, asm.passive
+    if jp_out.shape[0] != len(a):
+        return {"output_singular": None,
+                "output_note": f"{len(a)} actuators but {jp_out.shape[0]} output coordinates"}
+    j_out = jp_out[:, a] - jp_out[:, p] @ np.linalg.solve(jac[:, p], jac[:, a])
+    return {"end_effector": frame, "det_output_jacobian": float(np.linalg.det(j_out)),
+            "output_singular": _is_singular(j_out)}
+
+
+def format_statics(report: dict) -> str:
+    """Human-readable table of either report."""
+    if "q_I" not in report:
+        lines = [f"{report['mechanism']}: q = {np.round(report['q'], 6).tolist()} "
+                 f"({', '.join(report['joint_names'])})",
+                 f"closure residual {report['closure_residual']:.2e} m, det J_p = "
+                 f"{report['det_passive_jacobian']:.4g}"
+                 + ("  INPUT SINGULARITY" if report["input_singular"] else "")]
+        if report.get("tau") is not None:
+            lines.append(f"holding torques {np.round(report['tau'], 5).tolist()} "
+                         f"({', '.join(report['actuated_joints'])})")
+        if "output_singular" in report:
+            lines.append(f"output singular: {report['output_singular']}")
+        return "\n".join(lines)
+    lines = [f"{'configuration':14s} {'q_paper [rad]':34s} {'moved [rad]':>11s} "
+             f"{'tau [Nm]':>18s} {'P_J [W]':>8s} {'E [J]':>8s}  modes (input, output)"]
+    for key in ("q_I", "example1_q_F", "example2_q_F"):
+        r = report[key]
+        lines.append(f"{key:14s} {str(np.round(r['q_paper'], 4).tolist()):34s} "
+                     f"{r['projection_distance_rad']:11.2e} "
+                     f"{str(np.round(r['tau_Nm'], 4).tolist()):>18s} {r['joule_power_W']:8.4f} "
+                     f"{r['energy_J']:8.4f}  {r['input_mode']:+d}, {tuple(r['output_mode'])}")
+    w = report["W_IF_J"]
+    d = report["holding_power_drop_percent"]
+    lines.append(f"W_IF: example 1 {w['example1']:.4f} J (paper 0.062), example 2 "
+                 f"{w['example2']:.4f} J (paper 1.24)")
+    lines.append(f"holding Joule power drop, example 1: {d['example1']:.1f} % (paper 80 %)")
+    return "\n".join(lines)

@@ -1,0 +1,158 @@
+"""Is a computed trajectory kinematically and dynamically feasible? (paper Sec. III-B)
+
+Metrics, at the N+1 knots x_k = [q_k; v_k] with torques tau_k:
+- r_p_k = |eta(q_k)| [m], r_v_k = |J(q_k) v_k| [m/s] (Eq. 10);
+- e_k = dE/dt(x_k) - P_k [W], P_k = tau_k . v_actuated,k, with dE/dt evaluated along the
+  analytic dynamics a_k = f(x_k, tau_k) of Eq. (8). This is zero by construction
+  (dE/dt - P reduces to lambda^T J v, which vanishes on the manifold), so two checks that
+  CAN fail are added:
+- energy balance per element: E(x_{k+1}) - E(x_k) - integral of tau . theta_dot dt
+  (Radau quadrature over the element's collocation points) [J];
+- re-simulation: each element integrated from x_k under the element's torque polynomial
+  (Lagrange through the collocation torques) with RK4 on f(x, tau), compared with x_{k+1}.
+
+The paper aggregates with (1/N) sqrt(sum_k r_k^2) ("paper" values); the conventional RMS
+sqrt(mean r_k^2) is reported beside it. Acceptance uses the paper's definition and limits:
+r_p <= 1e-9 m, r_v <= 1e-9 m/s, e <= 1e-4 W, and the projection jump
+max |x_{k+1} - x~_{k+1}| <= 1e-6 (rad, rad/s), which Eq. (19) itself does not bound.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import casadi as ca
+import numpy as np
+
+from .dynamics import SymbolicDynamics
+
+ACCEPT_R_P = 1e-9  # [m]
+ACCEPT_R_V = 1e-9  # [m/s]
+ACCEPT_E = 1e-4  # [W]
+ACCEPT_JUMP = 1e-6  # [rad, rad/s]
+
+
+def paper_aggregate(values: np.ndarray, n_elements: int) -> float:
+    """(1/N) sqrt(sum_k x_k^2), the paper's aggregate of r_p, r_v, e and RMS torque."""
+    return float(np.sqrt(np.sum(np.square(values))) / n_elements)
+
+
+def rms(values: np.ndarray, axis=None):
+    """Conventional root mean square sqrt(mean x^2)."""
+    return np.sqrt(np.mean(np.square(values), axis=axis))
+
+
+@dataclass(frozen=True)
+class Verification:
+    r_p_m: float  # paper aggregate
+    r_v_mps: float
+    e_W: float
+    r_p_rms_m: float  # conventional RMS
+    r_v_rms_mps: float
+    e_rms_W: float
+    r_p_max_m: float
+    r_v_max_mps: float
+    max_projection_jump: float
+    energy_balance_max_J: float
+    energy_balance_sum_J: float
+    resim_max_error_q: float  # [rad]
+    resim_max_error_v: float  # [rad/s]
+    accepted: bool
+    reasons: tuple[str, ...]
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["reasons"] = list(self.reasons)
+        return d
+
+
+def _lagrange_basis(nodes: np.ndarray, s: float) -> np.ndarray:
+    out = np.ones(len(nodes))
+    for j in range(len(nodes)):
+        for i in range(len(nodes)):
+            if i != j:
+                out[j] *= (s - nodes[i]) / (nodes[j] - nodes[i])
+    return out
+
+
+class Verifier:
+    """Builds the verification functions once for a mechanism and a collocation scheme.
+
+    Args:
+        dynamics: the symbolic dynamics.
+        tau_nodes: (Nc,) collocation points in (0, 1] of the scheme, w: (Nc,) its weights.
+        substeps: RK4 steps per element for the re-simulation.
+    """
+
+    def __init__(self, dynamics: SymbolicDynamics, tau_nodes: np.ndarray, w: np.ndarray,
+                 substeps: int = 20):
+        self.dynamics = dynamics
+        self.tau_nodes, self.w = np.asarray(tau_nodes), np.asarray(w)
+        mech = dynamics.mechanism
+        self.n, self.m = mech.nv, mech.n_actuated
+        self.act = mech.actuated_indices()
+        nc = len(self.tau_nodes)
+        f = dynamics.forward_dynamics_fun()
+        x0 = ca.MX.sym("x0", 2 * self.n)
+        taus = ca.MX.sym("tau_points", self.m, nc)
+        h = ca.MX.sym("h")
+        x = x0
+        for i in range(substeps):  # RK4 under the element's torque polynomial
+            s0, s1 = i / substeps, (i + 1) / substeps
+            sm = 0.5 * (s0 + s1)
+            t0, tm, t1 = (taus @ ca.DM(_lagrange_basis(self.tau_nodes, s)) for s in (s0, sm, s1))
+            dt = h / substeps
+            k1 = f(x, t0)[0]
+            k2 = f(x + dt / 2 * k1, tm)[0]
+            k3 = f(x + dt / 2 * k2, tm)[0]
+            k4 = f(x + dt * k3, t1)[0]
+            x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        self._resim = ca.Function("resimulate_element", [x0, taus, h], [x])
+        qs, vs, ts = ca.MX.sym("q", self.n), ca.MX.sym("v", self.n), ca.MX.sym("tau", self.m)
+        xdot, _ = f(ca.vertcat(qs, vs), ts)
+        e_k = dynamics.energy_rate_fun()(qs, vs, xdot[self.n:]) - ca.dot(ts, vs[self.act.tolist()])
+        self._e = ca.Function("energy_residual", [qs, vs, ts], [e_k])
+        self._fc = dynamics.constraint_expr_fun()
+        self._energy = dynamics.energy_fun()
+
+    def verify(self, t, q, v, tau, X_points, tau_points, x_tilde=None,
+               check_jump: bool = True) -> Verification:
+        """Metrics of a trajectory (arrays as in :mod:`fivebar_pin.result`)."""
+        n_el = len(t) - 1
+        h = np.diff(t)
+        x = np.hstack([q, v])
+        K = len(t)
+        fc = np.array(self._fc.map(K)(x.T)).T
+        nc = fc.shape[1] // 2
+        r_p = np.linalg.norm(fc[:, :nc], axis=1)
+        r_v = np.linalg.norm(fc[:, nc:], axis=1)
+        e = np.array(self._e.map(K)(q.T, v.T, tau.T)).ravel()
+        energy = np.array(self._energy.map(K)(q.T, v.T)).ravel()
+        X = np.asarray(X_points)
+        power = np.einsum("kjm,kjm->kj", tau_points, X[:, :, self.n + self.act])
+        work = h * (power @ self.w)
+        balance = np.diff(energy) - work
+        taus = [np.asarray(tau_points[k]).T for k in range(n_el)]
+        x_end = np.array(self._resim.map(n_el)(x[:-1].T, ca.horzcat(*taus), h)).T
+        err = np.abs(x_end - x[1:])
+        jump = float(np.max(np.abs(x[1:] - x_tilde))) if x_tilde is not None else 0.0
+        metrics = dict(
+            r_p_m=paper_aggregate(r_p, n_el), r_v_mps=paper_aggregate(r_v, n_el),
+            e_W=paper_aggregate(e, n_el), r_p_rms_m=float(rms(r_p)),
+            r_v_rms_mps=float(rms(r_v)), e_rms_W=float(rms(e)),
+            r_p_max_m=float(r_p.max()), r_v_max_mps=float(r_v.max()),
+            max_projection_jump=jump,
+            energy_balance_max_J=float(np.max(np.abs(balance))),
+            energy_balance_sum_J=float(np.sum(balance)),
+            resim_max_error_q=float(err[:, : self.n].max()),
+            resim_max_error_v=float(err[:, self.n:].max()))
+        reasons = []
+        if not metrics["r_p_m"] <= ACCEPT_R_P:
+            reasons.append(f"r_p = {metrics['r_p_m']:.3g} m > {ACCEPT_R_P:g}")
+        if not metrics["r_v_mps"] <= ACCEPT_R_V:
+            reasons.append(f"r_v = {metrics['r_v_mps']:.3g} m/s > {ACCEPT_R_V:g}")
+        if not metrics["e_W"] <= ACCEPT_E:
+            reasons.append(f"e = {metrics['e_W']:.3g} W > {ACCEPT_E:g}")
+        if check_jump and not jump <= ACCEPT_JUMP:
+            reasons.append(f"projection jump {jump:.3g} > {ACCEPT_JUMP:g}")
+        return Verification(**metrics, accepted=not reasons, reasons=tuple(reasons))

@@ -1,0 +1,206 @@
+"""The Meshcat player: self-contained HTML export, the live server, and a real headless
+Chromium rendering of the exported page (marked ``browser``)."""
+
+from __future__ import annotations
+
+import base64
+import os
+import re
+import shutil
+import socket
+import subprocess
+import urllib.request
+import webbrowser
+
+import numpy as np
+import pytest
+import umsgpack
+from matplotlib.colors import rgb_to_hsv
+from matplotlib.image import imread
+
+from fivebar_pin.errors import FivebarPinError
+from fivebar_pin.mechanism import Mechanism
+from fivebar_pin.viz import player
+
+K = 20  # frames of the synthetic trajectories
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                  "--no-first-run", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync", "--window-size=1024,768",
+                  "--virtual-time-budget=3000"]
+
+
+def closed_trajectory(mech: Mechanism, amp: float = 0.3):
+    """K frames over 1 s: actuated joints swing by +-amp [rad], passive joints close the loops."""
+    t = np.linspace(0.0, 1.0, K)
+    act = list(mech.actuated_indices())
+    passive = [i for i in range(mech.nq) if i not in act]
+    q, rows = mech.neutral(), []
+    signs = np.resize([1.0, -1.0], len(act))
+    for s in t:
+        q = q.copy()
+        q[act] = mech.neutral()[act] + amp * np.sin(np.pi * s) * signs
+        for _ in range(50):
+            r = mech.closure_residual(q)
+            if np.linalg.norm(r) < 1e-12:
+                break
+            q[passive] -= np.linalg.lstsq(mech.closure_jacobian(q)[:, passive], r, rcond=None)[0]
+        assert np.linalg.norm(mech.closure_residual(q)) < 1e-9
+        rows.append(q)
+    return t, np.array(rows)
+
+
+@pytest.fixture(scope="module")
+def four_bar(urdfplus_dir) -> Mechanism:
+    return Mechanism.from_urdf(urdfplus_dir / "four_bar.urdf", actuated=["joint1"])
+
+
+def commands(html: str) -> list[dict]:
+    """The Meshcat commands embedded (base64 msgpack) in a static page."""
+    blobs = re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html)
+    return [umsgpack.unpackb(base64.b64decode(b)) for b in blobs]
+
+
+def export(mech, path, trajectory=None, **kw):
+    t, q = trajectory if trajectory is not None else (
+        np.linspace(0, 1, K), mech.neutral() + 0.02 * np.sin(np.linspace(0, 3, K))[:, None])
+    out = player.export_html(mech, t, q, path, **kw)
+    assert out == path and path.is_file()
+    assert sorted(p.name for p in path.parent.iterdir()) == [path.name]  # no temp file left
+    html = path.read_text(encoding="utf-8")
+    assert len(html.encode()) > 100_000 and "meshcat" in html.lower()
+    return commands(html)
+
+
+def object_paths(cmds) -> list[str]:
+    return [c["path"] for c in cmds if c["type"] == "set_object"]
+
+
+def test_export_fivebar(mech, tmp_path):
+    cmds = export(mech, tmp_path / "fivebar.html", closed_trajectory(mech),
+                  ee_frame="link_payload", markers=[(0.25, "O1", "output"), (0.6, "I1", "input")])
+    paths = object_paths(cmds)
+    assert sum("/fivebar/visuals/" in p for p in paths) == 13  # every URDF <visual>
+    assert any(p.endswith("/ee_path") for p in paths)
+    assert sum("/markers/" in p for p in paths) == 2
+    anim = [c for c in cmds if c["type"] == "set_animation"]
+    assert len(anim) == 1
+    clips = anim[0]["animations"]
+    assert {a["path"].split("/")[-1] for a in clips} >= {"link_A0C_0", "link_CFP_0"}
+    clip = clips[0]["clip"]  # real time: last key time / fps = the trajectory's duration
+    assert clip["fps"] == 30
+    assert clip["tracks"][0]["keys"][-1]["time"] / clip["fps"] == pytest.approx(1.0)
+
+
+def test_export_four_bar_fallback(four_bar, tmp_path):
+    paths = object_paths(export(four_bar, tmp_path / "four_bar.html"))
+    assert sum("/segments/" in p for p in paths) == 3  # joint1->joint2, and both loop points
+    assert sum("/joints/" in p for p in paths) == 3
+    assert any(p.endswith("/loops/constraint1") for p in paths)
+
+
+def test_export_errors(mech, tmp_path):
+    t, q = np.linspace(0, 1, 5), np.zeros((5, mech.nq))
+    with pytest.raises(FivebarPinError, match="expected"):
+        player.export_html(mech, t, q[:, :2], tmp_path / "a.html")
+    with pytest.raises(FivebarPinError, match="strictly increasing"):
+        player.export_html(mech, t[::-1], q, tmp_path / "a.html")
+    with pytest.raises(FivebarPinError, match="no frame"):
+        player.export_html(mech, t, q, tmp_path / "a.html", ee_frame="nope")
+    with pytest.raises(FivebarPinError, match="marker 0"):
+        player.export_html(mech, t, q, tmp_path / "a.html", markers=[(0.5, "x", "output")])
+    assert list(tmp_path.iterdir()) == []
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _stop(vis):
+    proc = vis.window.server_proc
+    proc.kill()
+    proc.wait()
+
+
+def test_serve(mech, monkeypatch, capsys):
+    opened = []
+    monkeypatch.setattr(webbrowser, "open", lambda url, new=0: opened.append(url))
+    monkeypatch.setattr(webbrowser, "get", lambda *a: (_ for _ in ()).throw(webbrowser.Error()))
+    t, q = np.linspace(0, 1, 5), np.tile(mech.neutral(), (5, 1))
+    vis, url = player.serve(mech, t, q)  # no browser available: no tab, no failure
+    try:
+        assert url.startswith("http://127.0.0.1:") and opened == []
+        with urllib.request.urlopen(url, timeout=10) as r:
+            assert r.status == 200 and b"meshcat" in r.read().lower()
+    finally:
+        _stop(vis)
+    assert capsys.readouterr().out == ""  # prints nothing
+
+    monkeypatch.setattr(webbrowser, "get", lambda *a: object())
+    port = _free_port()
+    vis, url = player.serve(mech, t, q, port=port)
+    try:
+        assert f":{port}/" in url and opened == [url]
+        with urllib.request.urlopen(url, timeout=10) as r:
+            assert r.status == 200
+    finally:
+        _stop(vis)
+
+
+def test_serve_port_in_use(mech):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(FivebarPinError, match=f"port {port}.*in use"):
+            player.serve(mech, [0.0, 1.0], np.zeros((2, mech.nq)), port=port,
+                         open_browser=False)
+
+
+def hue_count(rgb, hue, tol=0.05, sat=0.35, val=0.25) -> int:
+    """Pixels whose hue is within tol of ``hue`` (0..1, cyclic), saturated and not dark."""
+    hsv = rgb_to_hsv(rgb)
+    dh = np.abs((hsv[..., 0] - hue + 0.5) % 1.0 - 0.5)
+    return int(np.count_nonzero((dh < tol) & (hsv[..., 1] > sat) & (hsv[..., 2] > val)))
+
+
+@pytest.mark.browser
+@pytest.mark.parametrize("which", ["fivebar", "four_bar"])
+def test_chromium_renders(which, request, tmp_path):
+    """Headless Chromium shows the mechanism: >0.5 % of the central area differs from the
+    background, and the bar blue (and for the five-bar the plate orange, the magenta and cyan
+    markers) appear."""
+    chromium = shutil.which("chromium")
+    if chromium is None:
+        pytest.skip("chromium not found on PATH (apt-get install -y chromium)")
+    m = request.getfixturevalue("mech" if which == "fivebar" else "four_bar")
+    kw = dict(ee_frame="link_payload", markers=[(0.25, "O1", "output"), (0.6, "I1", "input")])
+    kw = kw if which == "fivebar" else {}
+    page = tmp_path / "page" / "player.html"
+    page.parent.mkdir()
+    player.export_html(m, *closed_trajectory(m), page, **kw)
+    shot = tmp_path / "shot.png"
+    cmd = [chromium, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}",
+           f"--screenshot={shot}", page.as_uri()]
+    proc = subprocess.run(cmd, capture_output=True, timeout=60)
+    assert proc.returncode == 0 and shot.is_file(), proc.stderr.decode(errors="replace")[-2000:]
+    img = imread(shot)[..., :3]
+    h, w = img.shape[:2]
+    if which == "fivebar" and os.environ.get("FIVEBAR_PLAYER_SCREENSHOT"):
+        shutil.copy(shot, os.environ["FIVEBAR_PLAYER_SCREENSHOT"])  # to look at it
+    px = np.round(img * 255).astype(np.int32)
+    colours, counts = np.unique(px.reshape(-1, 3), axis=0, return_counts=True)
+    background = colours[np.argmax(counts)]
+    centre = px[int(0.05 * h):int(0.95 * h), int(0.05 * w):int(0.95 * w)]
+    differs = np.count_nonzero(np.abs(centre - background).max(axis=-1) > 25)
+    frac = differs / (centre.shape[0] * centre.shape[1])
+    rgb = img[int(0.05 * h):int(0.95 * h), int(0.05 * w):int(0.95 * w)]
+    found = {"blue": hue_count(rgb, 0.597), "orange": hue_count(rgb, 0.094),
+             "magenta": hue_count(rgb, 5 / 6), "cyan": hue_count(rgb, 0.5)}
+    print(f"{which}: background {background.tolist()}, {differs} px = {100 * frac:.2f} % of "
+          f"the central area differ; hue counts {found}")
+    assert frac > 0.005
+    assert found["blue"] > 1000
+    if which == "fivebar":
+        assert found["orange"] > 2000 and found["magenta"] > 50 and found["cyan"] > 50
