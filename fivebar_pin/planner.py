@@ -18,6 +18,7 @@ from __future__ import annotations
 import sys
 import time
 from dataclasses import asdict, replace
+from typing import Callable
 
 import numpy as np
 
@@ -67,12 +68,14 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
     parts = lay.unpack(outcome.w)
     n = lay.n
     tau_knots = knot_torques(nlp, parts["tau"])
+    guess_parts = lay.unpack(guess.w)
     x_tilde = nlp.x_tilde(outcome.w)
     arrays = {
         "t": nlp.times_knots, "q": parts["x"][:, :n], "v": parts["x"][:, n:], "tau": tau_knots,
         "t_points": nlp.times_points, "X_points": parts["X"], "a_points": parts["a"],
         "tau_points": parts["tau"], "lam_points": parts["lam"], "mu": parts["mu"],
         "x_tilde": x_tilde, "w": outcome.w, "lam_g": outcome.lam_g,
+        "guess_q": guess_parts["x"][:, :n], "guess_tau": knot_torques(nlp, guess_parts["tau"]),
     }
     paper = is_paper_fivebar(mech)
     if paper:
@@ -82,7 +85,6 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
                             parts["tau"], x_tilde, check_jump=s.method is Method.PROJECTION)
     w_if = work_between(nlp.dynamics, prob.x_start, prob.x_goal)
     joule = joule_energy(parts["tau"], nlp.h, nlp.colloc.w, prob.joule_coefficient)
-    guess_parts = lay.unpack(guess.w)
     guess_joule = joule_energy(guess_parts["tau"], nlp.h, nlp.colloc.w, prob.joule_coefficient)
     times = np.concatenate([nlp.times_knots, nlp.times_points.ravel()])
     qs = np.vstack([parts["x"][:, :n], parts["X"][:, :, :n].reshape(-1, n)])
@@ -113,7 +115,7 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
         "joule_over_W_IF": joule / w_if if w_if else None,
         "guess_joule_over_W_IF": guess_joule / w_if if w_if else None,
         **torque_metrics(tau_knots),
-        "guess_rms_torque_Nm": torque_metrics(knot_torques(nlp, guess_parts["tau"]))["rms_torque_Nm"],
+        "guess_rms_torque_Nm": torque_metrics(arrays["guess_tau"])["rms_torque_Nm"],
         **check.as_dict(),
         "crossings_s": crossings(times, qs, measures),
         "guess": {"case": guess.case, "arc_gamma_deg": (None if guess.arc_gamma_rad is None
@@ -133,7 +135,7 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
 
 
 def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings = TranscriptionSettings(),
-                guess: Guess | TrajectoryResult | str = "auto",
+                guess: Guess | TrajectoryResult | str | Callable = "auto",
                 options: SolverOptions = SolverOptions(), continuation: bool = True,
                 quiet: bool = False, raise_on_failure: bool = False) -> TrajectoryResult:
     """Transcribe, guess, solve, verify and evaluate a switch.
@@ -142,7 +144,8 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings = Transc
         problem: what to solve.
         settings: mesh and method.
         guess: "auto" (Case I arcs if start and goal share an input mode, else Case II),
-            "linear" (Case II), a :class:`Guess`, or a saved result (warm start).
+            "linear" (Case II), a :class:`Guess` on this grid, a callable nlp -> Guess, or a
+            saved result (warm start).
         options: IPOPT settings.
         continuation: on failure, retry from a solution on a 5x coarser mesh.
         quiet: no progress on stderr.
@@ -160,6 +163,8 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings = Transc
         g = warm_start_guess(nlp, guess)
     elif isinstance(guess, Guess):
         g = guess
+    elif callable(guess):
+        g = guess(nlp)
     elif guess == "linear":
         from .ocp.guess import case_two_guess
         g = case_two_guess(nlp)
@@ -177,8 +182,9 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings = Transc
     if not outcome.success and continuation and settings.N >= 10:
         coarse_settings = replace(settings, N=max(settings.N // 5, 2))
         _log(f"retrying: coarse mesh N = {coarse_settings.N}, then N = {settings.N}", quiet)
-        coarse = plan_switch(problem, coarse_settings, guess if not isinstance(guess, Guess)
-                             else "auto", options, continuation=False, quiet=quiet)
+        coarse = plan_switch(problem, coarse_settings,
+                             "auto" if isinstance(guess, Guess) else guess, options,
+                             continuation=False, quiet=quiet)
         if coarse.summary["solved"]:
             g2 = warm_start_guess(nlp, coarse)
             retry = solve_nlp(nlp, g2.w, opts)

@@ -21,6 +21,8 @@ mu                 (N, 2nc)        projection multipliers of Eq. (19)
 x_tilde            (N, 2nv)        unprojected end states of Eq. (18)
 q_paper            (N+1, 4)        five-bar only: the paper's absolute angles
 w                  (nw,)           the raw NLP decision vector (exact warm start)
+lam_g              (ng,)           IPOPT's constraint multipliers
+guess_q, guess_tau (N+1, nv/m)     the initial guess at the knots
 =================  ==============  ==================================================
 """
 
