@@ -243,14 +243,15 @@ class SymbolicDynamics:
                            ["q", "v", "a", "tau", "lam"], ["r_dyn", "r_acc"])
 
     @functools.cache
-    def forward_dynamics_fun(self) -> ca.Function:
-        """Eq. (8): (x, tau) -> (x_dot, lambda), from the KKT system of Eq. (7) and J a = -Jdot v.
+    def forward_dynamics_generalized_fun(self) -> ca.Function:
+        """(x, f) -> (x_dot, lambda) for a generalized force f (nv,) [N m or N] on all joints.
 
-        Equivalent to a = M^-1 (h1 - J^T A^-1 h2) of Eq. (8) with A = J M^-1 J^T; solved as
-        one linear system, which stays well defined wherever [M J^T; J 0] is invertible.
+        The KKT system of Eq. (7) with J a = -Jdot v: [M J^T; J 0] [a; -lambda] =
+        [f - C v - G; -Jdot v]; equivalent to a = M^-1 (h1 - J^T A^-1 h2) of Eq. (8) with
+        A = J M^-1 J^T, and well defined wherever the KKT matrix is invertible.
         """
         x = ca.SX.sym("x", 2 * self.nv)
-        tau = self._tau
+        f = ca.SX.sym("f", self.nv)
         q, v = x[: self.nv], x[self.nv:]
         m = self.mass_matrix_fun()(q)
         h = self._rnea(q, v, ca.SX.zeros(self.nv))
@@ -259,11 +260,17 @@ class SymbolicDynamics:
         drift = ca.jacobian(jac @ v, q) @ v
         nc = self.nc
         kkt = ca.blockcat([[m, jac.T], [jac, ca.SX.zeros(nc, nc)]])
-        rhs = ca.vertcat(self._B @ tau - h, -drift)
-        sol = ca.solve(kkt, rhs)
-        a, lam = sol[: self.nv], -sol[self.nv:]
-        return ca.Function("f", [x, tau], [ca.vertcat(v, a), lam], ["x", "tau"],
-                           ["x_dot", "lam"])
+        sol = ca.solve(kkt, ca.vertcat(f - h, -drift))
+        return ca.Function("f_generalized", [x, f], [ca.vertcat(v, sol[: self.nv]),
+                                                      -sol[self.nv:]],
+                           ["x", "f"], ["x_dot", "lam"])
+
+    @functools.cache
+    def forward_dynamics_fun(self) -> ca.Function:
+        """Eq. (8): (x, tau) -> (x_dot, lambda), x = [q; v], tau the actuator torques."""
+        x = ca.SX.sym("x", 2 * self.nv)
+        x_dot, lam = self.forward_dynamics_generalized_fun()(x, self._B @ self._tau)
+        return ca.Function("f", [x, self._tau], [x_dot, lam], ["x", "tau"], ["x_dot", "lam"])
 
     @functools.cache
     def constrained_inverse_dynamics_fun(self) -> ca.Function:

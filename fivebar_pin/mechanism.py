@@ -119,6 +119,7 @@ class Mechanism:
                  source: UrdfPlus | None = None):
         self._model = model.copy() if hasattr(model, "copy") else pin.Model(model)
         self._data = self._model.createData()
+        self._pin_constraints = None  # (models, datas, settings), built on first use
         self.name = name
         self.source = source
         self.loops = tuple(loops)
@@ -308,18 +309,27 @@ class Mechanism:
                                          lc.placement1, lc.joint2, lc.placement2, pin.LOCAL)
                 for lc in self.loops]
 
-    def forward_dynamics_pinocchio(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
-                                   ) -> np.ndarray:
+    def forward_dynamics_pinocchio(self, q: np.ndarray, v: np.ndarray,
+                                   tau: np.ndarray | None = None,
+                                   generalized_force: np.ndarray | None = None) -> np.ndarray:
         """Joint accelerations [rad/s^2] from Pinocchio's proximal constrained dynamics.
 
+        Args:
+            tau: actuator torques (actuated order), mapped by B; or
+            generalized_force: (nv,) force on every joint (e.g. B tau minus damping).
+
         A planar loop's 3D contact is rank-deficient (its normal row is zero); the proximal
-        regularisation mu = 1e-8 handles it (mu = 0 returns NaN).
+        regularisation mu = 1e-8 handles it (mu = 0 returns NaN). Constraint models and
+        their data are built once and reused.
         """
-        models = self.constraint_models()
-        datas = [m.createData() for m in models]
-        pin.initConstraintDynamics(self._model, self._data, models, datas)
-        settings = pin.ProximalSettings(1e-12, 1e-8, 50)
+        if self._pin_constraints is None:
+            models = self.constraint_models()
+            datas = [m.createData() for m in models]
+            pin.initConstraintDynamics(self._model, self._data, models, datas)
+            self._pin_constraints = (models, datas, pin.ProximalSettings(1e-12, 1e-8, 50))
+        models, datas, settings = self._pin_constraints
+        force = (np.asarray(generalized_force, float) if generalized_force is not None
+                 else self._actuation @ np.asarray(tau, float))
         a = pin.constraintDynamics(self._model, self._data, np.asarray(q, float),
-                                   np.asarray(v, float), self._actuation @ np.asarray(tau, float),
-                                   models, datas, settings)
+                                   np.asarray(v, float), force, models, datas, settings)
         return np.array(a)

@@ -21,7 +21,6 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-import pinocchio as pin
 
 from .dynamics import SymbolicDynamics
 from .mechanism import Mechanism
@@ -82,33 +81,21 @@ class TrackingRun:
 
 class _Accel:
     """Joint accelerations of Eq. (8) for a generalized force f [Nm], two independent paths:
-    Pinocchio's proximal ``constraintDynamics`` (Mechanism.forward_dynamics_pinocchio's
-    call, with cached data, the 4-argument ``initConstraintDynamics`` of pin 4.1 and a
-    generalized force) or a KKT solve of the CasADi model (SymbolicDynamics)."""
+    Pinocchio's proximal ``constraintDynamics`` (Mechanism.forward_dynamics_pinocchio) or
+    the KKT solve of the CasADi model (SymbolicDynamics.forward_dynamics_generalized_fun)."""
 
     def __init__(self, mechanism: Mechanism, kind: str, symbolic: SymbolicDynamics | None):
         self.kind = kind
-        if kind == "pinocchio":
-            self.model, self.cm = mechanism.model, mechanism.constraint_models()
-            self.data, self.cd = self.model.createData(), [c.createData() for c in self.cm]
-            pin.initConstraintDynamics(self.model, self.data, self.cm, self.cd)
-            self.settings = pin.ProximalSettings(1e-12, 1e-8, 50)
-        elif kind == "casadi":
-            s = symbolic or SymbolicDynamics(mechanism)
-            self.fun = (s.mass_matrix_fun(), s.inverse_dynamics_fun(),
-                        s.closure_jacobian_fun(), s.closure_drift_fun())
-        else:
+        self.mechanism = mechanism
+        if kind == "casadi":
+            self.fun = (symbolic or SymbolicDynamics(mechanism)).forward_dynamics_generalized_fun()
+        elif kind != "pinocchio":
             raise ValueError(f"dynamics must be 'pinocchio' or 'casadi', got {kind!r}")
 
     def __call__(self, q, v, f):
         if self.kind == "pinocchio":
-            return np.array(pin.constraintDynamics(self.model, self.data, q, v, f, self.cm,
-                                                   self.cd, self.settings))
-        m_f, id_f, j_f, d_f = self.fun  # [M J^T; J 0] [a; -lam] = [f - C v - G; -Jdot v]
-        m, jac, nc = np.array(m_f(q)), np.array(j_f(q)), self.fun[2].size1_out(0)
-        kkt = np.block([[m, jac.T], [jac, np.zeros((nc, nc))]])
-        rhs = np.r_[f - np.array(id_f(q, v, 0 * v)).ravel(), -np.array(d_f(q, v)).ravel()]
-        return np.linalg.solve(kkt, rhs)[: len(q)]
+            return self.mechanism.forward_dynamics_pinocchio(q, v, generalized_force=f)
+        return np.array(self.fun(np.r_[q, v], f)[0]).ravel()[len(q):]
 
 
 def project_state(mechanism: Mechanism, q, v, iters: int = 4, tol: float = 1e-13):
