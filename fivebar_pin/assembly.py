@@ -62,8 +62,33 @@ class Assembler:
         return float(np.linalg.det(np.array(jac)[:, self.passive]))
 
     def assemble(self, q_independent: np.ndarray, q_start: np.ndarray, tol: float = 1e-12,
-                 max_iter: int = 30, max_step: float = 0.5) -> AssemblyReport:
-        """Solve eta(q) = 0 for the passive coordinates, from ``q_start``.
+                 max_iter: int = 30, max_step: float = 0.5, continuation_steps: int = 64,
+                 ) -> AssemblyReport:
+        """Solve eta(q) = 0 for the passive coordinates, on the branch continuous with
+        ``q_start``: Newton from ``q_start``, and if that fails, continuation along the straight
+        line from the start's independent coordinates to the target in up to
+        ``continuation_steps`` steps (needs ``q_start`` assembled).
+
+        Raises:
+            AssemblyError: as :meth:`newton`, for the last continuation step that failed.
+        """
+        try:
+            return self.newton(q_independent, q_start, tol, max_iter, max_step)
+        except AssemblyError:
+            q0 = np.asarray(q_start, float)
+            if continuation_steps < 2 or np.max(np.abs(np.array(self._eta_jac(q0)[0])), initial=0) > 1e-9:
+                raise
+        target = np.asarray(q_independent, float)
+        start = q0[self.independent]
+        q = q0
+        for s in np.linspace(0.0, 1.0, continuation_steps + 1)[1:]:
+            rep = self.newton(start + s * (target - start), q, tol, max_iter, max_step)
+            q = rep.q
+        return rep
+
+    def newton(self, q_independent: np.ndarray, q_start: np.ndarray, tol: float = 1e-12,
+               max_iter: int = 30, max_step: float = 0.5) -> AssemblyReport:
+        """Newton's method on eta(q) = 0 in the passive coordinates, from ``q_start``.
 
         Raises:
             AssemblyError: singular passive Jacobian (input singularity), no convergence

@@ -173,7 +173,8 @@ def cmd_plot(args) -> int:
 
     mech = _mechanism(args)
     result = _load_result(args, mech)
-    for path in plot_result(mech, result, out_dir=args.out):
+    out_dir = args.out or Path(args.result).parent
+    for path in plot_result(mech, result, out_dir=out_dir):
         print(f"wrote {path}")
     return 0
 
@@ -230,6 +231,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "other mechanisms: Pinocchio joint order); default: q_I = 0")
     p.add_argument("--to", dest="q_to", nargs="+", type=float, metavar="Q",
                    help="goal configuration, same convention as --from")
+    p.add_argument("--from-actuated", nargs="+", type=float, metavar="V",
+                   help="start: actuated coordinates, passive ones assembled (see --branch)")
+    p.add_argument("--to-actuated", nargs="+", type=float, metavar="V",
+                   help="goal: actuated coordinates, passive ones assembled (see --branch)")
+    p.add_argument("--branch", nargs="+", type=float, metavar="Q",
+                   help="configuration (Pinocchio order) on the assembly branch to use for "
+                        "--from-actuated/--to-actuated (default: reference, then start)")
     p.add_argument("--to-point", nargs=2, type=float, metavar=("X", "Y"),
                    help="five-bar: goal end-effector point P [m] ...")
     p.add_argument("--output-mode", nargs=2, type=int, metavar=("SA", "SB"),

@@ -24,7 +24,7 @@ import numpy as np
 
 from . import fivebar as fb
 from .dynamics import SymbolicDynamics
-from .errors import SolveError
+from .errors import FivebarPinError, SolveError
 from .evaluate import crossings, joule_energy, torque_metrics, work_between
 from .examples import fivebar_measures, is_paper_fivebar
 from .ocp.guess import Guess, automatic_guess, warm_start_guess
@@ -182,10 +182,14 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings = Transc
     if not outcome.success and continuation and settings.N >= 10:
         coarse_settings = replace(settings, N=max(settings.N // 5, 2))
         _log(f"retrying: coarse mesh N = {coarse_settings.N}, then N = {settings.N}", quiet)
-        coarse = plan_switch(problem, coarse_settings,
-                             "auto" if isinstance(guess, Guess) else guess, options,
-                             continuation=False, quiet=quiet)
-        if coarse.summary["solved"]:
+        try:
+            coarse = plan_switch(problem, coarse_settings,
+                                 "auto" if isinstance(guess, Guess) else guess, options,
+                                 continuation=False, quiet=quiet)
+        except FivebarPinError as exc:  # e.g. no Case I arc assembles on the coarse grid
+            _log(f"coarse mesh abandoned: {exc}", quiet)
+            coarse = None
+        if coarse is not None and coarse.summary["solved"]:
             g2 = warm_start_guess(nlp, coarse)
             retry = solve_nlp(nlp, g2.w, opts)
             retry = replace(retry, time_solve_s=retry.time_solve_s + outcome.time_solve_s

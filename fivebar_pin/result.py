@@ -72,38 +72,40 @@ class TrajectoryResult:
 
     # ------------------------------------------------------------------ sampling
     def sample(self, times: np.ndarray) -> dict[str, np.ndarray]:
-        """States and torques at arbitrary times [s], by piecewise-linear interpolation
-        through the knots and collocation points (an initial guess for a finer grid)."""
-        t_all, order = self._dense_grid()
-        times = np.clip(np.asarray(times, float), t_all[0], t_all[-1])
-        out = {}
-        for key, values in self._dense_values(order).items():
-            out[key] = np.stack([np.interp(times, t_all, values[:, i])
-                                 for i in range(values.shape[1])], axis=-1)
-        return out
+        """States, accelerations, torques and loop forces at arbitrary times [s].
 
-    def _dense_grid(self):
-        t = self.arrays["t"]
-        tp = self.arrays["t_points"]
-        t_all = np.concatenate([t[:1], tp.ravel()])
+        Piecewise-linear interpolation through the knots (their projected states and knot
+        torques) and the collocation points (where a point falls on a knot time, as Radau's
+        last point does, the knot's value is kept). Accelerations and loop forces exist only
+        at collocation points and are interpolated between them. Use: an initial guess on
+        another grid.
+        """
+        arr = self.arrays
+        n = arr["q"].shape[1]
+        t_knots = arr["t"]
+        tp = arr["t_points"].ravel()
+        X = arr["X_points"].reshape(-1, 2 * n)
+        tol = 1e-9 * max(t_knots[-1] - t_knots[0], 1.0)
+        off_knot = np.min(np.abs(tp[:, None] - t_knots[None, :]), axis=1) > tol
+        t_all = np.concatenate([t_knots, tp[off_knot]])
+        x_all = np.vstack([np.hstack([arr["q"], arr["v"]]), X[off_knot]])
+        tau_p = arr["tau_points"].reshape(-1, arr["tau_points"].shape[-1])
+        tau_all = np.vstack([arr["tau"], tau_p[off_knot]])
         order = np.argsort(t_all, kind="stable")
-        t_all = t_all[order]
-        keep = np.concatenate([[True], np.diff(t_all) > 1e-12])
-        return t_all[keep], order[keep]
+        times = np.clip(np.asarray(times, float), t_knots[0], t_knots[-1])
 
-    def _dense_values(self, order):
-        n = self.arrays["q"].shape[1]
-        X = self.arrays["X_points"].reshape(-1, 2 * n)
-        x0 = np.concatenate([self.arrays["q"][0], self.arrays["v"][0]])
-        a = self.arrays["a_points"].reshape(-1, n)
-        tau = self.arrays["tau_points"].reshape(-1, self.arrays["tau_points"].shape[-1])
-        lam = self.arrays["lam_points"].reshape(-1, self.arrays["lam_points"].shape[-1])
-        return {
-            "x": np.vstack([x0, X])[order],
-            "a": np.vstack([a[:1], a])[order],
-            "tau": np.vstack([self.arrays["tau"][:1], tau])[order],
-            "lam": np.vstack([lam[:1], lam])[order],
-        }
+        def interp(tt, values):
+            return np.stack([np.interp(times, tt, values[:, i]) for i in range(values.shape[1])],
+                            axis=-1)
+
+        out = {"x": interp(t_all[order], x_all[order]),
+               "tau": interp(t_all[order], tau_all[order])}
+        p_order = np.argsort(tp, kind="stable")
+        for key in ("a", "lam"):
+            values = arr[f"{key}_points"].reshape(len(tp), -1)[p_order]
+            out[key] = (interp(tp[p_order], values) if values.shape[1]
+                        else np.zeros((len(times), 0)))
+        return out
 
     # ------------------------------------------------------------------ files
     def save(self, path: str | Path) -> Path:

@@ -4,6 +4,10 @@
 - ``--from Q --to Q``: configurations; for the paper's five-bar in its absolute angles
   [phi, psi, rho, theta] (rad), otherwise in Pinocchio joint order. Each is projected onto
   the closure manifold (refused if it is more than 0.05 away); both at rest.
+- ``--from-actuated V.. / --to-actuated V..`` (any mechanism): actuated coordinates; the
+  passive ones by Newton assembly from ``--branch Q`` (a configuration on the wanted
+  branch, Pinocchio order; default the reference configuration for the start and the start
+  for the goal).
 - ``--to-point X Y --output-mode SA SB`` (five-bar): the inverse-kinematics solution at P in
   that output mode, on the start's input mode if there is one there.
 """
@@ -14,7 +18,7 @@ import numpy as np
 
 from . import examples as ex
 from . import fivebar as fb
-from .assembly import project_configuration
+from .assembly import Assembler, project_configuration
 from .dynamics import SymbolicDynamics
 from .errors import ProblemError
 
@@ -37,6 +41,11 @@ def resolve_targets(mechanism, args) -> tuple[np.ndarray, np.ndarray, dict]:
         if not np.all(np.isfinite(q)):
             raise ProblemError(f"{what} contains NaN or inf: {values}")
         if paper:
+            # min-norm Newton first: converges from far away and says how far q is
+            _, rough = fb.project_to_manifold(q, max_iter=200, nearest=False)
+            if rough > 0.05:
+                raise ProblemError(f"{what} = {q.tolist()} is about {rough:.3g} rad from the "
+                                   "closure manifold: not an assembled configuration")
             q_paper, dist = fb.project_to_manifold(q)
             if dist > 0.05:
                 raise ProblemError(f"{what} = {q.tolist()} is {dist:.3g} rad from the closure "
@@ -57,8 +66,31 @@ def resolve_targets(mechanism, args) -> tuple[np.ndarray, np.ndarray, dict]:
                       q_F_paper=goal.q_paper.tolist(),
                       q_F_projection_distance_rad=goal.projection_distance_rad)
         return _at_rest(cfg["q_I"].q), _at_rest(goal.q), labels
-    q_start = configuration(args.q_from, "--from") if args.q_from else (
-        ex.example_configurations(mechanism)["q_I"].q if paper else mechanism.neutral())
+    branch = getattr(args, "branch", None)
+    if branch is not None:
+        branch = np.asarray(branch, float)
+        if branch.shape != (mechanism.nv,) or not np.all(np.isfinite(branch)):
+            raise ProblemError(f"--branch needs {mechanism.nv} finite values (Pinocchio order "
+                               f"{', '.join(names)})")
+
+    def assembled(values, what, q_ref):
+        v = np.asarray(values, float)
+        if not np.all(np.isfinite(v)):
+            raise ProblemError(f"{what} contains NaN or inf: {values}")
+        q = Assembler(dyn).assemble(v, q_ref).q
+        labels[what] = {"actuated": v.tolist(), "q": q.tolist()}
+        return q
+
+    if getattr(args, "from_actuated", None) is not None:
+        q_start = assembled(args.from_actuated, "--from-actuated",
+                            mechanism.neutral() if branch is None else branch)
+    elif args.q_from:
+        q_start = configuration(args.q_from, "--from")
+    else:
+        q_start = ex.example_configurations(mechanism)["q_I"].q if paper else mechanism.neutral()
+    if getattr(args, "to_actuated", None) is not None:
+        q_goal = assembled(args.to_actuated, "--to-actuated", q_start if branch is None else branch)
+        return _at_rest(q_start), _at_rest(q_goal), labels
     if args.q_to is not None:
         return _at_rest(q_start), _at_rest(configuration(args.q_to, "--to")), labels
     if args.to_point is not None:
@@ -78,4 +110,5 @@ def resolve_targets(mechanism, args) -> tuple[np.ndarray, np.ndarray, dict]:
         labels.update(to_point=list(args.to_point), output_mode=list(want),
                       q_F_paper=q_goal.tolist())
         return _at_rest(q_start), _at_rest(fb.q_paper_to_pinocchio(q_goal, names)), labels
-    raise ProblemError("say where to go: --example K, --to Q, or --to-point X Y --output-mode SA SB")
+    raise ProblemError("say where to go: --example K, --to Q, --to-actuated V.., or "
+                       "--to-point X Y --output-mode SA SB")

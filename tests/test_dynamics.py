@@ -84,7 +84,7 @@ def manifold_states():
 
 @pytest.fixture(scope="module")
 def pin_constrained(mech):
-    """Pinocchio's proximal constrained forward dynamics, called directly (see the xfail below)."""
+    """Pinocchio's proximal constrained forward dynamics, called directly."""
     model = mech.model
     data = model.createData()
     models = mech.constraint_models()

@@ -111,7 +111,7 @@ def actuator_path_states(nlp: CollocationNLP, times, theta, theta_d, theta_dd,
     q = np.array(nlp.problem.x_start[:n])
     sign0 = np.sign(assembler.input_mode_measure(q))
     for idx in order:
-        rep = assembler.assemble(theta[idx], q)
+        rep = assembler.assemble(theta[idx], q, continuation_steps=16)
         if np.sign(rep.det_passive) != sign0:
             raise AssemblyError(f"crosses an input singularity at t = {times[idx]:.3f} s")
         q = rep.q

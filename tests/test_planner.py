@@ -1,0 +1,260 @@
+"""plan_switch end to end on a coarse mesh (N = 20): acceptance, drift of plain collocation,
+result files, warm start, and ill-posed or failing problems.
+
+Everything here runs in the default test run (each solve about 1-2 s). The full-size
+(N = 100) examples are in test_examples_slow.py.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from fivebar_pin.errors import AssemblyError, ProblemError, ResultFileError, SolveError
+from fivebar_pin.examples import example_configurations, load_fivebar
+from fivebar_pin.ocp.problem import SwitchProblem
+from fivebar_pin.ocp.solve import SUCCESS_STATUSES, SolverOptions
+from fivebar_pin.ocp.transcription import Method, TranscriptionSettings
+from fivebar_pin.planner import plan_switch
+from fivebar_pin.result import TrajectoryResult
+from fivebar_pin.verify import ACCEPT_E, ACCEPT_JUMP, ACCEPT_R_P, ACCEPT_R_V
+
+N_COARSE = 20
+PROJECTION = TranscriptionSettings(method=Method.PROJECTION, N=N_COARSE, Nc=4)
+PLAIN = TranscriptionSettings(method=Method.PLAIN, N=N_COARSE, Nc=4)
+
+
+@pytest.fixture(scope="module")
+def fivebar():
+    return load_fivebar()
+
+
+@pytest.fixture(scope="module")
+def example1(fivebar) -> SwitchProblem:
+    q_f = example_configurations(fivebar)["example1_q_F"].q
+    return SwitchProblem(fivebar, np.zeros(8), np.r_[q_f, np.zeros(4)], horizon=1.5)
+
+
+@pytest.fixture(scope="module")
+def projected(example1) -> TrajectoryResult:
+    return plan_switch(example1, PROJECTION, quiet=True)
+
+
+@pytest.fixture(scope="module")
+def plain(example1) -> TrajectoryResult:
+    return plan_switch(example1, PLAIN, quiet=True)
+
+
+# ---------------------------------------------------------------------- a coarse switch
+def test_coarse_example1_is_accepted(projected):
+    s = projected.summary
+    print({k: s[k] for k in ("status", "iterations", "joule_energy_J", "r_p_m", "r_v_mps",
+                             "e_W", "max_projection_jump", "energy_balance_max_J",
+                             "resim_max_error_q", "resim_max_error_v", "crossings_s")})
+    assert s["status"] in SUCCESS_STATUSES and s["solved"]
+    assert s["accepted"] and projected.accepted and s["rejection_reasons"] == []
+    assert s["r_p_m"] <= 1e-9 and s["r_v_mps"] <= 1e-9 and s["e_W"] <= 1e-4
+    assert (ACCEPT_R_P, ACCEPT_R_V, ACCEPT_E) == (1e-9, 1e-9, 1e-4)  # the paper's limits
+    # Eq. (20) holds at the knots to rounding (measured 2.5e-17 m, 1.7e-16 m/s)
+    assert s["r_p_max_m"] < 1e-14 and s["r_v_max_mps"] < 1e-13
+    # The projection jump |x_{k+1} - x~_{k+1}| is the collocation's local truncation error:
+    # measured 1.59e-5 at N = 20 (1.6e-10 at N = 100, see the slow tests), so the brief's
+    # 1e-6 is not reachable on this mesh; the library's acceptance limit is ACCEPT_JUMP.
+    assert s["max_projection_jump"] <= ACCEPT_JUMP
+    assert s["max_projection_jump"] < 5e-5
+    assert s["guess"]["case"] == "I"
+    assert s["joule_energy_J"] < s["guess_joule_energy_J"]
+
+
+def test_coarse_example1_resimulation_and_energy_balance(projected):
+    """Measured at N = 20: re-simulation (RK4, 20 steps per element) 1.33e-5 rad and
+    4.7e-4 rad/s; element energy balance max 5.2e-5 J, sum 6.0e-5 J (W_IF = 0.050 J).
+    Asserted with a margin of about 5-10x: these are discretisation errors of the coarse mesh,
+    a wrong dynamics or a torque/state mismatch would be orders of magnitude larger."""
+    s = projected.summary
+    assert s["resim_max_error_q"] < 1e-4
+    assert s["resim_max_error_v"] < 5e-3
+    assert s["energy_balance_max_J"] < 5e-4
+    assert abs(s["energy_balance_sum_J"]) < 5e-4
+    assert s["W_IF_J"] == pytest.approx(0.0499, abs=1e-3)
+
+
+def test_coarse_example1_crosses_both_output_singularities(projected):
+    cross = projected.summary["crossings_s"]
+    assert set(cross) == {"output_A0CP", "output_B0DF", "input_CFD"}
+    assert len(cross["output_A0CP"]) >= 1 and len(cross["output_B0DF"]) >= 1
+    assert cross["input_CFD"] == []  # Case I stays on the start's input mode
+    for times in cross.values():
+        assert all(0.0 < t < 1.5 for t in times)
+
+
+def test_plain_collocation_drifts_off_the_manifold(projected, plain):
+    """Same problem and mesh. Measured: plain r_p_max = 2.7e-7 m (r_p = 3.1e-8 m, paper
+    aggregate, so it is rejected), projection r_p_max = 2.5e-17 m."""
+    p, q = plain.summary, projected.summary
+    print(f"r_p_max: plain {p['r_p_max_m']:.3g} m, projection {q['r_p_max_m']:.3g} m; "
+          f"r_v_max: plain {p['r_v_max_mps']:.3g}, projection {q['r_v_max_mps']:.3g} m/s")
+    assert p["solved"], p["status"]  # plain collocation does reach the fixed terminal state
+    assert p["r_p_max_m"] > 1e-7 and q["r_p_max_m"] < 1e-12
+    assert p["r_p_max_m"] > 1e6 * max(q["r_p_max_m"], 1e-18)
+    assert p["r_v_max_mps"] > 1e-7 and q["r_v_max_mps"] < 1e-12
+    assert not p["accepted"]
+    assert any(r.startswith("r_p") for r in p["rejection_reasons"])
+    # the knots ARE the quadrature end states: no projection, hence the drift
+    assert p["max_projection_jump"] < 1e-12
+    # the two optima differ only at the drift level
+    assert p["joule_energy_J"] == pytest.approx(q["joule_energy_J"], rel=1e-3)
+
+
+# ---------------------------------------------------------------------- result files
+def _assert_same_result(a: TrajectoryResult, b: TrajectoryResult):
+    assert set(a.arrays) == set(b.arrays)
+    for key in a.arrays:
+        assert a.arrays[key].shape == b.arrays[key].shape, key
+        assert np.array_equal(a.arrays[key], b.arrays[key]), key
+
+
+def test_save_load_round_trip_is_exact(projected, tmp_path):
+    path = projected.save(tmp_path / "sub" / "ex1")
+    assert path == tmp_path / "sub" / "ex1.npz" and path.exists()
+    assert path.with_suffix(".json").exists()
+    loaded = TrajectoryResult.load(path)
+    _assert_same_result(projected, loaded)
+    summary = dict(loaded.summary)
+    assert summary.pop("format_version") == 1
+    # JSON turns tuples into lists; the original summary holds only JSON types
+    assert summary == json.loads(json.dumps(projected.summary))
+    assert summary == projected.summary
+    # loading the .json names the same result
+    _assert_same_result(projected, TrajectoryResult.load(path.with_suffix(".json")))
+
+
+def test_sample_at_collocation_points_and_shapes(projected):
+    r = projected
+    fine = np.linspace(0.0, 1.5, 8 * N_COARSE + 1)
+    out = r.sample(fine)
+    assert out["x"].shape == (fine.size, 8) and out["tau"].shape == (fine.size, 2)
+    assert out["a"].shape == (fine.size, 4) and out["lam"].shape == (fine.size, 2)
+    interior = r.t_points[:, :-1].ravel()  # Radau: the last point of each element is a knot
+    pts = r.sample(interior)
+    assert np.array_equal(pts["x"], r.X_points[:, :-1].reshape(-1, 8))
+    assert np.array_equal(pts["tau"], r.tau_points[:, :-1].reshape(-1, 2))
+    at_knots = r.sample(fine[::8])  # the knot times, from the fine grid
+    np.testing.assert_allclose(at_knots["tau"], r.tau, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(at_knots["x"][0], r.x[0], rtol=0, atol=0)
+
+
+def test_sample_returns_knot_values_at_knot_times(projected):
+    r = projected
+    fine = np.linspace(0.0, 1.5, 8 * N_COARSE + 1)
+    at_knots = {k: v[::8] for k, v in r.sample(fine).items()}
+    np.testing.assert_allclose(at_knots["x"], r.x, rtol=0, atol=1e-12)
+
+
+def test_truncated_npz_raises_result_file_error(projected, tmp_path):
+    good = projected.save(tmp_path / "good")
+    bad = tmp_path / "truncated.npz"
+    data = good.read_bytes()
+    bad.write_bytes(data[: len(data) // 2])
+    bad.with_suffix(".json").write_bytes(good.with_suffix(".json").read_bytes())
+    with pytest.raises(ResultFileError, match="truncated.npz") as info:
+        TrajectoryResult.load(bad)
+    assert str(bad) in str(info.value)
+
+
+def test_corrupt_json_raises_result_file_error(projected, tmp_path):
+    path = projected.save(tmp_path / "corrupt")
+    meta = path.with_suffix(".json")
+    meta.write_text(meta.read_text()[:100])  # cut mid-document
+    with pytest.raises(ResultFileError) as info:
+        TrajectoryResult.load(path)
+    assert str(meta) in str(info.value)
+
+
+def test_missing_result_and_missing_summary(projected, tmp_path):
+    with pytest.raises(ResultFileError, match="no such result file"):
+        TrajectoryResult.load(tmp_path / "nothing.npz")
+    path = projected.save(tmp_path / "lonely")
+    path.with_suffix(".json").unlink()
+    with pytest.raises(ResultFileError, match="summary file missing"):
+        TrajectoryResult.load(path)
+
+
+def test_warm_start_from_a_result_converges_at_once(example1, projected, tmp_path):
+    loaded = TrajectoryResult.load(projected.save(tmp_path / "warm"))
+    again = plan_switch(example1, PROJECTION, guess=loaded, quiet=True)
+    s = again.summary
+    print(f"warm start: {s['iterations']} iterations, {s['joule_energy_J']:.12f} J "
+          f"(cold: {projected.summary['iterations']} iterations)")
+    assert s["guess"]["case"] == "warm"
+    assert s["accepted"]
+    assert s["iterations"] <= 5  # measured 3 (cold start: 18)
+    assert s["joule_energy_J"] == pytest.approx(projected.summary["joule_energy_J"], rel=1e-8)
+
+
+# ---------------------------------------------------------------------- bad problems
+def test_nan_boundary_state_is_a_problem_error(fivebar):
+    x = np.zeros(8)
+    x[5] = np.nan
+    with pytest.raises(ProblemError, match="NaN"):
+        SwitchProblem(fivebar, x, np.zeros(8), horizon=1.5)
+    with pytest.raises(ProblemError, match="x_goal"):
+        SwitchProblem(fivebar, np.zeros(8), np.r_[np.inf, np.zeros(7)], horizon=1.5)
+
+
+def test_goal_off_the_manifold_is_a_problem_error(fivebar):
+    q_f = example_configurations(fivebar)["example1_q_F"].q.copy()
+    q_f[1] += 0.01  # one passive joint turned by 0.01 rad: about 0.5 mm off
+    with pytest.raises(ProblemError, match="off the closure manifold"):
+        SwitchProblem(fivebar, np.zeros(8), np.r_[q_f, np.zeros(4)], horizon=1.5)
+    # an assembled configuration with a velocity that breaks J v = 0 is refused too
+    with pytest.raises(ProblemError, match="x_start is off the closure manifold"):
+        SwitchProblem(fivebar, np.r_[np.zeros(4), 1.0, 0, 0, 0], np.zeros(8), horizon=1.5)
+
+
+@pytest.mark.parametrize("kwargs,match", [({"horizon": 0.0}, "horizon"),
+                                          ({"horizon": np.nan}, "horizon"),
+                                          ({"joule_coefficient": -1.0}, "joule_coefficient"),
+                                          ({"torque_bound": 0.0}, "torque_bound")])
+def test_bad_scalars_are_problem_errors(fivebar, kwargs, match):
+    args = dict(horizon=1.5) | kwargs
+    with pytest.raises(ProblemError, match=match):
+        SwitchProblem(fivebar, np.zeros(8), np.zeros(8), **args)
+
+
+def _assert_failed(result: TrajectoryResult):
+    s = result.summary
+    assert s["solved"] is False and s["accepted"] is False and not result.accepted
+    assert s["status"] not in SUCCESS_STATUSES
+    assert s["status"] == "Maximum_Iterations_Exceeded"
+    assert f"IPOPT: {s['status']}" in s["rejection_reasons"]
+    # the last iterate is kept
+    for key in ("t", "q", "v", "tau", "X_points", "tau_points", "w", "x_tilde"):
+        assert key in result.arrays
+    assert result.q.shape == (N_COARSE + 1, 4) and np.all(np.isfinite(result.w))
+    assert result.arrays["w"].size > 0 and np.any(result.tau_points != 0)
+
+
+def test_ipopt_failure_without_continuation_returns_a_failed_result(example1):
+    result = plan_switch(example1, PROJECTION, options=SolverOptions(max_iter=2), quiet=True,
+                         continuation=False)
+    _assert_failed(result)
+    assert result.summary["iterations"] == 2
+
+
+def test_ipopt_failure_raises_solve_error_on_request(example1):
+    with pytest.raises(SolveError, match="Maximum_Iterations_Exceeded") as info:
+        plan_switch(example1, PROJECTION, options=SolverOptions(max_iter=2), quiet=True,
+                    continuation=False, raise_on_failure=True)
+    assert isinstance(info.value.result, TrajectoryResult)
+    _assert_failed(info.value.result)
+
+
+def test_ipopt_failure_with_default_continuation_returns_a_failed_result(example1):
+    result = plan_switch(example1, PROJECTION, options=SolverOptions(max_iter=2), quiet=True)
+    _assert_failed(result)
+    with pytest.raises(SolveError):
+        plan_switch(example1, PROJECTION, options=SolverOptions(max_iter=2), quiet=True,
+                    raise_on_failure=True)
