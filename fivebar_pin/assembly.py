@@ -66,8 +66,8 @@ class Assembler:
                  ) -> AssemblyReport:
         """Solve eta(q) = 0 for the passive coordinates, on the branch continuous with
         ``q_start``: Newton from ``q_start``, and if that fails, continuation along the straight
-        line from the start's independent coordinates to the target in up to
-        ``continuation_steps`` steps (needs ``q_start`` assembled).
+        line from the start's independent coordinates to the target in ``continuation_steps``
+        steps, or more so that no step exceeds 0.05 (rad or m) (needs ``q_start`` assembled).
 
         Raises:
             AssemblyError: as :meth:`newton`, for the last continuation step that failed.
@@ -80,8 +80,9 @@ class Assembler:
                 raise
         target = np.asarray(q_independent, float)
         start = q0[self.independent]
+        steps = max(continuation_steps, int(np.ceil(np.max(np.abs(target - start)) / 0.05)))
         q = q0
-        for s in np.linspace(0.0, 1.0, continuation_steps + 1)[1:]:
+        for s in np.linspace(0.0, 1.0, steps + 1)[1:]:
             rep = self.newton(start + s * (target - start), q, tol, max_iter, max_step)
             q = rep.q
         return rep

@@ -156,6 +156,6 @@ class Verifier:
             reasons.append(f"r_v = {metrics['r_v_mps']:.3g} m/s > {ACCEPT_R_V:g}")
         if not metrics["e_W"] <= ACCEPT_E:
             reasons.append(f"e = {metrics['e_W']:.3g} W > {ACCEPT_E:g}")
-        if check_jump and not jump <= ACCEPT_JUMP:
+        if check_jump and not jump <= ACCEPT_JUMP * (1 + 1e-6):  # IPOPT meets the bound to ~1e-11
             reasons.append(f"projection jump {jump:.3g} > {ACCEPT_JUMP:g}")
         return Verification(**metrics, accepted=not reasons, reasons=tuple(reasons))

@@ -25,8 +25,7 @@ from fivebar_pin.viz import player
 K = 20  # frames of the synthetic trajectories
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
                   "--no-first-run", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync", "--window-size=1024,768",
-                  "--virtual-time-budget=3000"]
+                  "--disable-component-update", "--disable-sync", "--window-size=1024,768"]
 
 
 def closed_trajectory(mech: Mechanism, amp: float = 0.3):

@@ -1,8 +1,8 @@
 """The Eq. (21) robustness simulator (fivebar_pin.simulate) on a small real optimum.
 
-The optimum: Example 1 (q_I = 0 -> q_F of Eq. 22, T = 1.5 s) with N = 10, Nc = 4 (about 1 s
-of IPOPT). Its knot spacing h = 0.15 s is far coarser than the paper's (N = 100); the numbers
-measured here are stated beside each assertion.
+The optimum: Example 1 (q_I = 0 -> q_F of Eq. 22, T = 1.5 s) with N = 20, Nc = 4, planned
+and accepted by plan_switch. Its knot spacing h = 0.075 s is coarser than the paper's
+(N = 100); the numbers measured here are stated beside each assertion.
 """
 
 from __future__ import annotations
@@ -18,40 +18,26 @@ from fivebar_pin.dynamics import SymbolicDynamics
 from fivebar_pin.errors import AssemblyError
 from fivebar_pin.mechanism import Mechanism
 from fivebar_pin.ocp.problem import SwitchProblem
-from fivebar_pin.ocp.transcription import CollocationNLP, TranscriptionSettings
+from fivebar_pin.ocp.transcription import TranscriptionSettings
+from fivebar_pin.planner import plan_switch
 from fivebar_pin.result import TrajectoryResult
 from fivebar_pin.simulate import (PIGains, _Accel, optimal_thermal_loss, project_state,
                                   robustness_study, simulate_tracking)
 
 SEED = 20240611
-N, T = 10, 1.5
+N, T = 20, 1.5
 
 
 @pytest.fixture(scope="module")
 def setup():
+    """An accepted Example 1 optimum on a coarse mesh (plan_switch, Case I guess, ~2 s)."""
     mech = Mechanism.from_urdf("models/fivebar.urdf")
     S = fb.paper_to_pinocchio_matrix(mech.joint_names)
     qF = S @ fb.project_to_manifold(np.array([-3.250, 1.509, -0.789, -1.468]))[0]
     prob = SwitchProblem(mech, np.zeros(8), np.r_[qF, np.zeros(4)], T)
-    nlp = CollocationNLP(prob, TranscriptionSettings(N=N, Nc=4))
-    lay = nlp.layout
-    x = np.array([np.r_[qF * s, np.zeros(4)] for s in np.linspace(0, 1, N + 1)])
-    X = np.array([[np.r_[qF * (tt / T), np.zeros(4)] for tt in row] for row in nlp.times_points])
-    w0 = lay.pack(x, X, np.zeros((N, 4, 4)), np.zeros((N, 4, 2)), np.zeros((N, 4, 2)),
-                  np.zeros((N, 4)))
-    solver = ca.nlpsol("s", "ipopt", nlp.nlp, {
-        "jac_g": nlp.jac_g, "grad_f": nlp.grad_f, "hess_lag": nlp.hess_lag,
-        "ipopt.print_level": 0, "print_time": 0})
-    sol = solver(x0=w0, lbx=nlp.lbw, ubx=nlp.ubw, lbg=nlp.lbg, ubg=nlp.ubg)
-    assert solver.stats()["success"]
-    w = np.array(sol["x"]).ravel()
-    p = lay.unpack(w)
-    arrays = dict(t=nlp.times_knots, q=p["x"][:, :4], v=p["x"][:, 4:],
-                  tau=np.vstack([p["tau"][0, 0], p["tau"][:, -1]]), t_points=nlp.times_points,
-                  X_points=p["X"], a_points=p["a"], tau_points=p["tau"], lam_points=p["lam"],
-                  mu=p["mu"], x_tilde=nlp.x_tilde(w))
-    result = TrajectoryResult(arrays, {"objective_J": float(sol["f"])})
-    return mech, SymbolicDynamics(mech), result, float(sol["f"])
+    result = plan_switch(prob, TranscriptionSettings(N=N, Nc=4), quiet=True)
+    assert result.summary["accepted"], result.summary["rejection_reasons"]
+    return mech, SymbolicDynamics(mech), result, result.summary["joule_energy_J"]
 
 
 def test_pinocchio_dynamics_match_symbolic(setup):
@@ -116,10 +102,10 @@ def test_eq21_law_at_knot_step(setup):
 
 
 def test_tracks_optimum_on_fine_step(setup):
-    """No disturbance, step h/10 = 15 ms, feedforward from the collocation polynomials, PI
+    """No disturbance, step h/10 = 7.5 ms, feedforward from the collocation polynomials, PI
     with Kp = 1 Nm/rad and Ki = 0.01 Nm/rad per 15 ms step (the same integral gain per second
-    as Eq. 21's 0.1 per 150 ms knot step). Measured: max actuated error 0.056 rad at the
-    steps, 0.017 rad from q_F at T; asserted 0.08 and 0.03 rad. Both dynamics paths give the
+    as Eq. 21's 0.1 per 150 ms step). Measured on the N = 20 optimum: max actuated error
+    0.029 rad, 0.0098 rad from q_F at T; asserted 0.08 and 0.03 rad. Both dynamics paths give the
     same run (measured 4e-15 rad; asserted 1e-6)."""
     mech, sym, result, _ = setup
     kw = dict(step=T / N / 10, t_max=T, symbolic=sym)
@@ -136,12 +122,15 @@ def test_tracks_optimum_on_fine_step(setup):
 
 def test_robustness_study_json(setup):
     """The four disturbance signs: Eq. (21) literally (knot step, no damping) diverges on this
-    coarse N = 10 optimum (reported, not settled); a damped, finer-step variant (kd = 0.05
+    coarse N = 20 optimum (reported, not settled); a damped, finer-step variant (kd = 0.05
     Nm s/rad, Ki = 0.01 per 15 ms step) settles in all four cases (measured T_ss 2.04-2.07 s,
-    E(T_ss) 0.188 J vs optimum 0.160 J). Either way the dict is JSON-ready."""
+    E(T_ss) 0.187-0.189 J vs optimum 0.160 J). Either way the dict is JSON-ready."""
     mech, sym, result, objective = setup
     e_opt, source = optimal_thermal_loss(result)
-    assert e_opt == pytest.approx(objective, rel=1e-9) and "quadrature" in source
+    assert e_opt == objective and source == "summary"
+    bare = TrajectoryResult(result.arrays, {})  # no summary: recomputed from tau_points
+    e_quad, source = optimal_thermal_loss(bare)
+    assert e_quad == pytest.approx(objective, rel=1e-9) and "quadrature" in source
     literal = robustness_study(mech, result, symbolic=sym)
     damped = robustness_study(mech, result, PIGains(ki=0.01, kd=0.05), step=0.015,
                               symbolic=sym)

@@ -38,6 +38,7 @@ import casadi as ca
 import numpy as np
 
 from ..dynamics import SymbolicDynamics
+from ..verify import ACCEPT_JUMP
 from .collocation import Collocation, CollocationScheme, collocation
 from .problem import SwitchProblem
 
@@ -58,8 +59,12 @@ class TranscriptionSettings:
         N: number of elements.
         Nc: collocation points per element.
         scheme: Gauss-Radau IIA (the paper) or Gauss-Legendre.
-        jump_bound: NLP bound on |x_{k+1} - x~_{k+1}|_inf [rad, rad/s]: stops the optimiser
-            from using the projection to jump to another assembly branch.
+        jump_bound: NLP bound on |x_{k+1} - x~_{k+1}|_inf [rad, rad/s], by default the
+            acceptance tolerance of :mod:`fivebar_pin.verify`. Eq. (19) alone leaves the jump
+            free: on a coarse mesh the optimiser lets x~ drift and uses the projection (whose
+            velocity rows also move q along the manifold) to lower the cost, or to jump to
+            another assembly branch. The bound keeps the knots within the collocation's
+            truncation error of the quadrature end state.
         length_scale: [m] divides eta and J v rows, so that closure rows are O(1).
     """
 
@@ -67,7 +72,7 @@ class TranscriptionSettings:
     N: int = 100
     Nc: int = 4
     scheme: CollocationScheme = CollocationScheme.RADAU
-    jump_bound: float = 1e-2
+    jump_bound: float = ACCEPT_JUMP
     length_scale: float = 0.05
 
     def __post_init__(self):
