@@ -27,6 +27,7 @@ from .dynamics import SymbolicDynamics
 from .errors import FivebarPinError, SolveError
 from .evaluate import crossings, joule_energy, torque_metrics, work_between
 from .examples import fivebar_measures, is_paper_fivebar
+from .ocp.collocation import lagrange_basis
 from .ocp.guess import Guess, automatic_guess, warm_start_guess
 from .ocp.problem import SwitchProblem
 from .ocp.solve import SolveOutcome, SolverOptions, solve_nlp
@@ -45,17 +46,8 @@ def knot_torques(nlp: CollocationNLP, tau_points: np.ndarray) -> np.ndarray:
     """(N+1, m) torques at the knots: each element's torque polynomial (Lagrange through its
     collocation torques) evaluated at the element's end, and the first one's at t = 0."""
     nodes = nlp.colloc.tau
-
-    def basis(s):
-        out = np.ones(len(nodes))
-        for j in range(len(nodes)):
-            for i in range(len(nodes)):
-                if i != j:
-                    out[j] *= (s - nodes[i]) / (nodes[j] - nodes[i])
-        return out
-
-    start = basis(0.0) @ tau_points[0]
-    ends = np.einsum("j,kjm->km", basis(1.0), tau_points)
+    start = lagrange_basis(nodes, 0.0) @ tau_points[0]
+    ends = np.einsum("j,kjm->km", lagrange_basis(nodes, 1.0), tau_points)
     return np.vstack([start, ends])
 
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from .dynamics import SymbolicDynamics
 from .mechanism import Mechanism
+from .ocp.collocation import lagrange_basis
 from .result import TrajectoryResult
 
 SIGNS = {"++": (1, 1), "+-": (1, -1), "-+": (-1, 1), "--": (-1, -1)}
@@ -123,12 +124,6 @@ def _rk4(accel, q, v, f, c, dt):
             v + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]))
 
 
-def _lagrange(nodes: np.ndarray, s: float) -> np.ndarray:
-    """Lagrange basis polynomials on ``nodes``, evaluated at s."""
-    return np.array([np.prod([(s - b) / (a - b) for b in np.delete(nodes, j)])
-                     for j, a in enumerate(nodes)])
-
-
 def _reference(result: TrajectoryResult, t: float, knots: bool):
     """(x*, tau*) at t <= T: the knot arrays if ``knots`` (t is a knot time), else element k's
     collocation polynomials (state through [x_k, X_k1..X_kNc], torque through tau_k1..tau_kNc,
@@ -141,7 +136,7 @@ def _reference(result: TrajectoryResult, t: float, knots: bool):
     h = tk[k + 1] - tk[k]
     c, s = (np.asarray(result.t_points[k]) - tk[k]) / h, (t - tk[k]) / h
     x = np.vstack([np.r_[result.q[k], result.v[k]], result.X_points[k]])
-    return _lagrange(np.r_[0.0, c], s) @ x, _lagrange(c, s) @ result.tau_points[k]
+    return lagrange_basis(np.r_[0.0, c], s) @ x, lagrange_basis(c, s) @ result.tau_points[k]
 
 
 def simulate_tracking(mechanism: Mechanism, result: TrajectoryResult, disturbance,
@@ -256,12 +251,14 @@ def optimal_thermal_loss(result: TrajectoryResult, joule_coefficient: float = 1.
 
 
 def robustness_study(mechanism: Mechanism, result: TrajectoryResult, gains: PIGains = PIGains(),
-                     joint_damping: float = 0.0, fraction: float = 0.03, **kw) -> dict:
+                     joint_damping: float = 0.0, fraction: float = 0.03,
+                     runs_out: dict | None = None, **kw) -> dict:
     """Eq. (21) under the four disturbances tau_d = fraction [+/- tau1_RMS, +/- tau2_RMS].
 
     RMS is the conventional sqrt(mean_k tau_k^2) over the N+1 knot torques (NOTES.md).
     Returns a JSON-ready dict (settling_time_s None where not settled); ``kw`` goes to
-    :func:`simulate_tracking`.
+    :func:`simulate_tracking`. If ``runs_out`` is a dict, the :class:`TrackingRun` of each
+    sign pair is stored in it (for plots, Fig. 6).
     """
     rms = np.sqrt(np.mean(np.asarray(result.tau) ** 2, axis=0))
     if kw.get("symbolic") is None:
@@ -270,6 +267,8 @@ def robustness_study(mechanism: Mechanism, result: TrajectoryResult, gains: PIGa
     for name, signs in SIGNS.items():
         run = simulate_tracking(mechanism, result, fraction * np.array(signs) * rms, gains,
                                 joint_damping=joint_damping, **kw)
+        if runs_out is not None:
+            runs_out[name] = run
         runs[name] = {"settling_time_s": run.settling_time_s, "thermal_loss_J": run.thermal_loss_J,
                       "settled": run.settled, "reason": run.reason,
                       "max_tracking_error_rad": run.max_tracking_error_rad}

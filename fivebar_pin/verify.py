@@ -28,6 +28,7 @@ import casadi as ca
 import numpy as np
 
 from .dynamics import SymbolicDynamics
+from .ocp.collocation import lagrange_basis  # pure polynomial algebra, no package imports
 
 ACCEPT_R_P = 1e-9  # [m]
 ACCEPT_R_V = 1e-9  # [m/s]
@@ -69,15 +70,6 @@ class Verification:
         return d
 
 
-def _lagrange_basis(nodes: np.ndarray, s: float) -> np.ndarray:
-    out = np.ones(len(nodes))
-    for j in range(len(nodes)):
-        for i in range(len(nodes)):
-            if i != j:
-                out[j] *= (s - nodes[i]) / (nodes[j] - nodes[i])
-    return out
-
-
 class Verifier:
     """Builds the verification functions once for a mechanism and a collocation scheme.
 
@@ -103,7 +95,7 @@ class Verifier:
         for i in range(substeps):  # RK4 under the element's torque polynomial
             s0, s1 = i / substeps, (i + 1) / substeps
             sm = 0.5 * (s0 + s1)
-            t0, tm, t1 = (taus @ ca.DM(_lagrange_basis(self.tau_nodes, s)) for s in (s0, sm, s1))
+            t0, tm, t1 = (taus @ ca.DM(lagrange_basis(self.tau_nodes, s)) for s in (s0, sm, s1))
             dt = h / substeps
             k1 = f(x, t0)[0]
             k2 = f(x + dt / 2 * k1, tm)[0]

@@ -66,9 +66,10 @@ def robustness(mech, result):
     from fivebar_pin.simulate import PIGains, robustness_study
 
     exact = robustness_study(mech, result, gains=PIGains())
-    damped_gains = PIGains(kp=1.0, ki=0.01, kd=0.05)
-    damped = robustness_study(mech, result, gains=damped_gains)
-    return exact, damped
+    damped_runs: dict = {}
+    damped = robustness_study(mech, result, gains=PIGains(kp=1.0, ki=0.01, kd=0.05),
+                              runs_out=damped_runs)
+    return (exact, damped), {f"{k}, damped": run for k, run in damped_runs.items()}
 
 
 def main(argv=None) -> int:
@@ -94,19 +95,22 @@ def main(argv=None) -> int:
                         name="example1_paper_arc")
     print("Example 2 (Case II) ...", file=sys.stderr)
     r2 = solve_example(mech, 2, args.N, res_dir)
-    rob = {}
+    rob, runs = {}, {}
     if not args.skip_robustness:
         for key, r in (("example1", r1), ("example1_paper_arc", r1p), ("example2", r2)):
             print(f"robustness {key} ...", file=sys.stderr)
-            rob[key] = robustness(mech, r)
+            rob[key], runs[key] = robustness(mech, r)
     figures = {}
     if not args.skip_plots:
         from fivebar_pin.viz.plots import plot_result
 
         fig_dir.mkdir(parents=True, exist_ok=True)
         for key, r in (("example1", r1), ("example1_paper_arc", r1p), ("example2", r2)):
-            figures[key] = [p for p in plot_result(mech, r, out_dir=fig_dir)
+            figures[key] = [p for p in plot_result(mech, r, out_dir=fig_dir,
+                                                   robustness=runs.get(key))
                             if str(p).endswith(".png")]
+        for svg in fig_dir.glob("*.svg"):  # the docs embed the PNGs; SVGs stay local
+            svg.unlink()
     text = render(st, r1, r1p, r2, rob, figures, args.N, out)
     (out / "results.md").write_text(text)
     (out / "results.json").write_text(json.dumps(
@@ -127,8 +131,7 @@ def _example_table(k, s, guess_note=""):
         _row("W_IF [J]", P["W_IF_J"][k], s["W_IF_J"]),
         _row("guess Joule energy [J]", P["guess_joule_energy_J"].get(k), s["guess_joule_energy_J"]),
         _row("optimal Joule energy [J]", P["joule_energy_J"][k], s["joule_energy_J"]),
-        _row("Joule / W_IF", None if k == 2 else 6.6, s["joule_over_W_IF"],
-             "paper Ex. 2 prints 0.094× (the inverse ratio)" if k == 2 else ""),
+        _row("Joule / W_IF", 0.094 if k == 2 else 6.6, s["joule_over_W_IF"]),
         _row("guess RMS torque [Nm]", P["guess_rms_torque_Nm"].get(k), s["guess_rms_torque_Nm"]),
         _row("RMS torque [Nm] (conventional)", P["rms_torque_Nm"][k], s["rms_torque_Nm"]),
         _row("RMS torque [Nm] (paper's 1/N formula)", None, s["rms_torque_paper_formula_Nm"],
@@ -239,9 +242,17 @@ EXPLANATIONS = """## Why ours differ from the paper
 - **Statics.** τ_I differs by ≈ 4 % and W_IF of Example 1 by 0.012 J with Table I read in
   centimetres and the mass model of NOTES.md; the paper's text does not say why. The
   parameters are not tuned to hide this.
-- **Robustness.** Eq. (21) on a frictionless model has no damping; with the paper's gains
-  and the knot step h = T/N the closed loop is unstable (see the tables). The damped
-  variant adds a derivative term and rescales Ki to the step, stated in the table header.
+- **Robustness.** Eq. (21) on a frictionless model has no damping. Around the reference
+  each actuated joint is close to an inertia I driven by PI: the closed loop
+  I s^3 + Kp s + Ki/h = 0 has no s^2 term, so by Routh's criterion it is unstable for every
+  Ki > 0, and the tables show the literal law diverging for every disturbance sign. The
+  paper's settling times therefore imply some damping it does not state. The damped variant
+  (header of the second table) adds a derivative term and a smaller integral gain; it
+  settles for Example 1 and is reported as it comes out for Example 2.
+- **Example 2** is found from the paper's own Case II guess (linear in q, zero velocity and
+  torque) with the exact Hessian; it crosses B0DF, then A0CP, then the input singularity,
+  the sequence the paper describes. Our optimum is a different local minimum from the
+  paper's (its Joule energy is in the table); no hand-made trajectory is used.
 """
 
 

@@ -80,6 +80,17 @@ def _points(scheme: CollocationScheme, n: int) -> np.ndarray:
     return x
 
 
+def lagrange_basis(nodes: np.ndarray, s: float) -> np.ndarray:
+    """Values at ``s`` of the Lagrange basis polynomials l_j on ``nodes`` (l_j(nodes_i) = d_ij).
+
+    ``lagrange_basis(tau, s) @ values`` interpolates values given at the nodes, e.g. the
+    torque polynomial of one element at local time s in [0, 1].
+    """
+    nodes = np.asarray(nodes, float)
+    return np.array([np.prod([(s - b) / (a - b) for b in np.delete(nodes, j)])
+                     for j, a in enumerate(nodes)])
+
+
 def _int_basis(n: int, s: np.ndarray) -> np.ndarray:
     """``[k, m] -> integral from 0 to s_m of P_k(2t - 1) dt`` for k < n."""
     return np.array([0.5 * L.legval(2 * s - 1, L.legint(np.eye(n)[k], lbnd=-1)) for k in range(n)])
