@@ -20,7 +20,7 @@ import numpy as np
 from .dynamics import SymbolicDynamics
 from .errors import AssemblyError
 
-SINGULAR_COND = 1e10  # cond(J_p) above this is treated as singular
+SINGULAR_RDET = 1e-10  # |det J_p| / prod(column norms) below this is treated as singular
 
 
 @dataclass(frozen=True)
@@ -29,6 +29,7 @@ class AssemblyReport:
     iterations: int
     residual_m: float
     det_passive: float  # det(J_p): its sign is the input mode, its zero an input singularity
+    jacobian: np.ndarray  # closure Jacobian J(q) at the assembled q (for the lifts)
 
 
 class Assembler:
@@ -76,7 +77,7 @@ class Assembler:
             return self.newton(q_independent, q_start, tol, max_iter, max_step)
         except AssemblyError:
             q0 = np.asarray(q_start, float)
-            if continuation_steps < 2 or np.max(np.abs(np.array(self._eta_jac(q0)[0])), initial=0) > 1e-9:
+            if continuation_steps < 1 or np.max(np.abs(np.array(self._eta_jac(q0)[0])), initial=0) > 1e-9:
                 raise
         target = np.asarray(q_independent, float)
         start = q0[self.independent]
@@ -101,9 +102,10 @@ class Assembler:
         for it in range(max_iter + 1):
             eta, jac = self._eta_jac(q)
             eta, jp = np.array(eta).ravel(), np.array(jac)[:, self.passive]
+            det = float(np.linalg.det(jp)) if jp.size else 1.0
             if np.max(np.abs(eta), initial=0.0) < tol:
-                return AssemblyReport(q, it, float(np.linalg.norm(eta)), float(np.linalg.det(jp)))
-            if np.linalg.cond(jp) > SINGULAR_COND:
+                return AssemblyReport(q, it, float(np.linalg.norm(eta)), det, np.array(jac))
+            if abs(det) < SINGULAR_RDET * np.prod(np.linalg.norm(jp, axis=0)):
                 raise AssemblyError(
                     f"singular passive Jacobian at q = {np.array2string(q, precision=4)} "
                     f"(input singularity); cannot assemble there")
@@ -119,19 +121,20 @@ class Assembler:
             f"no convergence in {max_iter} Newton steps (|eta| = {np.linalg.norm(eta):.3g} m) "
             f"for independent coordinates {np.array2string(np.asarray(q_independent), precision=4)}")
 
-    def lift_velocity(self, q: np.ndarray, v_independent: np.ndarray) -> np.ndarray:
-        """Full v with J v = 0 given the independent velocities."""
-        _, jac = self._eta_jac(q)
-        jac = np.array(jac)
+    def lift_velocity(self, q: np.ndarray, v_independent: np.ndarray,
+                      jacobian: np.ndarray | None = None) -> np.ndarray:
+        """Full v with J v = 0 given the independent velocities (``jacobian``: J(q) if known)."""
+        jac = np.array(self._eta_jac(q)[1]) if jacobian is None else jacobian
         v = np.zeros(jac.shape[1])
         v[self.independent] = v_independent
-        v[self.passive] = -np.linalg.solve(jac[:, self.passive], jac[:, self.independent] @ v_independent)
+        v[self.passive] = -np.linalg.solve(jac[:, self.passive],
+                                           jac[:, self.independent] @ v_independent)
         return v
 
-    def lift_acceleration(self, q: np.ndarray, v: np.ndarray, a_independent: np.ndarray) -> np.ndarray:
+    def lift_acceleration(self, q: np.ndarray, v: np.ndarray, a_independent: np.ndarray,
+                          jacobian: np.ndarray | None = None) -> np.ndarray:
         """Full a with J a + Jdot v = 0 given the independent accelerations."""
-        _, jac = self._eta_jac(q)
-        jac = np.array(jac)
+        jac = np.array(self._eta_jac(q)[1]) if jacobian is None else jacobian
         drift = np.array(self._drift(q, v)).ravel()
         a = np.zeros(jac.shape[1])
         a[self.independent] = a_independent

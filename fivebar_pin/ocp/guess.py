@@ -96,13 +96,14 @@ def _objective(nlp: CollocationNLP, tau_points: np.ndarray) -> float:
 
 
 def actuator_path_states(nlp: CollocationNLP, times, theta, theta_d, theta_dd,
-                          assembler: Assembler):
+                          assembler: Assembler, continuation_steps: int = 16):
     """Assemble q, v, a and the torques along an actuator-space trajectory.
 
     ``times`` (K,) [s] with actuated angles ``theta`` (K, m) and their derivatives; the
     passive joints follow by Newton continuation from the start configuration in time order.
     Returns (x, a, tau, lam) arrays of K rows; AssemblyError when the path leaves the
-    workspace or crosses an input singularity.
+    workspace or crosses an input singularity. Between samples too far apart for one
+    Newton solve, ``continuation_steps`` intermediate points are assembled (0: plain Newton).
     """
     order = np.argsort(times, kind="stable")
     n = nlp.layout.n
@@ -111,23 +112,24 @@ def actuator_path_states(nlp: CollocationNLP, times, theta, theta_d, theta_dd,
     q = np.array(nlp.problem.x_start[:n])
     sign0 = np.sign(assembler.input_mode_measure(q))
     for idx in order:
-        rep = assembler.assemble(theta[idx], q, continuation_steps=16)
+        rep = assembler.assemble(theta[idx], q, continuation_steps=continuation_steps)
         if np.sign(rep.det_passive) != sign0:
             raise AssemblyError(f"crosses an input singularity at t = {times[idx]:.3f} s")
         q = rep.q
-        v = assembler.lift_velocity(q, theta_d[idx])
+        v = assembler.lift_velocity(q, theta_d[idx], rep.jacobian)
         x[idx] = np.concatenate([q, v])
-        a[idx] = assembler.lift_acceleration(q, v, theta_dd[idx])
+        a[idx] = assembler.lift_acceleration(q, v, theta_dd[idx], rep.jacobian)
     inv = nlp.dynamics.constrained_inverse_dynamics_fun().map(len(times))
     tau, lam = (np.array(r).T for r in inv(x[:, :n].T, x[:, n:].T, a.T))
     return x, a, tau, lam
 
 
-def _arc_states(nlp, assembler, theta_i, theta_f, gamma, times):
+def _arc_states(nlp, assembler, theta_i, theta_f, gamma, times, continuation_steps=16):
     s, sd, sdd = trapezoid_profile(times, nlp.problem.horizon)
     pts, d1, d2 = arc_path(theta_i, theta_f, gamma, s)
     return actuator_path_states(nlp, times, pts, d1 * sd[:, None],
-                                d2 * sd[:, None] ** 2 + d1 * sdd[:, None], assembler)
+                                d2 * sd[:, None] ** 2 + d1 * sdd[:, None], assembler,
+                                continuation_steps)
 
 
 def case_one_guess(nlp: CollocationNLP, arc_angles=DEFAULT_ARC_ANGLES, scan_samples: int = 61,
@@ -151,7 +153,8 @@ def case_one_guess(nlp: CollocationNLP, arc_angles=DEFAULT_ARC_ANGLES, scan_samp
     family = []
     for gamma in arc_angles:
         try:
-            x, _, tau, _ = _arc_states(nlp, assembler, theta_i, theta_f, gamma, coarse)
+            x, _, tau, _ = _arc_states(nlp, assembler, theta_i, theta_f, gamma, coarse,
+                                       continuation_steps=0)
         except AssemblyError as exc:
             family.append(ArcCandidate(float(gamma), False, None, str(exc).split(";")[0]))
             continue
