@@ -14,7 +14,16 @@ from fivebar_pin.mechanism import Mechanism
 REPO = Path(__file__).resolve().parents[1]
 FIVEBAR_URDF = REPO / "models" / "fivebar.urdf"
 # The two URDF+ examples of Chignoli et al. shipped beside the project (not in the repo).
-URDFPLUS_DIR = Path(os.environ.get("FIVEBAR_URDFPLUS_DIR", "/work/shared/urdfplus"))
+def _urdfplus_dir() -> Path:
+    """The shared URDF+ examples: $FIVEBAR_URDFPLUS_DIR, else ../shared/urdfplus beside the
+    repository (where CI puts shared/), else /work/shared/urdfplus."""
+    if os.environ.get("FIVEBAR_URDFPLUS_DIR"):
+        return Path(os.environ["FIVEBAR_URDFPLUS_DIR"])
+    beside = Path(__file__).resolve().parents[2] / "shared" / "urdfplus"
+    return beside if beside.is_dir() else Path("/work/shared/urdfplus")
+
+
+URDFPLUS_DIR = _urdfplus_dir()
 
 
 @pytest.fixture(scope="session")

@@ -21,7 +21,9 @@ from fivebar_pin.ocp.transcription import TranscriptionSettings
 from fivebar_pin.planner import plan_switch
 
 REPO = Path(__file__).resolve().parents[1]
-FOUR_BAR = Path("/work/shared/urdfplus/four_bar.urdf")
+from conftest import URDFPLUS_DIR  # noqa: E402
+
+FOUR_BAR = URDFPLUS_DIR / "four_bar.urdf"
 CONSOLE_SCRIPT = Path(sys.executable).parent / "fivebar-pin"
 
 

@@ -43,7 +43,7 @@ from fivebar_pin.viz.player import export_html
 
 REPO = Path(__file__).resolve().parents[1]
 # the two URDF+ examples of Chignoli et al., beside the project (as in conftest.py)
-URDFPLUS_DIR = Path(os.environ.get("FIVEBAR_URDFPLUS_DIR", "/work/shared/urdfplus"))
+from conftest import URDFPLUS_DIR  # noqa: E402  (the shared URDF+ examples)
 MODELS = REPO / "models"
 FOURBAR = MODELS / "fourbar.urdf"
 FIVEBAR_WIDE = MODELS / "fivebar_wide.urdf"

@@ -1,0 +1,54 @@
+"""Every script under scripts/ runs, on a small setting (the full runs are documented in
+docs/results.md and measured by scripts/bench.py)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_script(*args, timeout=300) -> subprocess.CompletedProcess:
+    env = dict(os.environ, MPLBACKEND="Agg")
+    proc = subprocess.run([sys.executable, *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc
+
+
+def test_make_fivebar_urdf_reproduces_the_shipped_model(tmp_path):
+    out = tmp_path / "fivebar.urdf"
+    run_script(ROOT / "scripts" / "make_fivebar_urdf.py", "--out", out)
+    assert out.read_text() == (ROOT / "models" / "fivebar.urdf").read_text()
+
+
+def test_reproduce_paper_small(tmp_path):
+    """N = 10: statics, three solves, the robustness study and the figures; results.md has
+    every section and the numbers it was given."""
+    run_script(ROOT / "scripts" / "reproduce_paper.py", "--N", 10, "--out", tmp_path)
+    text = (tmp_path / "results.md").read_text()
+    for heading in ("## Statics", "## Example 1 (Case I)", "## Example 2 (Case II)",
+                    "## Robustness", "## Figures", "## Why ours differ"):
+        assert heading in text
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["example1"]["settings"]["N"] == 10
+    assert f"{data['example1']['joule_energy_J']:.4g}" in text
+    pngs = sorted((tmp_path / "figures").glob("*.png"))
+    assert len(pngs) == 12 and all(p.stat().st_size > 10_000 for p in pngs)
+    assert all((tmp_path / "results" / f"{k}.npz").exists()
+               for k in ("example1", "example1_paper_arc", "example2"))
+
+
+@pytest.mark.parametrize("example", [1])
+def test_bench_small(example):
+    proc = run_script(ROOT / "scripts" / "bench.py", "--runs", 1, "--N", 10, "--examples", example)
+    lines = proc.stdout.splitlines()
+    assert lines[1].split()[:3] == ["example", "wall_s", "time_build_s"]
+    row = lines[2].split()
+    assert row[0] == str(example) and all(float(x) > 0 for x in row[1:5])
