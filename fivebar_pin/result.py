@@ -146,6 +146,25 @@ class TrajectoryResult:
             raise ResultFileError(f"{path}: inconsistent array lengths")
         return cls(arrays, summary)
 
+    def verify(self, mechanism):
+        """Recompute the feasibility checks of :mod:`fivebar_pin.verify` from the arrays.
+
+        Returns a :class:`~fivebar_pin.verify.Verification`; compare it with the saved
+        summary, or use ``.accepted``. Raises ResultFileError for another mechanism.
+        """
+        from .dynamics import SymbolicDynamics
+        from .ocp.collocation import CollocationScheme, collocation
+        from .verify import Verifier
+
+        self.check_mechanism(mechanism)
+        settings = self.summary.get("settings", {})
+        scheme = CollocationScheme(settings.get("scheme", "radau"))
+        col = collocation(scheme, self.arrays["tau_points"].shape[1])
+        a = self.arrays
+        verifier = Verifier(SymbolicDynamics(mechanism), col.tau, col.w)
+        return verifier.verify(a["t"], a["q"], a["v"], a["tau"], a["X_points"], a["tau_points"],
+                               a["x_tilde"], check_jump=settings.get("method") != "plain")
+
     def check_mechanism(self, mechanism) -> None:
         """ResultFileError unless this result was computed for ``mechanism``'s joints."""
         names = tuple(self.summary.get("joint_names", ()))

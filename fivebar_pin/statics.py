@@ -63,7 +63,8 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
     Input singularity: the passive block J_p of the closure Jacobian is singular. Output
     singularity (with ``end_effector``, a Pinocchio frame, and as many actuators as planar
     output coordinates): the actuator-to-output Jacobian J_out = J_P,a - J_P,p J_p^-1 J_a is
-    singular.
+    singular. Mode labels: the signs of det J_p (input mode) and det J_out (output mode);
+    a label changes only across the corresponding singularity.
     """
     dyn = SymbolicDynamics(mechanism)
     asm = Assembler(dyn)
@@ -95,6 +96,7 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
         "closure_residual": float(np.linalg.norm(mechanism.closure_residual(q))),
         "det_passive_jacobian": float(np.linalg.det(jp)) if jp.size else 1.0,
         "input_singular": bool(singular),
+        "input_mode": None if singular else int(np.sign(np.linalg.det(jp))) if jp.size else 1,
     }
     if singular:
         report["tau"] = None
@@ -137,8 +139,10 @@ def _output_singularity(mechanism: Mechanism, q, asm: Assembler, frame: str) -> 
         return {"output_singular": None,
                 "output_note": f"{len(a)} actuators but {jp_out.shape[0]} output coordinates"}
     j_out = jp_out[:, a] - jp_out[:, p] @ np.linalg.solve(jac[:, p], jac[:, a])
-    return {"end_effector": frame, "det_output_jacobian": float(np.linalg.det(j_out)),
-            "output_singular": _is_singular(j_out)}
+    singular = _is_singular(j_out)
+    det = float(np.linalg.det(j_out))
+    return {"end_effector": frame, "det_output_jacobian": det, "output_singular": singular,
+            "output_mode": None if singular else int(np.sign(det))}
 
 
 def format_statics(report: dict) -> str:

@@ -482,3 +482,57 @@ def test_cli_statics_crank_99(capsys):
     code, out, err = run_cli(capsys, "statics", "--urdf", str(FOURBAR), "--actuated-q", "99")
     assert code == 0, err
     assert "holding torques" in out
+
+
+# ---------------------------------------------------------------------- several loops
+def two_fourbars(tmp_path: Path) -> Path:
+    """models/fourbar.urdf twice in one file: the second copy's links, joints, loop and
+    transmission renamed with a "b_" prefix and its ground joints moved 0.3 m along y.
+    Two loops, two actuators."""
+    root = ET.parse(MODELS / "fourbar.urdf").getroot()
+
+    copies = []
+    for elem in list(root):
+        if elem.tag in ("link", "joint", "loop_constraint", "transmission") and \
+                elem.get("name") != "base_link":
+            dup = ET.fromstring(ET.tostring(elem))
+            dup.set("name", "b_" + dup.get("name"))
+            for sub in dup.iter():
+                if sub is not dup and sub.tag in ("parent", "child") and sub.get("link") \
+                        and sub.get("link") != "base_link":
+                    sub.set("link", "b_" + sub.get("link"))
+                if sub.tag == "joint" and sub is not dup:
+                    sub.set("name", "b_" + sub.get("name"))
+            if dup.tag == "joint" and dup.find("parent").get("link") == "base_link":
+                origin = dup.find("origin")
+                xyz = [float(v) for v in origin.get("xyz").split()]
+                origin.set("xyz", f"{xyz[0]} {xyz[1] + 0.3} {xyz[2]}")
+            copies.append(dup)
+    root.extend(copies)
+    path = tmp_path / "two_fourbars.urdf"
+    path.write_text(ET.tostring(root, encoding="unicode"))
+    return path
+
+
+def test_several_loop_constraints(tmp_path):
+    """Two loops in one file: 4 closure rows, both closed at the reference, actuators from
+    both transmissions, and CasADi forward dynamics equal to Pinocchio's constrained
+    dynamics with two RigidConstraintModels at seeded states on the manifold (1e-10)."""
+    mech = Mechanism.from_urdf(two_fourbars(tmp_path))
+    dyn = SymbolicDynamics(mech)
+    assert len(mech.loops) == 2 and mech.n_constraints == 4
+    assert set(mech.actuated_joints) == {"crank", "b_crank"}
+    assert np.max(np.abs(mech.closure_residual(mech.neutral()))) < 1e-12
+    asm = Assembler(dyn)
+    fun = dyn.forward_dynamics_fun()
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for _ in range(10):
+        q = asm.assemble(rng.uniform(-0.5, 0.5, 2), mech.neutral()).q
+        jac = mech.closure_jacobian(q)
+        v = null_space(jac) @ rng.normal(size=mech.nv - 4)
+        tau = rng.normal(0, 0.2, 2)
+        ref = np.array(fun(np.r_[q, v], tau)[0]).ravel()[mech.nv:]
+        worst = max(worst, np.max(np.abs(mech.forward_dynamics_pinocchio(q, v, tau) - ref))
+                    / np.max(np.abs(ref)))
+    assert worst < 1e-10

@@ -258,3 +258,16 @@ def test_ipopt_failure_with_default_continuation_returns_a_failed_result(example
     with pytest.raises(SolveError):
         plan_switch(example1, PROJECTION, options=SolverOptions(max_iter=2), quiet=True,
                     raise_on_failure=True)
+
+
+def test_loaded_result_verifies_itself(projected, tmp_path):
+    """A reloaded result recomputes its checks from its arrays: the same metrics as the
+    summary written at solve time (same code, same arrays: to 1e-12 relative)."""
+    from fivebar_pin.examples import load_fivebar
+
+    loaded = TrajectoryResult.load(projected.save(tmp_path / "r"))
+    check = loaded.verify(load_fivebar())
+    assert check.accepted == loaded.summary["accepted"]
+    for key in ("r_p_m", "r_v_mps", "max_projection_jump", "resim_max_error_q",
+                "energy_balance_max_J"):
+        assert getattr(check, key) == pytest.approx(loaded.summary[key], rel=1e-12, abs=1e-20)
