@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import FivebarPinError
+from .errors import FivebarPinError, ProblemError
 
 
 def _json_default(obj):
@@ -84,8 +84,12 @@ def cmd_switch(args) -> int:
     start, goal, labels = resolve_targets(mech, args)
     problem = SwitchProblem(mech, start, goal, args.T, labels=labels,
                             torque_bound=args.torque_bound, velocity_bound=args.velocity_bound)
-    settings = TranscriptionSettings(method=Method(args.transcription), N=args.N, Nc=args.Nc,
-                                     scheme=CollocationScheme(args.scheme))
+    try:
+        settings = TranscriptionSettings(method=Method(args.transcription), N=args.N, Nc=args.Nc,
+                                         scheme=CollocationScheme(args.scheme),
+                                         project_points=args.project_points)
+    except ValueError as exc:
+        raise ProblemError(str(exc)) from None
     guess = args.guess
     if guess not in ("auto", "linear"):
         guess = TrajectoryResult.load(guess)
@@ -247,6 +251,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--T", type=float, default=1.5, help="horizon [s] (default 1.5)")
     p.add_argument("--transcription", choices=("projection", "plain"), default="projection")
     p.add_argument("--scheme", choices=("radau", "legendre"), default="radau")
+    p.add_argument("--project-points", action="store_true",
+                   help="also project the collocation states onto the closure manifold")
     p.add_argument("--guess", default="auto", help="auto | linear | a saved result (.npz)")
     p.add_argument("--torque-bound", type=float, help="|tau| bound [N m]")
     p.add_argument("--velocity-bound", type=float, help="|v| bound [rad/s]")

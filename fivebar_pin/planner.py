@@ -69,11 +69,13 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
         "x_tilde": x_tilde, "w": outcome.w, "lam_g": outcome.lam_g,
         "guess_q": guess_parts["x"][:, :n], "guess_tau": knot_torques(nlp, guess_parts["tau"]),
     }
+    if "Xp" in parts:  # projected collocation states: the dynamics hold there
+        arrays.update(X_points=parts["Xp"], X_points_unprojected=parts["X"], nu=parts["nu"])
     paper = is_paper_fivebar(mech)
     if paper:
         arrays["q_paper"] = fb.q_pinocchio_to_paper(arrays["q"].T, mech.joint_names).T
     verifier = verifier or Verifier(nlp.dynamics, nlp.colloc.tau, nlp.colloc.w)
-    check = verifier.verify(arrays["t"], arrays["q"], arrays["v"], tau_knots, parts["X"],
+    check = verifier.verify(arrays["t"], arrays["q"], arrays["v"], tau_knots, arrays["X_points"],
                             parts["tau"], x_tilde, check_jump=s.method is Method.PROJECTION)
     w_if = work_between(nlp.dynamics, prob.x_start, prob.x_goal)
     joule = joule_energy(parts["tau"], nlp.h, nlp.colloc.w, prob.joule_coefficient)
@@ -117,6 +119,7 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
                                   "reason": c.reason} for c in guess.family]},
         "settings": {"method": s.method.value, "N": s.N, "Nc": s.Nc, "scheme": s.scheme.value,
                      "jump_bound": s.jump_bound, "length_scale": s.length_scale,
+                     "project_points": s.project_points,
                      "T_s": prob.horizon, "joule_coefficient": prob.joule_coefficient,
                      "torque_bound": prob.torque_bound, "velocity_bound": prob.velocity_bound},
         "x_start": prob.x_start.tolist(), "x_goal": prob.x_goal.tolist(),

@@ -271,3 +271,33 @@ def test_loaded_result_verifies_itself(projected, tmp_path):
     for key in ("r_p_m", "r_v_mps", "max_projection_jump", "resim_max_error_q",
                 "energy_balance_max_J"):
         assert getattr(check, key) == pytest.approx(loaded.summary[key], rel=1e-12, abs=1e-20)
+
+
+@pytest.mark.parametrize("scheme", ["radau", "legendre"])
+def test_projected_collocation_states_lie_on_the_manifold(example1, projected, fivebar, scheme):
+    """project_points: the dynamics are evaluated at projected collocation states, which
+    satisfy the closure (Eq. 10) to 1e-12, where the default's collocation states drift by
+    the collocation's truncation error (measured at N = 20: |eta| 4.5e-6 m, |J v|
+    2.9e-4 m/s); the result is accepted and costs within 1 % of the default's."""
+    from fivebar_pin.dynamics import SymbolicDynamics
+    from fivebar_pin.ocp.collocation import CollocationScheme
+
+    settings = TranscriptionSettings(N=N_COARSE, Nc=4, scheme=CollocationScheme(scheme),
+                                     project_points=True)
+    result = plan_switch(example1, settings, quiet=True)
+    assert result.summary["accepted"], result.summary["rejection_reasons"]
+    fc = SymbolicDynamics(fivebar).constraint_expr_fun()
+
+    def drift(r):
+        return max(np.max(np.abs(np.array(fc(x)))) for x in r.X_points.reshape(-1, 8))
+
+    assert drift(result) < 1e-12
+    assert drift(projected) > 1e-9
+    assert "X_points_unprojected" in result.arrays
+    assert result.summary["joule_energy_J"] == pytest.approx(
+        projected.summary["joule_energy_J"], rel=0.01)
+
+
+def test_project_points_needs_projection():
+    with pytest.raises(ValueError, match="projection"):
+        TranscriptionSettings(method=Method.PLAIN, project_points=True)

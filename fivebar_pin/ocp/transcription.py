@@ -66,6 +66,12 @@ class TranscriptionSettings:
             another assembly branch. The bound keeps the knots within the collocation's
             truncation error of the quadrature end state.
         length_scale: [m] divides eta and J v rows, so that closure rows are O(1).
+        project_points: also project every collocation state X_kj onto the manifold
+            (Bordalba et al.'s variant the paper mentions): the dynamics are evaluated at the
+            projected state Xp_kj = X_kj + (d f_c/dx)(Xp_kj)^T nu_kj with f_c(Xp_kj) = 0,
+            and its velocity drives Eqs. (16), (18). For Radau the last point's projection
+            is the knot x_{k+1} itself (Xp = x_{k+1}, nu = 0), which keeps the constraint
+            Jacobian full rank. Projection method only.
     """
 
     method: Method = Method.PROJECTION
@@ -74,10 +80,13 @@ class TranscriptionSettings:
     scheme: CollocationScheme = CollocationScheme.RADAU
     jump_bound: float = ACCEPT_JUMP
     length_scale: float = 0.05
+    project_points: bool = False
 
     def __post_init__(self):
         if self.N < 1 or self.Nc < 1:
             raise ValueError(f"N and Nc must be >= 1, got N={self.N}, Nc={self.Nc}")
+        if self.project_points and self.method is not Method.PROJECTION:
+            raise ValueError("project_points needs the projection method")
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,14 +99,15 @@ class Layout:
     N: int
     Nc: int
     n_mu: int  # 2 nc for projection, 0 for plain
+    n_pp: int = 0  # per point: Xp (2n) and nu (2nc) when collocation states are projected
 
     @property
     def nx(self) -> int:
         return 2 * self.n
 
     @property
-    def stage(self) -> int:  # one collocation point: X, a, tau, lam
-        return 3 * self.n + self.m + self.nc
+    def stage(self) -> int:  # one collocation point: X, a, tau, lam [, Xp, nu]
+        return 3 * self.n + self.m + self.nc + self.n_pp
 
     @property
     def stride(self) -> int:  # variables added per element
@@ -132,19 +142,26 @@ class Layout:
         pts = np.array([[w[self.point(k, j): self.point(k, j) + self.stage]
                          for j in range(self.Nc)] for k in range(self.N)])
         mu = np.array([w[self.mu(k)] for k in range(self.N)])
-        return {"x": x, "X": pts[..., : 2 * n], "a": pts[..., 2 * n: 3 * n],
-                "tau": pts[..., 3 * n: 3 * n + m], "lam": pts[..., 3 * n + m: 3 * n + m + nc],
-                "mu": mu}
+        o = 3 * n + m + nc
+        out = {"x": x, "X": pts[..., : 2 * n], "a": pts[..., 2 * n: 3 * n],
+               "tau": pts[..., 3 * n: 3 * n + m], "lam": pts[..., 3 * n + m: o], "mu": mu}
+        if self.n_pp:
+            out["Xp"], out["nu"] = pts[..., o: o + 2 * n], pts[..., o + 2 * n:]
+        return out
 
-    def pack(self, x, X, a, tau, lam, mu=None) -> np.ndarray:
-        """Inverse of :meth:`unpack`."""
+    def pack(self, x, X, a, tau, lam, mu=None, Xp=None, nu=None) -> np.ndarray:
+        """Inverse of :meth:`unpack` (projected points default to Xp = X, nu = 0)."""
         w = np.zeros(self.nw)
         for k in range(self.N + 1):
             w[self.knot(k)] = x[k]
         for k in range(self.N):
             for j in range(self.Nc):
                 s = self.point(k, j)
-                w[s: s + self.stage] = np.concatenate([X[k, j], a[k, j], tau[k, j], lam[k, j]])
+                parts = [X[k, j], a[k, j], tau[k, j], lam[k, j]]
+                if self.n_pp:
+                    parts += [X[k, j] if Xp is None else Xp[k, j],
+                              np.zeros(self.n_pp - 2 * self.n) if nu is None else nu[k, j]]
+                w[s: s + self.stage] = np.concatenate(parts)
             if self.n_mu and mu is not None:
                 w[self.mu(k)] = mu[k]
         return w
@@ -168,7 +185,8 @@ class CollocationNLP:
         projection = settings.method is Method.PROJECTION
         nc = mech.n_constraints
         self.layout = Layout(mech.nv, mech.n_actuated, nc, settings.N, settings.Nc,
-                             2 * nc if projection else 0)
+                             2 * nc if projection else 0,
+                             2 * mech.nv + 2 * nc if settings.project_points else 0)
         self.h = problem.horizon / settings.N
         self.times_knots = np.linspace(0.0, problem.horizon, settings.N + 1)
         self.times_points = self.times_knots[:-1, None] + self.h * self.colloc.tau[None, :]
@@ -184,21 +202,42 @@ class CollocationNLP:
         z = ca.SX.sym("z", lay.nz)
         xk = z[:nx]
         implicit = dyn.implicit_dynamics_fun()
-        pts = []
+        pts, projected = [], []
+        o_pp = 3 * n + m + nc
         for j in range(lay.Nc):
             o = nx + j * lay.stage
             pts.append((z[o: o + nx], z[o + nx: o + nx + n], z[o + nx + n: o + nx + n + m],
-                        z[o + nx + n + m: o + lay.stage]))
+                        z[o + nx + n + m: o + o_pp]))
+            if lay.n_pp:
+                projected.append((z[o + o_pp: o + o_pp + nx], z[o + o_pp + nx: o + lay.stage]))
         mu = z[nx + lay.Nc * lay.stage: nx + lay.Nc * lay.stage + lay.n_mu]
         x_next = z[lay.nz - nx:]
-        xdots = [ca.vertcat(X[n:], a) for X, a, _, _ in pts]
+        # the states where the dynamics hold: X itself, or its projection Xp
+        dyn_states = [p[0] for p in projected] if lay.n_pp else [p[0] for p in pts]
+        xdots = [ca.vertcat(Xd[n:], a) for Xd, (_, a, _, _) in zip(dyn_states, pts)]
         rows_dyn, rows_col = [], []
-        for j, (X, a, tau, lam) in enumerate(pts):
-            r_dyn, r_acc = implicit(X[:n], X[n:], a, tau, lam)
+        for j, ((X, a, tau, lam), Xd) in enumerate(zip(pts, dyn_states)):
+            r_dyn, r_acc = implicit(Xd[:n], Xd[n:], a, tau, lam)
             rows_dyn += [r_dyn, r_acc]  # Eq. (15)
             rows_col.append(X - xk - h * sum(col.beta[j, i] * xdots[i] for i in range(lay.Nc)))
         x_tilde = xk + h * sum(col.w[j] * xdots[j] for j in range(lay.Nc))  # Eq. (18)
         groups = {"dyn": ca.vertcat(*rows_dyn), "col": ca.vertcat(*rows_col)}
+        if lay.n_pp:
+            fc_fun = dyn.constraint_expr_fun()
+            radau = s.scheme is CollocationScheme.RADAU
+            rows_pp, rows_ppm, rows_ppj = [], [], []
+            for j, ((X, *_), (Xp, nu)) in enumerate(zip(pts, projected)):
+                if radau and j == lay.Nc - 1:  # X_kNc = x~_{k+1}: its projection is x_{k+1}
+                    rows_pp.append(Xp - x_next)
+                    rows_ppm.append(nu)
+                else:
+                    fc_p = fc_fun(Xp)
+                    rows_pp.append(Xp - X - ca.jacobian(fc_p, Xp).T @ nu)
+                    rows_ppm.append(fc_p / s.length_scale)
+                rows_ppj.append(Xp - X)
+            groups["point_proj"] = ca.vertcat(*rows_pp)
+            groups["point_manifold"] = ca.vertcat(*rows_ppm)
+            groups["point_jump"] = ca.vertcat(*rows_ppj)
         if s.method is Method.PROJECTION:
             fc = dyn.constraint_expr_fun()(x_next)
             dfc = ca.jacobian(fc, x_next)
@@ -324,9 +363,10 @@ class CollocationNLP:
                     lbw[o + n: o + 2 * n] = -prob.velocity_bound
                     ubw[o + n: o + 2 * n] = prob.velocity_bound
         lbg, ubg = np.zeros((s.N, self.ng_element)), np.zeros((s.N, self.ng_element))
-        if "jump" in self._groups:
-            lbg[:, self.group_rows("jump")] = -s.jump_bound
-            ubg[:, self.group_rows("jump")] = s.jump_bound
+        for group in ("jump", "point_jump"):
+            if group in self._groups:
+                lbg[:, self.group_rows(group)] = -s.jump_bound
+                ubg[:, self.group_rows(group)] = s.jump_bound
         self.lbw, self.ubw = lbw, ubw
         self.lbg, self.ubg = lbg.ravel()[self._keep.ravel()], ubg.ravel()[self._keep.ravel()]
 
