@@ -57,6 +57,19 @@ class _Pose:
         return rf, self.R @ n + ca.cross(self.p, rf)
 
 
+def _built_once(method):
+    """Cache a no-argument method's result on the instance (a casadi.Function built once)."""
+    key = "_built_" + method.__name__
+
+    @functools.wraps(method)
+    def wrapper(self):
+        if key not in self.__dict__:
+            self.__dict__[key] = method(self)
+        return self.__dict__[key]
+
+    return wrapper
+
+
 def _const_pose(m: pin.SE3) -> _Pose:
     return _Pose(ca.SX(ca.DM(m.rotation)), ca.SX(ca.DM(m.translation)))
 
@@ -168,56 +181,56 @@ class SymbolicDynamics:
         """V(q) = -sum_i m_i g . c_i [J]."""
         masses = [self._model.inertias[j].mass for j in range(1, self._model.njoints)]
         return -sum(m * ca.dot(ca.DM(self._gravity), c)
-                    for m, c in zip(masses, self.com_positions_expr(q)))
+                    for m, c in zip(masses, self.com_positions_expr(q), strict=True))
 
     # ------------------------------------------------------------------ functions
-    @functools.cache
+    @_built_once
     def inverse_dynamics_fun(self) -> ca.Function:
         """rnea(q, v, a) -> M a + C v + G [Nm or N], unconstrained open tree."""
         q, v, a = self._q, self._v, self._a
         return ca.Function("rnea", [q, v, a], [self._rnea(q, v, a)], ["q", "v", "a"], ["tau"])
 
-    @functools.cache
+    @_built_once
     def mass_matrix_fun(self) -> ca.Function:
         """M(q) (nv, nv) [kg m^2 ...]: exact, as d rnea / d a."""
         q = self._q
         m = ca.jacobian(self._rnea(q, ca.SX.zeros(self.nv), self._a, False), self._a)
         return ca.Function("M", [q], [ca.densify(m)], ["q"], ["M"])
 
-    @functools.cache
+    @_built_once
     def coriolis_fun(self) -> ca.Function:
         """C(q, v) v (nv,): Coriolis and centrifugal generalized forces."""
         q, v = self._q, self._v
         return ca.Function("Cv", [q, v], [self._rnea(q, v, ca.SX.zeros(self.nv), False)],
                            ["q", "v"], ["Cv"])
 
-    @functools.cache
+    @_built_once
     def gravity_fun(self) -> ca.Function:
         """G(q) (nv,): generalized gravity force, = dV/dq."""
         q = self._q
         zero = ca.SX.zeros(self.nv)
         return ca.Function("G", [q], [self._rnea(q, zero, zero, True)], ["q"], ["G"])
 
-    @functools.cache
+    @_built_once
     def closure_fun(self) -> ca.Function:
         """eta(q) (nc,) [m]."""
         return ca.Function("eta", [self._q], [self.closure_expr(self._q)], ["q"], ["eta"])
 
-    @functools.cache
+    @_built_once
     def closure_jacobian_fun(self) -> ca.Function:
         """J(q) = d eta / dq (nc, nv)."""
         q = self._q
         return ca.Function("J", [q], [ca.densify(ca.jacobian(self.closure_expr(q), q))],
                            ["q"], ["J"])
 
-    @functools.cache
+    @_built_once
     def closure_drift_fun(self) -> ca.Function:
         """Jdot(q, v) v (nc,) [m/s^2]."""
         q, v = self._q, self._v
         jv = ca.jacobian(self.closure_expr(q), q) @ v
         return ca.Function("Jdot_v", [q, v], [ca.jacobian(jv, q) @ v], ["q", "v"], ["Jdot_v"])
 
-    @functools.cache
+    @_built_once
     def constraint_expr_fun(self) -> ca.Function:
         """f_c(x) = [eta(q); J(q) v] (2 nc,), the kinematic constraints of Eq. (10)."""
         q, v = self._q, self._v
@@ -225,7 +238,7 @@ class SymbolicDynamics:
         return ca.Function("f_c", [ca.vertcat(q, v)],
                            [ca.vertcat(eta, ca.jacobian(eta, q) @ v)], ["x"], ["f_c"])
 
-    @functools.cache
+    @_built_once
     def implicit_dynamics_fun(self) -> ca.Function:
         """Residuals of Eq. (7) and of the acceleration-level closure, for collocation.
 
@@ -242,7 +255,7 @@ class SymbolicDynamics:
         return ca.Function("implicit_dynamics", [q, v, a, tau, lam], [r_dyn, r_acc],
                            ["q", "v", "a", "tau", "lam"], ["r_dyn", "r_acc"])
 
-    @functools.cache
+    @_built_once
     def forward_dynamics_generalized_fun(self) -> ca.Function:
         """(x, f) -> (x_dot, lambda) for a generalized force f (nv,) [N m or N] on all joints.
 
@@ -265,14 +278,14 @@ class SymbolicDynamics:
                                                       -sol[self.nv:]],
                            ["x", "f"], ["x_dot", "lam"])
 
-    @functools.cache
+    @_built_once
     def forward_dynamics_fun(self) -> ca.Function:
         """Eq. (8): (x, tau) -> (x_dot, lambda), x = [q; v], tau the actuator torques."""
         x = ca.SX.sym("x", 2 * self.nv)
         x_dot, lam = self.forward_dynamics_generalized_fun()(x, self._B @ self._tau)
         return ca.Function("f", [x, self._tau], [x_dot, lam], ["x", "tau"], ["x_dot", "lam"])
 
-    @functools.cache
+    @_built_once
     def constrained_inverse_dynamics_fun(self) -> ca.Function:
         """(q, v, a) -> (tau, lambda) solving B tau + J^T lambda = M a + C v + G (Eq. 7).
 
@@ -293,7 +306,7 @@ class SymbolicDynamics:
         return ca.Function("inverse_dynamics", [qm, vm, am], [sol[: self.nu], sol[self.nu:]],
                            ["q", "v", "a"], ["tau", "lam"])
 
-    @functools.cache
+    @_built_once
     def energy_fun(self) -> ca.Function:
         """E(q, v) = 1/2 v^T M v + V(q) [J]."""
         q, v = self._q, self._v
@@ -301,7 +314,7 @@ class SymbolicDynamics:
         return ca.Function("E", [q, v], [kinetic + self.potential_energy_expr(q)], ["q", "v"],
                            ["E"])
 
-    @functools.cache
+    @_built_once
     def energy_rate_fun(self) -> ca.Function:
         """dE/dt (q, v, a) = dE/dq v + dE/dv a [W]."""
         q, v, a = self._q, self._v, self._a

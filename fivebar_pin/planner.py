@@ -125,28 +125,30 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
         "x_start": prob.x_start.tolist(), "x_goal": prob.x_goal.tolist(),
         "labels": dict(prob.labels),
     }
-    summary["accepted"] = bool(solved and check.accepted)
     return TrajectoryResult(arrays, summary)
 
 
-def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings = TranscriptionSettings(),
+def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None = None,
                 guess: Guess | TrajectoryResult | str | Callable = "auto",
-                options: SolverOptions = SolverOptions(), continuation: bool = True,
+                options: SolverOptions | None = None, continuation: bool = True,
                 quiet: bool = False, raise_on_failure: bool = False) -> TrajectoryResult:
     """Transcribe, guess, solve, verify and evaluate a switch.
 
     Args:
         problem: what to solve.
-        settings: mesh and method.
+        settings: mesh and method (default: TranscriptionSettings(), the paper's N = 100,
+            Nc = 4, Radau, projection).
         guess: "auto" (Case I arcs if start and goal share an input mode, else Case II),
             "linear" (Case II), a :class:`Guess` on this grid, a callable nlp -> Guess, or a
             saved result (warm start).
-        options: IPOPT settings.
+        options: IPOPT settings (default: SolverOptions()).
         continuation: on failure, retry from a solution on a 5x coarser mesh.
         quiet: no progress on stderr.
         raise_on_failure: raise SolveError (with ``.result``) instead of returning a failed
             result.
     """
+    settings = settings or TranscriptionSettings()
+    options = options or SolverOptions()
     dyn = SymbolicDynamics(problem.mechanism)
     t0 = time.perf_counter()
     nlp = CollocationNLP(problem, settings, dyn)

@@ -19,7 +19,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 TARGETS = {1: {"time_build_s": 1.0, "time_solve_s": 0.5, "wall_s": 5.0},
            2: {"wall_s": 30.0}}

@@ -56,7 +56,8 @@ def _bar_visual(start, end, material: str, radius: float = BAR_RADIUS) -> str:
     mid = (np.asarray(start, float) + np.asarray(end, float)) / 2
     yaw = math.atan2(d[1], d[0])
     return (
-        f'    <visual>\n      <origin xyz="{_v([mid[0], mid[1], 0])}" rpy="0 {math.pi / 2:.10g} {yaw:.10g}"/>\n'
+        f'    <visual>\n      <origin xyz="{_v([mid[0], mid[1], 0])}" '
+        f'rpy="0 {math.pi / 2:.10g} {yaw:.10g}"/>\n'
         f'      <geometry><cylinder radius="{radius}" length="{np.linalg.norm(d):.10g}"/></geometry>\n'
         f'      <material name="{material}"/>\n    </visual>\n'
     )

@@ -137,7 +137,7 @@ def rssr_geometry(p=RSSR) -> dict:
         raise ValueError("RSSR does not assemble at the reference crank angle")
     candidates = [base + math.acos(k / rho), base - math.acos(k / rho)]
     points = [o4 + r4 * np.array([0.0, math.cos(f), math.sin(f)]) for f in candidates]
-    phi, b = min(zip(candidates, points), key=lambda fp: fp[1][2])  # B below the rocker axis
+    phi, b = min(zip(candidates, points, strict=True), key=lambda fp: fp[1][2])  # B below the rocker axis
     return {"O2": o2, "O4": o4, "A": a, "B": b, "phi": phi}
 
 
@@ -323,7 +323,8 @@ def rssr_urdf(p=RSSR) -> str:
                 "     Crank actuated; gravity -y; SI units. Reference (q = 0): crank at "
                 f"{p['theta_ref_deg']:g} deg, rocker angle {math.degrees(g['phi']):.6f} deg "
                 "about +x from +y.")
-        + '  <link name="base_link">\n' + _cylinder_visual(o2 - [0, 0, 0.01], o2 + [0, 0, 0.01], "joint", 0.005)
+        + '  <link name="base_link">\n'
+        + _cylinder_visual(o2 - [0, 0, 0.01], o2 + [0, 0, 0.01], "joint", 0.005)
         + _cylinder_visual(o4 - [0.01, 0, 0], o4 + [0.01, 0, 0], "joint", 0.005)
         + _cylinder_visual(o2, [o4[0], 0, 0], "joint", 0.002)
         + _cylinder_visual([o4[0], 0, 0], o4, "joint", 0.002)

@@ -157,7 +157,7 @@ def _robustness_table(key, rob, paper_k):
     lines = []
     for label, rep in zip(("Eq. (21) as written: Kp = 1, Ki = 0.1 (per step)",
                            "damped variant: Kp = 1, Ki = 0.01 (per step), Kd = 0.05 Nm s/rad"),
-                          rob[key]):
+                          rob[key], strict=True):
         lines.append(f"\n*{label}*\n")
         lines.append("| τ_d signs | settled | T_ss [s] | thermal loss [J] | note |")
         lines.append("|---|---|---|---|---|")

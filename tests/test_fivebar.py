@@ -6,6 +6,8 @@ lengths in m (Table I read in centimetres).
 
 from __future__ import annotations
 
+import dataclasses
+
 import itertools
 import math
 
@@ -60,7 +62,7 @@ def test_paper_geometry_is_table_one_in_centimetres():
     assert np.allclose(k @ (G.P0 - G.C0), G.F0 - G.C0, atol=1e-16)
     # value semantics of the frozen dataclass
     assert fb.FiveBarGeometry.paper() == G and hash(fb.FiveBarGeometry.paper()) == hash(G)
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         G.A0 = np.zeros(2)
     with pytest.raises(ValueError):
         G.A0[0] = 1.0  # read-only arrays

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import os
 import time
 import xml.etree.ElementTree as ET
 from pathlib import Path

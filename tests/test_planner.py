@@ -12,7 +12,7 @@ import json
 import numpy as np
 import pytest
 
-from fivebar_pin.errors import AssemblyError, ProblemError, ResultFileError, SolveError
+from fivebar_pin.errors import ProblemError, ResultFileError, SolveError
 from fivebar_pin.examples import example_configurations, load_fivebar
 from fivebar_pin.ocp.problem import SwitchProblem
 from fivebar_pin.ocp.solve import SUCCESS_STATUSES, SolverOptions

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 
-import casadi as ca
 import numpy as np
 import pytest
 
@@ -75,11 +74,11 @@ def test_unforced_conserves_energy_and_stays_on_manifold(setup):
     run = simulate_tracking(mech, result, np.zeros(2), step=0.015, t_max=T, control=False,
                             feedforward=False, symbolic=sym)
     assert np.all(run.tau == 0.0)
-    energy = np.array([float(sym.energy_fun()(q, v)) for q, v in zip(run.q, run.v)])
+    energy = np.array([float(sym.energy_fun()(q, v)) for q, v in zip(run.q, run.v, strict=True)])
     kinetic_max = max(float(sym.energy_fun()(q, v) - sym.energy_fun()(q, 0 * v))
-                      for q, v in zip(run.q, run.v))
+                      for q, v in zip(run.q, run.v, strict=True))
     eta = max(np.max(np.abs(mech.closure_residual(q))) for q in run.q)
-    jv = max(np.max(np.abs(mech.closure_jacobian(q) @ v)) for q, v in zip(run.q, run.v))
+    jv = max(np.max(np.abs(mech.closure_jacobian(q) @ v)) for q, v in zip(run.q, run.v, strict=True))
     drift = np.max(np.abs(energy - energy[0]))
     print(f"energy drift {drift:.3g} J (max kinetic {kinetic_max:.3g} J), |eta| {eta:.3g} m, "
           f"|Jv| {jv:.3g} m/s, projection {run.max_projection}")

@@ -214,9 +214,9 @@ class CollocationNLP:
         x_next = z[lay.nz - nx:]
         # the states where the dynamics hold: X itself, or its projection Xp
         dyn_states = [p[0] for p in projected] if lay.n_pp else [p[0] for p in pts]
-        xdots = [ca.vertcat(Xd[n:], a) for Xd, (_, a, _, _) in zip(dyn_states, pts)]
+        xdots = [ca.vertcat(Xd[n:], a) for Xd, (_, a, _, _) in zip(dyn_states, pts, strict=True)]
         rows_dyn, rows_col = [], []
-        for j, ((X, a, tau, lam), Xd) in enumerate(zip(pts, dyn_states)):
+        for j, ((X, a, tau, lam), Xd) in enumerate(zip(pts, dyn_states, strict=True)):
             r_dyn, r_acc = implicit(Xd[:n], Xd[n:], a, tau, lam)
             rows_dyn += [r_dyn, r_acc]  # Eq. (15)
             rows_col.append(X - xk - h * sum(col.beta[j, i] * xdots[i] for i in range(lay.Nc)))
@@ -226,7 +226,7 @@ class CollocationNLP:
             fc_fun = dyn.constraint_expr_fun()
             radau = s.scheme is CollocationScheme.RADAU
             rows_pp, rows_ppm, rows_ppj = [], [], []
-            for j, ((X, *_), (Xp, nu)) in enumerate(zip(pts, projected)):
+            for j, ((X, *_), (Xp, nu)) in enumerate(zip(pts, projected, strict=True)):
                 if radau and j == lay.Nc - 1:  # X_kNc = x~_{k+1}: its projection is x_{k+1}
                     rows_pp.append(Xp - x_next)
                     rows_ppm.append(nu)

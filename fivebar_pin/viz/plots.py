@@ -177,7 +177,7 @@ def _space_figure(mech, result, space: str) -> Figure:
     fig = Figure(figsize=(4.3 * len(inst), 5.2), layout="constrained")
     axes = fig.subplots(1, len(inst), squeeze=False)[0]
     seen = {}
-    for ax, t in zip(axes, inst):
+    for ax, t in zip(axes, inst, strict=True):
         q = _at(t_d, qp_d, t)
         mode = _mode(q)
         col = MODE_COLORS[mode]
