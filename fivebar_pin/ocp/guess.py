@@ -4,11 +4,12 @@ Case I (start and goal in the same input mode): a family of circular arcs in act
 from theta_I to theta_F, each described by its signed central angle gamma (the arc turns
 through gamma about its centre; |gamma| -> 0 is the straight chord, |gamma| -> 2 pi a nearly
 full circle, the sign picks the side). Each arc is traversed with a trapezoidal speed
-profile s(t) (accelerate over T/3, cruise, decelerate over T/3); the passive joints follow
-by Newton assembly continued along the arc from the start configuration, so the arc stays
-on the start's assembly branch; torques come from the constrained inverse dynamics. Arcs that
-do not assemble everywhere, or cross an input singularity, are rejected. Among the rest the
-least Eq. (14) objective wins. Case II: linear interpolation of q, zero velocity, torque.
+profile s(t) (accelerate over about T/3, rounded to whole elements, cruise, decelerate).
+The passive joints follow by Newton assembly continued along the arc from the start
+configuration, so the arc stays on the start's assembly branch; torques come from the
+constrained inverse dynamics. Arcs that do not assemble everywhere, or cross an input
+singularity, are rejected. Among the rest the least Eq. (14) objective wins.
+Case II: linear interpolation of q, zero velocity, acceleration and torque.
 """
 
 from __future__ import annotations
@@ -45,15 +46,20 @@ class Guess:
 
 
 def trapezoid_profile(t: np.ndarray, T: float, accel_fraction: float = 1 / 3):
-    """s, s_dot, s_ddot of a trapezoidal speed profile from s(0) = 0 to s(T) = 1."""
+    """s, s_dot, s_ddot of a trapezoidal speed profile from s(0) = 0 to s(T) = 1.
+
+    At the two corners s_ddot takes its value from the left (the segment that ends there),
+    as a Radau point at an element's end belongs to that element.
+    """
     ta = accel_fraction * T
     vmax = 1.0 / (T - ta)
     acc = vmax / ta
     t = np.asarray(t, float)
-    s = np.where(t < ta, 0.5 * acc * t**2,
-                 np.where(t <= T - ta, vmax * (t - ta / 2), 1 - 0.5 * acc * (T - t) ** 2))
-    sd = np.where(t < ta, acc * t, np.where(t <= T - ta, vmax, acc * (T - t)))
-    sdd = np.where(t < ta, acc, np.where(t <= T - ta, 0.0, -acc))
+    accel, cruise = t <= ta * (1 + 1e-12), t <= (T - ta) * (1 + 1e-12)
+    s = np.where(accel, 0.5 * acc * t**2,
+                 np.where(cruise, vmax * (t - ta / 2), 1 - 0.5 * acc * (T - t) ** 2))
+    sd = np.where(accel, acc * t, np.where(cruise, vmax, acc * (T - t)))
+    sdd = np.where(accel, acc, np.where(cruise, 0.0, -acc))
     return s, sd, sdd
 
 
@@ -124,8 +130,15 @@ def actuator_path_states(nlp: CollocationNLP, times, theta, theta_d, theta_dd,
     return x, a, tau, lam
 
 
+def _accel_fraction(nlp: CollocationNLP) -> float:
+    """1/3 rounded to whole elements: the profile's acceleration jumps fall on knots, so
+    within every element the guess is smooth and nearly satisfies Eq. (16)."""
+    N = nlp.settings.N
+    return max(round(N / 3), 1) / N if N >= 3 else 1 / 3
+
+
 def _arc_states(nlp, assembler, theta_i, theta_f, gamma, times, continuation_steps=16):
-    s, sd, sdd = trapezoid_profile(times, nlp.problem.horizon)
+    s, sd, sdd = trapezoid_profile(times, nlp.problem.horizon, _accel_fraction(nlp))
     pts, d1, d2 = arc_path(theta_i, theta_f, gamma, s)
     return actuator_path_states(nlp, times, pts, d1 * sd[:, None],
                                 d2 * sd[:, None] ** 2 + d1 * sdd[:, None], assembler,

@@ -31,6 +31,7 @@ the ``jac_g``, ``grad_f`` and ``hess_lag`` functions of ``nlpsol``.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from enum import Enum
 
@@ -41,6 +42,8 @@ from ..dynamics import SymbolicDynamics
 from ..verify import ACCEPT_JUMP
 from .collocation import Collocation, CollocationScheme, collocation
 from .problem import SwitchProblem
+
+_THREADS = max(1, min(os.cpu_count() or 1, 4))  # element evaluations in parallel
 
 
 class Method(Enum):
@@ -299,7 +302,7 @@ class CollocationNLP:
         Z = ca.reshape(w[index.tolist()], lay.nz, N)
 
         def mapped(fun, *args):
-            return fun.map(N, "serial")(*args)
+            return fun.map(N, "thread", _THREADS)(*args)
 
         G = ca.vec(mapped(self._f_g, Z))
         g = G[np.flatnonzero(flat_keep).tolist()]
@@ -334,7 +337,7 @@ class CollocationNLP:
         gather = ca.DM(ca.Sparsity.triplet(N * nge, self.ng, np.flatnonzero(flat_keep).tolist(),
                                            list(range(self.ng))), 1.0)
         lam_elements = ca.reshape(ca.mtimes(gather, lam_g), nge, N)
-        hess_vals = ca.vec(self._f_hess.map(N, "serial")(Z, ca.repmat(lam_f, 1, N),
+        hess_vals = ca.vec(self._f_hess.map(N, "thread", _THREADS)(Z, ca.repmat(lam_f, 1, N),
                                                         lam_elements))
         hess_local_rows = lambda k, r: r + offsets[k]  # noqa: E731
         hess, self.hess_sparsity = scatter(self._sp_hess, hess_vals, lay.nw, hess_local_rows)
