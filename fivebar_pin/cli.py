@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -141,7 +143,7 @@ def _load_result(args, mech):
 
 
 def cmd_play(args) -> int:
-    from .viz.player import export_html, serve
+    from .viz.player import export_html, serve, stop
 
     mech = _mechanism(args)
     result = _load_result(args, mech)
@@ -152,15 +154,22 @@ def cmd_play(args) -> int:
         return 0
     vis, url = serve(mech, result.t, result.q, port=args.port, open_browser=not args.no_browser,
                      **kw)
-    print(f"Meshcat viewer: {url}  (play/pause/scrub under Animations; Ctrl-C to stop)")
-    if args.no_wait:
-        return 0
+    print(f"Meshcat viewer: {url}  (play/pause/scrub under Animations; Ctrl-C to stop)",
+          flush=True)
     try:
-        import time
-        while True:
-            time.sleep(1.0)
+        if not args.no_wait:
+            signal.signal(signal.SIGTERM, _raise_interrupt)
+            while True:
+                time.sleep(1.0)
     except KeyboardInterrupt:
-        return 0
+        pass
+    finally:
+        stop(vis)  # never leave a Meshcat server behind
+    return 0
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 def _player_kwargs(mech, result) -> dict:

@@ -116,12 +116,6 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _stop(vis):
-    proc = vis.window.server_proc
-    proc.kill()
-    proc.wait()
-
-
 def test_serve(mech, monkeypatch, capsys):
     opened = []
     monkeypatch.setattr(webbrowser, "open", lambda url, new=0: opened.append(url))
@@ -133,7 +127,7 @@ def test_serve(mech, monkeypatch, capsys):
         with urllib.request.urlopen(url, timeout=10) as r:
             assert r.status == 200 and b"meshcat" in r.read().lower()
     finally:
-        _stop(vis)
+        player.stop(vis)
     assert capsys.readouterr().out == ""  # prints nothing
 
     monkeypatch.setattr(webbrowser, "get", lambda *a: object())
@@ -144,7 +138,7 @@ def test_serve(mech, monkeypatch, capsys):
         with urllib.request.urlopen(url, timeout=10) as r:
             assert r.status == 200
     finally:
-        _stop(vis)
+        player.stop(vis)
 
 
 def test_serve_port_in_use(mech):

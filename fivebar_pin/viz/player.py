@@ -241,7 +241,7 @@ def _visualizer(zmq_url=None):
         return meshcat.Visualizer(zmq_url=zmq_url)
 
 
-def _stop(vis) -> None:
+def stop(vis) -> None:
     """Kill the Meshcat server process that this module started for ``vis``."""
     proc = getattr(vis.window, "server_proc", None)
     if proc is not None and proc.poll() is None:
@@ -260,7 +260,7 @@ def export_html(mechanism, t, q, path, **kw) -> Path:
         animate(vis, mechanism, t, q, **kw)
         html = vis.static_html()
     finally:
-        _stop(vis)
+        stop(vis)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
@@ -310,7 +310,7 @@ def serve(mechanism, t, q, port=None, open_browser=True, **kw):
     try:
         animate(vis, mechanism, t, q, **kw)
     except BaseException:
-        _stop(vis)
+        stop(vis)
         raise
     url = vis.url()
     if open_browser:
