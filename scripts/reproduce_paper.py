@@ -250,9 +250,16 @@ EXPLANATIONS = """## Why ours differ from the paper
   (header of the second table) adds a derivative term and a smaller integral gain; it
   settles for Example 1 and is reported as it comes out for Example 2.
 - **Example 2** is found from the paper's own Case II guess (linear in q, zero velocity and
-  torque) with the exact Hessian; it crosses B0DF, then A0CP, then the input singularity,
+  torque) by one plain exact-Hessian IPOPT run; the coarse-to-fine fallback of
+  `plan_switch` was not needed. It crosses B0DF, then A0CP, then the input singularity,
   the sequence the paper describes. Our optimum is a different local minimum from the
-  paper's (its Joule energy is in the table); no hand-made trajectory is used.
+  paper's (Joule energy in the table); no hand-made trajectory is used. What differs from a
+  transcription of Eq. (8) as written, and plausibly explains why no restoration failure
+  occurs (we did not build the Eq. (8) variant to prove it): the dynamics are imposed in
+  implicit form, M a + C v + G = B τ + Jᵀλ and J a + J̇ v = 0 with a and λ as variables, so
+  no M⁻¹ or (J M⁻¹ Jᵀ)⁻¹ appears, and these stay well defined through input singularities;
+  closure rows are scaled by 1/(5 cm); derivatives are exact per element; and the
+  projection jump is bounded.
 """
 
 
