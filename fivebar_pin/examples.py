@@ -8,6 +8,7 @@ projected onto the manifold (nearest point) and the distance moved is reported.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,7 +17,15 @@ import numpy as np
 from . import fivebar as fb
 from .mechanism import Mechanism
 
-MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+def _models_dir() -> Path:
+    """models/ of the repository (editable install), else the copy a wheel installs."""
+    repo = Path(__file__).resolve().parents[1] / "models"
+    if (repo / "fivebar.urdf").exists():
+        return repo
+    return Path(sys.prefix) / "share" / "fivebar_pin" / "models"
+
+
+MODELS_DIR = _models_dir()
 FIVEBAR_URDF = MODELS_DIR / "fivebar.urdf"
 
 Q_I_PAPER = np.zeros(4)
