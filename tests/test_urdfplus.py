@@ -106,3 +106,25 @@ def test_real_urdfplus_files_parse(urdfplus_dir):
     assert len(leg.joints) == 4 and len(leg.loops) == 1
     assert leg.loops[0].parent_origin == (0.031, 0.0, 0.0)
     assert leg.loops[0].child_origin == (0.096, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("name", ["fivebar", "fourbar", "fivebar_wide", "rssr"])
+def test_tree_is_plain_urdf_for_an_independent_parser(name):
+    """yourdfpy, an independent URDF parser, reads the tree handed to Pinocchio (URDF+
+    extras removed) as valid URDF with the same links, joints, joint types and parents."""
+    import io
+
+    import yourdfpy
+
+    from fivebar_pin.examples import MODELS_DIR
+    from fivebar_pin.urdfplus import read_urdfplus
+
+    spec = read_urdfplus(MODELS_DIR / f"{name}.urdf")
+    urdf = yourdfpy.URDF.load(io.BytesIO(spec.tree_xml.encode()), build_scene_graph=False,
+                              load_meshes=False)
+    assert urdf.validate()
+    assert set(urdf.link_map) == set(spec.links)
+    theirs = {j.name: (j.type, j.parent, j.child) for j in urdf.robot.joints}
+    ours = {j.name: ("revolute" if j.type == "continuous" else j.type, j.parent, j.child)
+            for j in spec.joints}
+    assert theirs == ours
