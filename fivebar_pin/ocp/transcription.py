@@ -43,7 +43,8 @@ from ..verify import ACCEPT_JUMP
 from .collocation import Collocation, CollocationScheme, collocation
 from .problem import SwitchProblem
 
-_THREADS = max(1, min(os.cpu_count() or 1, 4))  # element evaluations in parallel
+# element functions are evaluated on this many threads (FIVEBAR_PIN_THREADS overrides)
+_THREADS = int(os.environ.get("FIVEBAR_PIN_THREADS", max(1, min(os.cpu_count() or 1, 4))))
 
 
 class Method(Enum):
