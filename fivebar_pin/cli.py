@@ -126,6 +126,7 @@ def _format_switch(s: dict, ex) -> str:
         f"re-simulation error {s['resim_max_error_q']:.2e} rad",
         "crossings   " + ", ".join(f"{k}: {[round(t, 3) for t in v]} s"
                                    for k, v in s["crossings_s"].items()),
+        *[f"warning     {w}" for w in s.get("warnings", [])],
         f"result      {s.get('result_file')}",
         f"watch it    fivebar-pin play {s.get('result_file')}   "
         f"(or --html FILE for a page to share)",
@@ -147,7 +148,7 @@ def cmd_play(args) -> int:
 
     mech = _mechanism(args)
     result = _load_result(args, mech)
-    kw = _player_kwargs(mech, result)
+    kw = _player_kwargs(mech, result, args.end_effector)
     if args.html:
         path = export_html(mech, result.t, result.q, args.html, **kw)
         print(f"wrote {path} (open it in a browser: it replays with no server)")
@@ -172,12 +173,21 @@ def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-def _player_kwargs(mech, result) -> dict:
+def _player_kwargs(mech, result, frame: str | None = None) -> dict:
+    """End-effector frame (given, else the five-bar's payload, else the last body) and the
+    singularity crossings of the result as markers."""
+    import pinocchio as pin
+
     markers = []
     for name, times in result.summary.get("crossings_s", {}).items():
         kind = "input" if name.startswith("input") else "output"
         markers += [(t, name, kind) for t in times]
-    frame = "link_payload" if mech.model.existFrame("link_payload") else None
+    model = mech.model
+    if frame is None:
+        bodies = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
+        frame = "link_payload" if model.existFrame("link_payload") else bodies[-1]
+    elif not model.existFrame(frame):
+        raise ProblemError(f"--end-effector: no frame named \"{frame}\" in {mech.name}")
     return {"ee_frame": frame, "markers": markers}
 
 
@@ -277,6 +287,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("result")
     p.add_argument("--html", metavar="FILE", help="write a self-contained HTML replay instead")
     p.add_argument("--port", type=int, help="Meshcat server port")
+    p.add_argument("--end-effector", metavar="FRAME",
+                   help="frame whose path is drawn (default: link_payload, else the last body)")
     p.add_argument("--no-browser", action="store_true", help="do not open a browser tab")
     p.add_argument("--no-wait", action="store_true", help="return after starting the server")
     p.set_defaults(func=cmd_play)

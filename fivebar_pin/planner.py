@@ -75,10 +75,10 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
     if paper:
         arrays["q_paper"] = fb.q_pinocchio_to_paper(arrays["q"].T, mech.joint_names).T
     verifier = verifier or Verifier(nlp.dynamics, nlp.colloc.tau, nlp.colloc.w)
-    check = verifier.verify(arrays["t"], arrays["q"], arrays["v"], tau_knots, arrays["X_points"],
-                            parts["tau"], x_tilde, check_jump=s.method is Method.PROJECTION)
     w_if = work_between(nlp.dynamics, prob.x_start, prob.x_goal)
     joule = joule_energy(parts["tau"], nlp.h, nlp.colloc.w, prob.joule_coefficient)
+    check = verifier.verify(arrays["t"], arrays["q"], arrays["v"], tau_knots, arrays["X_points"],
+                            parts["tau"], x_tilde, check_jump=s.method is Method.PROJECTION)
     guess_joule = joule_energy(guess_parts["tau"], nlp.h, nlp.colloc.w, prob.joule_coefficient)
     times = np.concatenate([nlp.times_knots, nlp.times_points.ravel()])
     qs = np.vstack([parts["x"][:, :n], parts["X"][:, :, :n].reshape(-1, n)])
@@ -88,6 +88,12 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
     if asm is not None and not paper:
         measures["input_det_Jp"] = asm.input_mode_measure
     solved = outcome.success
+    warnings = []
+    if s.method is Method.PROJECTION and check.max_projection_jump > 0.99 * s.jump_bound:
+        warnings.append(
+            f"the projection jump reaches its bound ({check.max_projection_jump:.3g}): the "
+            f"optimiser uses the projection to leave the dynamics; refine the mesh (N = {s.N}) "
+            f"and compare (re-simulation error {check.resim_max_error_q:.3g} rad)")
     summary = {
         "mechanism": mech.name,
         "urdf": mech.source.path if mech.source else None,
@@ -98,6 +104,7 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
         "accepted": bool(solved and check.accepted),
         "rejection_reasons": ([] if solved else [f"IPOPT: {outcome.status}"])
         + list(check.reasons),
+        "warnings": warnings,
         "iterations": outcome.iterations,
         "time_build_s": time_build_s,
         "time_guess_s": time_guess_s,

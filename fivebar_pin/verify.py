@@ -18,6 +18,13 @@ max |x_{k+1} - x~_{k+1}| <= 1e-4 (rad, rad/s), which Eq. (19) itself does not bo
 converged projection only removes the collocation's local truncation error: measured on
 Example 1, 1.6e-10 at N = 100 and 1.6e-5 at N = 20 (it scales like h^7 for Nc = 4). A jump
 to another assembly branch is orders of magnitude larger than 1e-4.
+
+One more acceptance test, not in the paper: the element energy balances, summed in absolute
+value, must stay below 1 % of the actuators' work throughput, integral |tau . theta_dot| dt.
+The velocity rows of Eq. (19) can remove (or add) mechanical energy at every knot; where a
+task needs braking (negative work, e.g. a link falling under gravity to a rest state) an
+optimiser can use the projection as a free brake at every knot, within the jump bound, and
+every paper criterion still passes. (A jump at its bound is also reported as a warning.)
 """
 
 from __future__ import annotations
@@ -34,6 +41,7 @@ ACCEPT_R_P = 1e-9  # [m]
 ACCEPT_R_V = 1e-9  # [m/s]
 ACCEPT_E = 1e-4  # [W]
 ACCEPT_JUMP = 1e-4  # [rad, rad/s]
+ACCEPT_ENERGY_RTOL = 0.01  # summed element energy-balance errors / integral |tau . theta_dot|
 
 
 def paper_aggregate(values: np.ndarray, n_elements: int) -> float:
@@ -59,6 +67,8 @@ class Verification:
     max_projection_jump: float
     energy_balance_max_J: float
     energy_balance_sum_J: float
+    energy_balance_abs_sum_J: float  # sum_k |E(x_k+1) - E(x_k) - W_k|
+    actuator_work_abs_J: float  # integral of |tau . theta_dot| dt, the energy flow scale
     resim_max_error_q: float  # [rad]
     resim_max_error_v: float  # [rad/s]
     accepted: bool
@@ -139,6 +149,8 @@ class Verifier:
             max_projection_jump=jump,
             energy_balance_max_J=float(np.max(np.abs(balance))),
             energy_balance_sum_J=float(np.sum(balance)),
+            energy_balance_abs_sum_J=float(np.sum(np.abs(balance))),
+            actuator_work_abs_J=float(np.sum(h * (np.abs(power) @ self.w))),
             resim_max_error_q=float(err[:, : self.n].max()),
             resim_max_error_v=float(err[:, self.n:].max()))
         reasons = []
@@ -150,4 +162,10 @@ class Verifier:
             reasons.append(f"e = {metrics['e_W']:.3g} W > {ACCEPT_E:g}")
         if check_jump and not jump <= ACCEPT_JUMP * (1 + 1e-6):  # IPOPT meets the bound to ~1e-11
             reasons.append(f"projection jump {jump:.3g} > {ACCEPT_JUMP:g}")
+        leak, flow = metrics["energy_balance_abs_sum_J"], metrics["actuator_work_abs_J"]
+        if not leak <= ACCEPT_ENERGY_RTOL * flow:
+            reasons.append(
+                f"energy balance: the elements gain or lose {leak:.3g} J that the actuators did "
+                f"not supply, more than {100 * ACCEPT_ENERGY_RTOL:g} % of the actuators' work "
+                f"{flow:.3g} J (the projection of Eq. 19 acts as a source or a brake)")
         return Verification(**metrics, accepted=not reasons, reasons=tuple(reasons))
