@@ -301,3 +301,17 @@ def test_projected_collocation_states_lie_on_the_manifold(example1, projected, f
 def test_project_points_needs_projection():
     with pytest.raises(ValueError, match="projection"):
         TranscriptionSettings(method=Method.PLAIN, project_points=True)
+
+
+def test_energy_bookkeeping_rejects_a_free_brake(projected, fivebar):
+    """Scaling the knot velocities down by 3 % keeps every closure residual at zero (J v = 0
+    is linear in v) but removes kinetic energy that no actuator absorbed: the summed element
+    energy balance exceeds 1 % of the actuators' work and the result is rejected."""
+    arrays = dict(projected.arrays)
+    arrays["v"] = projected.v * 0.97
+    tampered = TrajectoryResult(arrays, dict(projected.summary))
+    check = tampered.verify(fivebar)
+    assert check.r_p_m <= ACCEPT_R_P and check.r_v_mps <= ACCEPT_R_V
+    assert not check.accepted
+    assert any(r.startswith("energy balance") for r in check.reasons)
+    assert projected.verify(fivebar).accepted
