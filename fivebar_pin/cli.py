@@ -55,7 +55,12 @@ def cmd_statics(args) -> int:
     mech = _mechanism(args)
     if args.actuated_q is not None or not _is_fivebar(mech):
         q_act = None if args.actuated_q is None else _finite_floats(args.actuated_q, "--actuated-q")
-        report = generic_statics_report(mech, q_act, end_effector=args.end_effector)
+        q_start = None if args.branch is None else _finite_floats(args.branch, "--branch")
+        if q_start is not None and q_start.shape != (mech.nv,):
+            raise ProblemError(f"--branch needs {mech.nv} values (Pinocchio order "
+                               f"{', '.join(mech.joint_names)})")
+        report = generic_statics_report(mech, q_act, q_start=q_start,
+                                        end_effector=args.end_effector)
     else:
         report = fivebar_statics_report(mech)
     if args.json:
@@ -241,6 +246,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_args(p)
     p.add_argument("--actuated-q", nargs="+", type=float, metavar="V",
                    help="actuated coordinates [rad or m]: assemble and report (any mechanism)")
+    p.add_argument("--branch", nargs="+", type=float, metavar="Q",
+                   help="configuration (Pinocchio order) Newton starts from: picks the assembly "
+                        "branch (default: the reference configuration)")
     p.add_argument("--end-effector", metavar="FRAME", help="frame for output singularities")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_statics)

@@ -17,6 +17,7 @@ relative joint angle) give damped variants.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import asdict, dataclass
 
@@ -27,7 +28,12 @@ from .mechanism import Mechanism
 from .ocp.collocation import lagrange_basis
 from .result import TrajectoryResult
 
-SIGNS = {"++": (1, 1), "+-": (1, -1), "-+": (-1, 1), "--": (-1, -1)}
+def sign_patterns(m: int) -> dict[str, tuple[int, ...]]:
+    """All 2^m sign choices of the disturbance, keyed "++", "+-", ... ("+", "-" for m = 1)."""
+    return {"".join("+" if s > 0 else "-" for s in signs): signs
+            for signs in itertools.product((1, -1), repeat=m)}
+
+
 
 
 @dataclass(frozen=True)
@@ -253,7 +259,8 @@ def optimal_thermal_loss(result: TrajectoryResult, joule_coefficient: float = 1.
 def robustness_study(mechanism: Mechanism, result: TrajectoryResult, gains: PIGains = PIGains(),
                      joint_damping: float = 0.0, fraction: float = 0.03,
                      runs_out: dict | None = None, **kw) -> dict:
-    """Eq. (21) under the four disturbances tau_d = fraction [+/- tau1_RMS, +/- tau2_RMS].
+    """Eq. (21) under the 2^m constant disturbances tau_d = fraction [+/- tau_i_RMS] (the
+    paper's four for two actuators).
 
     RMS is the conventional sqrt(mean_k tau_k^2) over the N+1 knot torques (NOTES.md).
     Returns a JSON-ready dict (settling_time_s None where not settled); ``kw`` goes to
@@ -264,7 +271,7 @@ def robustness_study(mechanism: Mechanism, result: TrajectoryResult, gains: PIGa
     if kw.get("symbolic") is None:
         kw["symbolic"] = SymbolicDynamics(mechanism)
     runs = {}
-    for name, signs in SIGNS.items():
+    for name, signs in sign_patterns(len(rms)).items():
         run = simulate_tracking(mechanism, result, fraction * np.array(signs) * rms, gains,
                                 joint_damping=joint_damping, **kw)
         if runs_out is not None:

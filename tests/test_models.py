@@ -20,6 +20,7 @@ Tolerances (measured values in the comments):
 from __future__ import annotations
 
 import importlib.util
+import json
 import math
 import time
 import xml.etree.ElementTree as ET
@@ -535,3 +536,18 @@ def test_several_loop_constraints(tmp_path):
         worst = max(worst, np.max(np.abs(mech.forward_dynamics_pinocchio(q, v, tau) - ref))
                     / np.max(np.abs(ref)))
     assert worst < 1e-10
+
+
+def test_robustness_for_one_actuator(tmp_path, capsys):
+    """The robustness study is not tied to two actuators: the four-bar (one) gets the two
+    disturbance signs "+" and "-", each with a finite thermal loss."""
+    code, _, err = run_cli(capsys, "switch", "--urdf", str(FOURBAR), "--to-actuated", "1.5",
+                           "--N", "10", "--Nc", "3", "--T", "1.0", "--out", str(tmp_path),
+                           "--quiet")
+    assert code in (0, 1), err
+    code, out, err = run_cli(capsys, "robustness", str(tmp_path / "switch.npz"), "--urdf",
+                             str(FOURBAR), "--json")
+    assert code == 0, err
+    report = json.loads(out)
+    assert set(report["runs"]) == {"+", "-"}
+    assert all(np.isfinite(r["thermal_loss_J"]) for r in report["runs"].values())
