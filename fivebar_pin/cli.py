@@ -202,7 +202,15 @@ def cmd_plot(args) -> int:
     mech = _mechanism(args)
     result = _load_result(args, mech)
     out_dir = args.out or Path(args.result).parent
-    for path in plot_result(mech, result, out_dir=out_dir):
+    runs = None
+    if args.robustness:  # Fig. 6: the disturbed PI runs beside the optimum
+        from .simulate import PIGains, robustness_study
+
+        found: dict = {}
+        robustness_study(mech, result, gains=PIGains(kp=args.kp, ki=args.ki, kd=args.kd),
+                         joint_damping=args.joint_damping, runs_out=found)
+        runs = dict(found)  # labelled "PI, tau_d <signs>" by the plot
+    for path in plot_result(mech, result, out_dir=out_dir, robustness=runs):
         print(f"wrote {path}")
     return 0
 
@@ -233,6 +241,14 @@ def _add_model_args(p) -> None:
                    help="actuated joints (default: those with a <transmission>)")
     p.add_argument("--gravity", nargs=3, type=float, metavar=("GX", "GY", "GZ"),
                    help="world gravity [m/s^2] (default 0 -9.81 0)")
+
+
+def _add_gain_args(p) -> None:
+    p.add_argument("--kp", type=float, default=1.0, help="[N m/rad] (paper: 1)")
+    p.add_argument("--ki", type=float, default=0.1,
+                   help="[N m/rad], multiplies the sum of errors over steps (paper: 0.1)")
+    p.add_argument("--kd", type=float, default=0.0, help="[N m s/rad] (paper: none)")
+    p.add_argument("--joint-damping", type=float, default=0.0, help="[N m s/rad] on every joint")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -305,15 +321,15 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_args(p)
     p.add_argument("result")
     p.add_argument("--out", help="directory (default: beside the result)")
+    p.add_argument("--robustness", action="store_true",
+                   help="also simulate the disturbed PI runs (Eq. 21) for the thermal figure")
+    _add_gain_args(p)
     p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("robustness", help="feedforward + PI under torque disturbances (Eq. 21)")
     _add_model_args(p)
     p.add_argument("result")
-    p.add_argument("--kp", type=float, default=1.0, help="[N m/rad] (paper: 1)")
-    p.add_argument("--ki", type=float, default=0.1, help="[N m/rad] (paper: 0.1)")
-    p.add_argument("--kd", type=float, default=0.0, help="[N m s/rad] (paper: none)")
-    p.add_argument("--joint-damping", type=float, default=0.0, help="[N m s/rad] on every joint")
+    _add_gain_args(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_robustness)
     return parser

@@ -152,3 +152,18 @@ def test_tracking_runs_are_drawn_until_settling(mech, ex1_result, tmp_path):
     assert "T_{ss}" in line.get_label() and "0.1700 J" in line.get_label()
     with pytest.raises(ProblemError, match="time series"):
         plots._thermal_figure(ex1_result, {"++": {"settling_time_s": 1.7}})
+
+
+def test_cli_plot_with_robustness_runs(tmp_path, capsys):
+    """plot --robustness simulates the disturbed PI runs and draws them in the thermal
+    figure (Fig. 6); every figure is still written."""
+    from fivebar_pin import cli
+
+    assert cli.main(["switch", "--example", "1", "--N", "10", "--out", str(tmp_path),
+                     "--quiet"]) == 0
+    capsys.readouterr()
+    code = cli.main(["plot", str(tmp_path / "example1.npz"), "--robustness", "--kd", "0.05",
+                     "--ki", "0.01"])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert out.count("wrote") == 8 and (tmp_path / "example1_thermal.png").stat().st_size > 10_000
