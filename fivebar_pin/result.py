@@ -30,6 +30,8 @@ X_points_unprojected, nu           with projected collocation states only: the s
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
 import os
 import tempfile
@@ -111,11 +113,19 @@ class TrajectoryResult:
 
     # ------------------------------------------------------------------ files
     def save(self, path: str | Path) -> Path:
-        """Write ``path`` (.npz) and its .json summary, each atomically (temp file + rename)."""
+        """Write ``path`` (.npz) and its .json summary, each atomically (temp file + rename).
+
+        The summary records the SHA-256 of the .npz, so a pair left mismatched by an
+        interrupted save (new arrays, old summary) is refused by :meth:`load`.
+        """
         path = Path(path).with_suffix(".npz")
         path.parent.mkdir(parents=True, exist_ok=True)
-        summary = dict(self.summary, format_version=FORMAT_VERSION)
-        _atomic_write(path, lambda f: np.savez_compressed(f, **self.arrays))
+        buffer = io.BytesIO()
+        np.savez_compressed(buffer, **self.arrays)
+        blob = buffer.getvalue()
+        summary = dict(self.summary, format_version=FORMAT_VERSION,
+                       arrays_sha256=hashlib.sha256(blob).hexdigest())
+        _atomic_write(path, lambda f: f.write(blob))
         _atomic_write(path.with_suffix(".json"),
                       lambda f: f.write(json.dumps(summary, indent=2, default=_json).encode()))
         return path
@@ -143,6 +153,10 @@ class TrajectoryResult:
             raise ResultFileError(f"{meta}: summary file missing beside {path.name}") from None
         except json.JSONDecodeError as exc:
             raise ResultFileError(f"{meta}: corrupt JSON ({exc})") from None
+        digest = summary.get("arrays_sha256")
+        if digest is not None and digest != hashlib.sha256(path.read_bytes()).hexdigest():
+            raise ResultFileError(f"{meta}: summary does not belong to {path.name} (SHA-256 "
+                                  "differs: an interrupted or partial save?)")
         n_knots = arrays["t"].shape[0]
         if arrays["q"].shape[0] != n_knots or arrays["tau"].shape[0] != n_knots:
             raise ResultFileError(f"{path}: inconsistent array lengths")

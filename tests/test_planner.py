@@ -124,6 +124,7 @@ def test_save_load_round_trip_is_exact(projected, tmp_path):
     _assert_same_result(projected, loaded)
     summary = dict(loaded.summary)
     assert summary.pop("format_version") == 1
+    assert len(summary.pop("arrays_sha256")) == 64  # ties the summary to its arrays
     # JSON turns tuples into lists; the original summary holds only JSON types
     assert summary == json.loads(json.dumps(projected.summary))
     assert summary == projected.summary
@@ -315,3 +316,14 @@ def test_energy_bookkeeping_rejects_a_free_brake(projected, fivebar):
     assert not check.accepted
     assert any(r.startswith("energy balance") for r in check.reasons)
     assert projected.verify(fivebar).accepted
+
+
+def test_mismatched_summary_is_refused(projected, tmp_path):
+    """A summary from another save (as an interrupted save would leave) is detected by the
+    SHA-256 of the arrays it records."""
+    first = projected.save(tmp_path / "a")
+    other = TrajectoryResult(dict(projected.arrays, t=projected.t + 1.0), projected.summary)
+    second = other.save(tmp_path / "b")
+    first.with_suffix(".json").write_bytes(second.with_suffix(".json").read_bytes())
+    with pytest.raises(ResultFileError, match="does not belong"):
+        TrajectoryResult.load(first)
