@@ -105,9 +105,9 @@ def cmd_switch(args) -> int:
                          options=SolverOptions(max_iter=args.max_iter, progress=not args.quiet),
                          quiet=args.quiet)
     name = args.name or (f"example{args.example}" if args.example else "switch")
-    path = result.save(Path(args.out) / name)
-    result.summary["result_file"] = str(path)
-    result.save(path)  # the summary now names its own file
+    path = (Path(args.out) / name).with_suffix(".npz")
+    result.summary["result_file"] = str(path)  # the summary names its own file
+    result.save(path)
     s = result.summary
     if args.json:
         _print_json({k: v for k, v in s.items() if k != "guess"} | {"guess_case": s["guess"]["case"]})

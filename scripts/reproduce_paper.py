@@ -56,7 +56,7 @@ def solve_example(mech, k, N, out: Path, guess="auto", name=None):
     result = plan_switch(prob, TranscriptionSettings(N=N, Nc=ex.N_COLLOCATION), guess=guess,
                          quiet=True)
     result.summary["wall_time_s"] = time.perf_counter() - t0
-    path = result.save(out / (name or f"example{k}"))
+    path = (out / (name or f"example{k}")).with_suffix(".npz")
     result.summary["result_file"] = str(path)
     result.save(path)
     return result
