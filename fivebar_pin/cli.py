@@ -50,10 +50,11 @@ def _mechanism(args):
 
 # ---------------------------------------------------------------------- statics
 def cmd_statics(args) -> int:
-    from .statics import fivebar_statics_report, generic_statics_report, format_statics
+    from .examples import is_paper_fivebar
+    from .statics import fivebar_statics_report, format_statics, generic_statics_report
 
     mech = _mechanism(args)
-    if args.actuated_q is not None or not _is_fivebar(mech):
+    if args.actuated_q is not None or not is_paper_fivebar(mech):
         q_act = None if args.actuated_q is None else _finite_floats(args.actuated_q, "--actuated-q")
         q_start = None if args.branch is None else _finite_floats(args.branch, "--branch")
         if q_start is not None and q_start.shape != (mech.nv,):
@@ -70,15 +71,8 @@ def cmd_statics(args) -> int:
     return 0
 
 
-def _is_fivebar(mech) -> bool:
-    from .examples import is_paper_fivebar
-
-    return is_paper_fivebar(mech)
-
-
 # ---------------------------------------------------------------------- switch
 def cmd_switch(args) -> int:
-    from . import examples as ex
     from .ocp.collocation import CollocationScheme
     from .ocp.problem import SwitchProblem
     from .ocp.solve import SolverOptions
@@ -112,11 +106,11 @@ def cmd_switch(args) -> int:
     if args.json:
         _print_json({k: v for k, v in s.items() if k != "guess"} | {"guess_case": s["guess"]["case"]})
     else:
-        print(_format_switch(s, ex))
+        print(_format_switch(s))
     return 0 if s["accepted"] else 1
 
 
-def _format_switch(s: dict, ex) -> str:
+def _format_switch(s: dict) -> str:
     lines = [
         f"status      {s['status']}  ({s['iterations']} iterations, build {s['time_build_s']:.2f} s,"
         f" guess {s['time_guess_s']:.2f} s, solve {s['time_solve_s']:.2f} s)",
