@@ -82,11 +82,12 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
     guess_joule = joule_energy(guess_parts["tau"], nlp.h, nlp.colloc.w, prob.joule_coefficient)
     times = np.concatenate([nlp.times_knots, nlp.times_points.ravel()])
     qs = np.vstack([parts["x"][:, :n], parts["X"][:, :, :n].reshape(-1, n)])
-    measures = fivebar_measures(mech) if paper else {}
-    asm = Assembler(nlp.dynamics) if len(mech.actuated_joints) == mech.nv - mech.n_constraints \
-        else None
-    if asm is not None and not paper:
-        measures["input_det_Jp"] = asm.input_mode_measure
+    if paper:
+        measures = fivebar_measures(mech)
+    elif mech.n_actuated == mech.nv - mech.n_constraints:  # det J_p of the generic assembly
+        measures = {"input_det_Jp": Assembler(nlp.dynamics).input_mode_measure}
+    else:
+        measures = {}
     solved = outcome.success
     warnings = []
     if s.method is Method.PROJECTION and check.max_projection_jump > 0.99 * s.jump_bound:
