@@ -28,7 +28,7 @@ from .errors import FivebarPinError, SolveError
 from .evaluate import crossings, joule_energy, torque_metrics, work_between
 from .examples import fivebar_measures, is_paper_fivebar
 from .ocp.collocation import lagrange_basis
-from .ocp.guess import Guess, automatic_guess, warm_start_guess
+from .ocp.guess import Guess, automatic_guess, case_two_guess, warm_start_guess
 from .ocp.problem import SwitchProblem
 from .ocp.solve import SolveOutcome, SolverOptions, solve_nlp
 from .ocp.transcription import CollocationNLP, Method, TranscriptionSettings
@@ -136,10 +136,36 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
     return TrajectoryResult(arrays, summary)
 
 
+def _coarse_then_fine(problem: SwitchProblem, nlp: CollocationNLP, n_coarse: int, guess,
+                      options: SolverOptions, opts: SolverOptions, quiet: bool):
+    """Solve on ``n_coarse`` elements, then on ``nlp``'s mesh warm-started from that solution.
+
+    Returns the fine outcome (iterations and solve time summed over both stages) and the
+    coarse summary, or (None, summary-or-None) when the coarse stage fails.
+    """
+    settings = replace(nlp.settings, N=n_coarse)
+    _log(f"coarse mesh first: N = {n_coarse}, then N = {nlp.settings.N}", quiet)
+    try:
+        coarse = plan_switch(problem, settings, guess, options, continuation=False,
+                             coarse_to_fine=None, quiet=quiet)
+    except FivebarPinError as exc:  # e.g. no Case I arc assembles on the coarse grid
+        _log(f"coarse mesh abandoned: {exc}", quiet)
+        return None, None
+    if not coarse.summary["solved"]:
+        return None, coarse.summary
+    fine = solve_nlp(nlp, warm_start_guess(nlp, coarse).w, opts)
+    fine = replace(fine, time_solve_s=fine.time_solve_s + coarse.summary["time_solve_s"],
+                   iterations=fine.iterations + coarse.summary["iterations"])
+    _log(f"IPOPT (fine, from the coarse solution): {fine.status}, {fine.iterations} iterations "
+         "in all", quiet)
+    return fine, coarse.summary
+
+
 def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None = None,
                 guess: Guess | TrajectoryResult | str | Callable = "auto",
                 options: SolverOptions | None = None, continuation: bool = True,
-                quiet: bool = False, raise_on_failure: bool = False) -> TrajectoryResult:
+                quiet: bool = False, raise_on_failure: bool = False,
+                coarse_to_fine: str | int | None = "auto") -> TrajectoryResult:
     """Transcribe, guess, solve, verify and evaluate a switch.
 
     Args:
@@ -154,6 +180,9 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
         quiet: no progress on stderr.
         raise_on_failure: raise SolveError (with ``.result``) instead of returning a failed
             result.
+        coarse_to_fine: "auto": a Case II guess (which is not a trajectory: zero velocity and
+            torque) on N >= 40 elements is first solved on N/10 elements, and that solution
+            warm-starts the full mesh; an int: that coarse N, for any guess; None: never.
     """
     settings = settings or TranscriptionSettings()
     options = options or SolverOptions()
@@ -171,7 +200,6 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
     elif callable(guess):
         g = guess(nlp)
     elif guess == "linear":
-        from .ocp.guess import case_two_guess
         g = case_two_guess(nlp)
     else:
         g = automatic_guess(nlp)
@@ -181,32 +209,39 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
          + (f", objective {g.objective_J:.4f} J" if g.objective_J else "")
          + f" ({time_guess:.2f} s)", quiet)
     opts = replace(options, progress=options.progress and not quiet)
-    outcome = solve_nlp(nlp, g.w, opts)
-    _log(f"IPOPT: {outcome.status} after {outcome.iterations} iterations, "
-         f"{outcome.time_solve_s:.2f} s", quiet)
+    if coarse_to_fine == "auto":
+        n_coarse = max(settings.N // 10, 5) if g.case == "II" and settings.N >= 40 else None
+    else:
+        n_coarse = coarse_to_fine
+    outcome, coarse_summary, strategy = None, None, "direct"
+    if n_coarse:
+        coarse_guess = "linear" if g.case == "II" else (
+            "auto" if isinstance(guess, (Guess, TrajectoryResult)) or callable(guess) else guess)
+        outcome, coarse_summary = _coarse_then_fine(problem, nlp, int(n_coarse), coarse_guess,
+                                                    options, opts, quiet)
+        strategy = f"coarse-to-fine (N = {n_coarse}, then {settings.N})"
+    if outcome is None or not outcome.success:
+        strategy = "direct"
+        outcome = solve_nlp(nlp, g.w, opts)
+        _log(f"IPOPT: {outcome.status} after {outcome.iterations} iterations, "
+             f"{outcome.time_solve_s:.2f} s", quiet)
     if not outcome.success and continuation and settings.N >= 10:
-        coarse_settings = replace(settings, N=max(settings.N // 5, 2))
-        _log(f"retrying: coarse mesh N = {coarse_settings.N}, then N = {settings.N}", quiet)
-        try:
-            coarse = plan_switch(problem, coarse_settings,
-                                 "auto" if isinstance(guess, Guess) else guess, options,
-                                 continuation=False, quiet=quiet)
-        except FivebarPinError as exc:  # e.g. no Case I arc assembles on the coarse grid
-            _log(f"coarse mesh abandoned: {exc}", quiet)
-            coarse = None
-        if coarse is not None and coarse.summary["solved"]:
-            g2 = warm_start_guess(nlp, coarse)
-            retry = solve_nlp(nlp, g2.w, opts)
-            retry = replace(retry, time_solve_s=retry.time_solve_s + outcome.time_solve_s
-                            + coarse.summary["time_solve_s"],
-                            iterations=retry.iterations + outcome.iterations
-                            + coarse.summary["iterations"])
-            _log(f"IPOPT (continued): {retry.status} after {retry.iterations} iterations in "
-                 "all", quiet)
-            if retry.success:
-                outcome = retry
+        retry, coarse_summary = _coarse_then_fine(
+            problem, nlp, max(settings.N // 5, 2),
+            "auto" if isinstance(guess, Guess) or callable(guess) else guess, options, opts,
+            quiet)
+        if retry is not None and retry.success:
+            outcome = replace(retry, time_solve_s=retry.time_solve_s + outcome.time_solve_s,
+                              iterations=retry.iterations + outcome.iterations)
+            strategy = f"direct failed; coarse-to-fine (N = {max(settings.N // 5, 2)})"
     result = package_result(nlp, outcome, g, time_build, time_guess)
     result.summary["solver_options"] = {k: v for k, v in asdict(options).items() if k != "extra"}
+    result.summary["guess"]["strategy"] = strategy
+    if coarse_summary is not None and strategy != "direct":
+        result.summary["guess"]["coarse"] = {
+            k: coarse_summary[k] for k in ("status", "iterations", "time_solve_s",
+                                           "joule_energy_J")}
+        result.summary["guess"]["coarse"]["N"] = coarse_summary["settings"]["N"]
     if raise_on_failure and not result.summary["solved"]:
         raise SolveError(f"IPOPT failed: {outcome.status}", result=result)
     return result

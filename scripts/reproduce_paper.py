@@ -48,13 +48,13 @@ def _row(name, paper, ours, note=""):
     return f"| {name} | {_fmt(paper)} | {_fmt(ours)} | {note} |"
 
 
-def solve_example(mech, k, N, out: Path, guess="auto", name=None):
+def solve_example(mech, k, N, out: Path, guess="auto", name=None, **kw):
     cfg = ex.example_configurations(mech)[f"example{k}_q_F"]
     prob = SwitchProblem(mech, np.zeros(2 * mech.nv), np.r_[cfg.q, np.zeros(mech.nv)],
                          ex.HORIZON_S, labels={"example": k})
     t0 = time.perf_counter()
     result = plan_switch(prob, TranscriptionSettings(N=N, Nc=ex.N_COLLOCATION), guess=guess,
-                         quiet=True)
+                         quiet=True, **kw)
     result.summary["wall_time_s"] = time.perf_counter() - t0
     path = (out / (name or f"example{k}")).with_suffix(".npz")
     result.summary["result_file"] = str(path)
@@ -93,8 +93,10 @@ def main(argv=None) -> int:
     r1p = solve_example(mech, 1, args.N, res_dir,
                         guess=lambda nlp: case_one_guess(nlp, prefer_objective=0.621),
                         name="example1_paper_arc")
-    print("Example 2 (Case II) ...", file=sys.stderr)
+    print("Example 2 (Case II, coarse to fine) ...", file=sys.stderr)
     r2 = solve_example(mech, 2, args.N, res_dir)
+    print("Example 2 (Case II, directly on the full mesh) ...", file=sys.stderr)
+    r2d = solve_example(mech, 2, args.N, res_dir, name="example2_direct", coarse_to_fine=None)
     rob, runs = {}, {}
     if not args.skip_robustness:
         for key, r in (("example1", r1), ("example1_paper_arc", r1p), ("example2", r2)):
@@ -111,11 +113,12 @@ def main(argv=None) -> int:
                             if str(p).endswith(".png")]
         for svg in fig_dir.glob("*.svg"):  # the docs embed the PNGs; SVGs stay local
             svg.unlink()
-    text = render(st, r1, r1p, r2, rob, figures, args.N, out)
+    text = render(st, r1, r1p, r2, r2d, rob, figures, args.N, out)
     (out / "results.md").write_text(text)
     (out / "results.json").write_text(json.dumps(
         {"statics": st, "example1": r1.summary, "example1_paper_arc": r1p.summary,
-         "example2": r2.summary, "robustness": rob}, indent=1, default=str))
+         "example2": r2.summary, "example2_direct": r2d.summary, "robustness": rob},
+        indent=1, default=str))
     print(f"wrote {out / 'results.md'}")
     return 0
 
@@ -170,7 +173,7 @@ def _robustness_table(key, rob, paper_k):
     return "\n".join(lines)
 
 
-def render(st, r1, r1p, r2, rob, figures, N, out: Path) -> str:
+def render(st, r1, r1p, r2, r2d, rob, figures, N, out: Path) -> str:
     s1, s1p, s2 = r1.summary, r1p.summary, r2.summary
     qi, q1, q2 = st["q_I"], st["example1_q_F"], st["example2_q_F"]
     lines = [
@@ -201,9 +204,13 @@ def render(st, r1, r1p, r2, rob, figures, N, out: Path) -> str:
         "",
         _example_table(1, s1p, "the arc whose guess cost is nearest 0.621 J"),
         "",
-        "## Example 2 (Case II)",
+        "## Example 2 (Case II guess, coarse to fine)",
         "",
-        _example_table(2, s2),
+        _example_table(2, s2, s2["guess"].get("strategy", "")),
+        "",
+        "## Example 2 (Case II guess, directly on the full mesh)",
+        "",
+        _example_table(2, r2d.summary, "plan_switch(..., coarse_to_fine=None)"),
         "",
     ]
     if rob:
@@ -249,17 +256,22 @@ EXPLANATIONS = """## Why ours differ from the paper
   paper's settling times therefore imply some damping it does not state. The damped variant
   (header of the second table) adds a derivative term and a smaller integral gain; it
   settles for Example 1 and is reported as it comes out for Example 2.
-- **Example 2** is found from the paper's own Case II guess (linear in q, zero velocity and
-  torque) by one plain exact-Hessian IPOPT run; the coarse-to-fine fallback of
-  `plan_switch` was not needed. It crosses B0DF, then A0CP, then the input singularity,
-  the sequence the paper describes. Our optimum is a different local minimum from the
-  paper's (Joule energy in the table); no hand-made trajectory is used. What differs from a
-  transcription of Eq. (8) as written, and plausibly explains why no restoration failure
-  occurs (we did not build the Eq. (8) variant to prove it): the dynamics are imposed in
-  implicit form, M a + C v + G = B τ + Jᵀλ and J a + J̇ v = 0 with a and λ as variables, so
-  no M⁻¹ or (J M⁻¹ Jᵀ)⁻¹ appears, and these stay well defined through input singularities;
-  closure rows are scaled by 1/(5 cm); derivatives are exact per element; and the
-  projection jump is bounded.
+- **Example 2** starts from the paper's own Case II guess (linear in q, zero velocity and
+  torque), which is not a trajectory. `plan_switch` first solves the problem on N/10
+  elements from that guess, then the full mesh from the coarse solution (a coarse-to-fine
+  grid, one of the strategies the planning issue suggests). That run lands on a trajectory
+  whose RMS torques match the paper's to a few mNm and whose crossings (B0DF, then A0CP,
+  then the input singularity) come at instants close to the paper's Fig. 5; it is also
+  about three times faster than solving the full mesh directly. Solved directly on the
+  full mesh (second table), IPOPT converges too, to another local minimum. Which local
+  minimum one gets depends on the path: a coarse mesh of 20 instead of 10 elements led to a
+  third one (0.217 J) in a trial run. No hand-made trajectory is used anywhere. Why no
+  restoration failure occurs here, unlike the planning issue's experience (we did not
+  build an Eq. (8) transcription to prove it): the dynamics are imposed in implicit form,
+  M a + C v + G = B τ + Jᵀλ and J a + J̇ v = 0 with a and λ as variables, so no M⁻¹ or
+  (J M⁻¹ Jᵀ)⁻¹ appears, and these stay well defined through input singularities; closure
+  rows are scaled by 1/(5 cm); derivatives are exact per element; and the projection jump
+  is bounded.
 """
 
 

@@ -88,8 +88,11 @@ def test_example2_full_size_from_case_two(fivebar):
     _report(2, s, wall)
     _assert_accepted(s)
     assert s["guess"]["case"] == "II"
+    assert s["guess"]["strategy"].startswith("coarse-to-fine")  # plan_switch's default here
     paper = PAPER_REPORTED["joule_energy_J"][2]
-    assert abs(s["joule_energy_J"] - paper) <= 0.14  # measured 0.2167 J vs 0.117 J
+    assert abs(s["joule_energy_J"] - paper) <= 0.14  # measured 0.1126 J vs 0.117 J
+    # measured RMS [0.159, 0.225] Nm vs the paper's [0.162, 0.228]: the paper's trajectory
+    assert np.allclose(s["rms_torque_Nm"], PAPER_REPORTED["rms_torque_Nm"][2], atol=0.01)
     assert s["W_IF_J"] == pytest.approx(PAPER_REPORTED["W_IF_J"][2], abs=0.02)
     cross = s["crossings_s"]
     assert cross["input_CFD"], "must cross the input singularity (C, F, D collinear)"

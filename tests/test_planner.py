@@ -327,3 +327,16 @@ def test_mismatched_summary_is_refused(projected, tmp_path):
     first.with_suffix(".json").write_bytes(second.with_suffix(".json").read_bytes())
     with pytest.raises(ResultFileError, match="does not belong"):
         TrajectoryResult.load(first)
+
+
+def test_coarse_to_fine_strategy_is_recorded(example1):
+    """coarse_to_fine=10: the N = 20 problem is first solved on 10 elements, that solution
+    warm-starts the full mesh; the summary says so and the result is accepted with the
+    same optimum as the direct solve (1e-4 relative)."""
+    direct = plan_switch(example1, PROJECTION, quiet=True, coarse_to_fine=None)
+    staged = plan_switch(example1, PROJECTION, quiet=True, coarse_to_fine=10)
+    g = staged.summary["guess"]
+    assert g["strategy"].startswith("coarse-to-fine") and g["coarse"]["N"] == 10
+    assert staged.summary["accepted"] and direct.summary["guess"]["strategy"] == "direct"
+    assert staged.summary["joule_energy_J"] == pytest.approx(direct.summary["joule_energy_J"],
+                                                             rel=1e-4)

@@ -33,7 +33,8 @@ def test_reproduce_paper_small(tmp_path):
     every section and the numbers it was given."""
     run_script(ROOT / "scripts" / "reproduce_paper.py", "--N", 10, "--out", tmp_path)
     text = (tmp_path / "results.md").read_text()
-    for heading in ("## Statics", "## Example 1 (Case I)", "## Example 2 (Case II)",
+    for heading in ("## Statics", "## Example 1 (Case I)", "## Example 2 (Case II guess, coarse",
+                    "## Example 2 (Case II guess, directly",
                     "## Robustness", "## Figures", "## Why ours differ"):
         assert heading in text
     data = json.loads((tmp_path / "results.json").read_text())
@@ -42,7 +43,7 @@ def test_reproduce_paper_small(tmp_path):
     pngs = sorted((tmp_path / "figures").glob("*.png"))
     assert len(pngs) == 12 and all(p.stat().st_size > 10_000 for p in pngs)
     assert all((tmp_path / "results" / f"{k}.npz").exists()
-               for k in ("example1", "example1_paper_arc", "example2"))
+               for k in ("example1", "example1_paper_arc", "example2", "example2_direct"))
 
 
 @pytest.mark.parametrize("example", [1])
