@@ -32,6 +32,14 @@ class AssemblyReport:
     jacobian: np.ndarray  # closure Jacobian J(q) at the assembled q (for the lifts)
 
 
+def is_singular(matrix: np.ndarray, rtol: float = SINGULAR_RDET) -> bool:
+    """|det A| / prod(column norms of A) < rtol (a scale-free test; False for an empty A)."""
+    if matrix.size == 0:
+        return False
+    scale = np.prod(np.linalg.norm(matrix, axis=0)) or 1.0
+    return bool(abs(np.linalg.det(matrix)) / scale < rtol)
+
+
 class Assembler:
     """Newton assembly of the passive coordinates, with velocity and acceleration lifts.
 
@@ -105,7 +113,7 @@ class Assembler:
             det = float(np.linalg.det(jp)) if jp.size else 1.0
             if np.max(np.abs(eta), initial=0.0) < tol:
                 return AssemblyReport(q, it, float(np.linalg.norm(eta)), det, np.array(jac))
-            if abs(det) < SINGULAR_RDET * np.prod(np.linalg.norm(jp, axis=0)):
+            if is_singular(jp):
                 raise AssemblyError(
                     f"singular passive Jacobian at q = {np.array2string(q, precision=4)} "
                     f"(input singularity); cannot assemble there")
@@ -152,17 +160,13 @@ def project_configuration(dynamics: SymbolicDynamics, q_approx: np.ndarray,
     or when the configuration is farther than ``max_distance`` from the manifold (then it is
     not an approximation of an assembled configuration).
     """
-    eta_fun, jac_fun = dynamics.closure_fun(), dynamics.closure_jacobian_fun()
+    mechanism = dynamics.mechanism
     q0 = np.asarray(q_approx, float)
     if not np.all(np.isfinite(q0)):
         raise AssemblyError(f"configuration contains NaN or inf: {q0}")
-    q = q0.copy()
-    for _ in range(max_iter):
-        eta = np.array(eta_fun(q)).ravel()
-        if np.max(np.abs(eta), initial=0.0) < tol:
-            break
-        q = q - np.linalg.pinv(np.array(jac_fun(q))) @ eta
-    else:
+    q, converged = mechanism.project_to_closure(q0, tol, max_iter)
+    if not converged:
+        eta = mechanism.closure_residual(q)
         raise AssemblyError(f"projection onto the closure manifold did not converge from "
                             f"q = {np.array2string(q0, precision=4)} (|eta| = {np.linalg.norm(eta):.3g} m)")
     dist = float(np.linalg.norm(q - q0))

@@ -19,16 +19,10 @@ import numpy as np
 from .errors import FivebarPinError, ProblemError
 
 
-def _json_default(obj):
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.floating, np.integer, np.bool_)):
-        return obj.item()
-    raise TypeError(type(obj))
-
-
 def _print_json(obj) -> None:
-    print(json.dumps(obj, indent=2, default=_json_default))
+    from .result import json_default
+
+    print(json.dumps(obj, indent=2, default=json_default))
 
 
 def _finite_floats(values, what: str) -> np.ndarray:

@@ -302,6 +302,20 @@ class Mechanism:
             out.append(lc.directions.T @ (acc[0] - acc[1]))
         return np.concatenate(out) if out else np.zeros(0)
 
+    def project_to_closure(self, q: np.ndarray, tol: float = 1e-13, max_iter: int = 50,
+                           ) -> tuple[np.ndarray, bool]:
+        """Minimum-norm Newton steps q <- q - J(q)^+ eta(q) towards eta = 0.
+
+        Returns (q, converged): converged when max |eta| < ``tol`` [m] within ``max_iter``.
+        """
+        q = np.array(q, float)
+        for _ in range(max_iter):
+            eta = self.closure_residual(q)
+            if np.max(np.abs(eta), initial=0.0) < tol:
+                return q, True
+            q = q - np.linalg.lstsq(self.closure_jacobian(q), eta, rcond=None)[0]
+        return q, bool(np.max(np.abs(self.closure_residual(q)), initial=0.0) < tol)
+
     # ------------------------------------------------------------------ numeric dynamics
     def constraint_models(self) -> list:
         """The loops as Pinocchio ``RigidConstraintModel`` (CONTACT_3D, LOCAL)."""

@@ -125,9 +125,9 @@ class TrajectoryResult:
         blob = buffer.getvalue()
         summary = dict(self.summary, format_version=FORMAT_VERSION,
                        arrays_sha256=hashlib.sha256(blob).hexdigest())
-        _atomic_write(path, lambda f: f.write(blob))
-        _atomic_write(path.with_suffix(".json"),
-                      lambda f: f.write(json.dumps(summary, indent=2, default=_json).encode()))
+        atomic_write(path, lambda f: f.write(blob))
+        atomic_write(path.with_suffix(".json"),
+                      lambda f: f.write(json.dumps(summary, indent=2, default=json_default).encode()))
         return path
 
     @classmethod
@@ -191,7 +191,8 @@ class TrajectoryResult:
                 f"{list(names)}, not {mechanism.name!r} with joints {list(mechanism.joint_names)}")
 
 
-def _json(obj):
+def json_default(obj):
+    """json.dumps default for numpy arrays and scalars and enums."""
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     if isinstance(obj, (np.floating, np.integer, np.bool_)):
@@ -201,7 +202,8 @@ def _json(obj):
     raise TypeError(f"not JSON serialisable: {type(obj)}")
 
 
-def _atomic_write(path: Path, write) -> None:
+def atomic_write(path: Path, write) -> None:
+    """Write ``path`` through ``write(binary_file)`` into a temp file beside it, then rename."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     umask = os.umask(0)
     os.umask(umask)

@@ -25,7 +25,8 @@ import numpy as np
 
 from .dynamics import SymbolicDynamics
 from .mechanism import Mechanism
-from .ocp.collocation import lagrange_basis
+from .evaluate import joule_energy
+from .ocp.collocation import CollocationScheme, collocation, lagrange_basis
 from .result import TrajectoryResult
 
 def sign_patterns(m: int) -> dict[str, tuple[int, ...]]:
@@ -107,12 +108,8 @@ class _Accel:
 
 def project_state(mechanism: Mechanism, q, v, iters: int = 4, tol: float = 1e-13):
     """(q, v) -> (q', v', |dq|, |dv|): q' on eta = 0 (min-norm Newton), v' in null(J(q'))."""
-    q0, q = np.array(q, float), np.array(q, float)
-    for _ in range(iters):
-        eta = mechanism.closure_residual(q)
-        if np.linalg.norm(eta) < tol:
-            break
-        q = q - np.linalg.lstsq(mechanism.closure_jacobian(q), eta, rcond=None)[0]
+    q0 = np.array(q, float)
+    q, _ = mechanism.project_to_closure(q0, tol, iters)
     jac = mechanism.closure_jacobian(q)
     dv = np.linalg.lstsq(jac, jac @ v, rcond=None)[0]
     return q, v - dv, float(np.linalg.norm(q - q0)), float(np.linalg.norm(dv))
@@ -248,12 +245,12 @@ def optimal_thermal_loss(result: TrajectoryResult, joule_coefficient: float = 1.
     recomputed from tau_points with the quadrature weights of the collocation nodes."""
     if "joule_energy_J" in result.summary:
         return float(result.summary["joule_energy_J"]), "summary"
-    t, tp, tau = np.asarray(result.t), np.asarray(result.t_points), np.asarray(result.tau_points)
-    h = np.diff(t)
-    c = (tp[0] - t[0]) / h[0]  # normalised nodes; weights w_j = int_0^1 l_j(s) ds
-    w = np.linalg.solve(np.vander(c, increasing=True).T, 1.0 / np.arange(1, c.size + 1))
-    return float(joule_coefficient * np.sum(h[:, None] * w * np.sum(tau ** 2, -1))), \
-        "collocation quadrature of tau_points"
+    t, tau = np.asarray(result.t), np.asarray(result.tau_points)
+    h = float(t[1] - t[0])
+    last = (result.t_points[0, -1] - t[0]) / h  # Radau's last node is the element's end
+    scheme = CollocationScheme.RADAU if abs(last - 1.0) < 1e-9 else CollocationScheme.LEGENDRE
+    w = collocation(scheme, tau.shape[1]).w
+    return joule_energy(tau, h, w, joule_coefficient), "collocation quadrature of tau_points"
 
 
 def robustness_study(mechanism: Mechanism, result: TrajectoryResult, gains: PIGains = PIGains(),

@@ -11,7 +11,7 @@ import numpy as np
 
 from . import examples as ex
 from . import fivebar as fb
-from .assembly import Assembler
+from .assembly import Assembler, is_singular
 from .dynamics import SymbolicDynamics
 from .errors import AssemblyError, ModelError
 from .mechanism import Mechanism
@@ -77,7 +77,7 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
                             f"{', '.join(mechanism.actuated_joints)}), got {q_actuated.size}")
     jac = mechanism.closure_jacobian(q0)
     jp = jac[:, asm.passive]
-    singular_here = _is_singular(jp)
+    singular_here = is_singular(jp, SINGULAR_DET_RTOL)
     try:
         rep = asm.assemble(q_actuated, q0)
     except AssemblyError as exc:
@@ -89,7 +89,7 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
                                 f"{q_actuated.tolist()}: {exc}") from None
     q = q0 if rep is None else rep.q
     jp = mechanism.closure_jacobian(q)[:, asm.passive]
-    singular = _is_singular(jp)
+    singular = is_singular(jp, SINGULAR_DET_RTOL)
     report = {
         "mechanism": mechanism.name, "joint_names": list(mechanism.joint_names),
         "actuated_joints": list(mechanism.actuated_joints), "q": q.tolist(),
@@ -112,13 +112,6 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
     return report
 
 
-def _is_singular(jp: np.ndarray) -> bool:
-    if jp.size == 0:
-        return False
-    scale = np.prod(np.linalg.norm(jp, axis=0)) or 1.0
-    return bool(abs(np.linalg.det(jp)) / scale < SINGULAR_DET_RTOL)
-
-
 def _output_singularity(mechanism: Mechanism, q, asm: Assembler, frame: str) -> dict:
     import pinocchio as pin
 
@@ -139,7 +132,7 @@ def _output_singularity(mechanism: Mechanism, q, asm: Assembler, frame: str) -> 
         return {"output_singular": None,
                 "output_note": f"{len(a)} actuators but {jp_out.shape[0]} output coordinates"}
     j_out = jp_out[:, a] - jp_out[:, p] @ np.linalg.solve(jac[:, p], jac[:, a])
-    singular = _is_singular(j_out)
+    singular = is_singular(j_out, SINGULAR_DET_RTOL)
     det = float(np.linalg.det(j_out))
     return {"end_effector": frame, "det_output_jacobian": det, "output_singular": singular,
             "output_mode": None if singular else int(np.sign(det))}

@@ -378,9 +378,3 @@ class CollocationNLP:
     def x_tilde(self, w: np.ndarray) -> np.ndarray:
         """(N, 2n): the unprojected quadrature end states x~_{k+1} of Eq. (18)."""
         return np.array(self._Z_fun(w)).T
-
-    def element_residuals(self, w: np.ndarray) -> np.ndarray:
-        """(N, ng_element) constraint values of every element (dropped rows included)."""
-        lay = self.layout
-        return np.array([np.array(self._f_g(w[k * lay.stride: k * lay.stride + lay.nz])).ravel()
-                         for k in range(self.settings.N)])

@@ -19,7 +19,6 @@ from __future__ import annotations
 import atexit
 import contextlib
 import io
-import os
 import subprocess
 import sys
 import tempfile
@@ -37,6 +36,7 @@ import pinocchio as pin
 from meshcat.animation import Animation
 
 from ..errors import FivebarPinError
+from ..result import atomic_write
 
 MARKER_COLORS = {"output": 0xFF00FF, "input": 0x00FFFF}  # magenta, cyan
 _FOV_DEG = 30.0  # vertical field of view (Meshcat's default 75 distorts a close object)
@@ -261,15 +261,7 @@ def export_html(mechanism, t, q, path, **kw) -> Path:
         html = vis.static_html()
     finally:
         stop(vis)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(html)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, lambda f: f.write(html.encode("utf-8")))
     return path
 
 
