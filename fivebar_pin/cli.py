@@ -32,6 +32,19 @@ def _finite_floats(values, what: str) -> np.ndarray:
     return arr
 
 
+def _objective_scaling(text: str):
+    """--objective-scaling: "hessian", "none" or a positive finite factor."""
+    if text in ("hessian", "none"):
+        return None if text == "none" else text
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"hessian, none or a positive number, got {text!r}")
+    return value
+
+
 def _mechanism(args):
     from .examples import FIVEBAR_URDF
     from .mechanism import Mechanism
@@ -90,7 +103,8 @@ def cmd_switch(args) -> int:
         guess = TrajectoryResult.load(guess)
         guess.check_mechanism(mech)
     result = plan_switch(problem, settings, guess=guess,
-                         options=SolverOptions(max_iter=args.max_iter, progress=not args.quiet),
+                         options=SolverOptions(max_iter=args.max_iter, progress=not args.quiet,
+                                               objective_scaling=args.objective_scaling),
                          quiet=args.quiet)
     name = args.name or (f"example{args.example}" if args.example else "switch")
     path = (Path(args.out) / name).with_suffix(".npz")
@@ -288,6 +302,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--torque-bound", type=float, help="|tau| bound [N m]")
     p.add_argument("--velocity-bound", type=float, help="|v| bound [rad/s]")
     p.add_argument("--max-iter", type=int, default=3000)
+    p.add_argument("--objective-scaling", default="hessian", type=_objective_scaling,
+                   metavar="hessian|none|FACTOR",
+                   help="IPOPT objective scaling: hessian (default, unit mean torque Hessian), "
+                        "none, or a positive factor")
     p.add_argument("--out", default="results", help="output directory (default results/)")
     p.add_argument("--name", help="result file stem (default exampleK or switch)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")

@@ -30,7 +30,7 @@ from .examples import fivebar_measures, is_paper_fivebar
 from .ocp.collocation import lagrange_basis
 from .ocp.guess import Guess, automatic_guess, case_two_guess, warm_start_guess
 from .ocp.problem import SwitchProblem
-from .ocp.solve import SolveOutcome, SolverOptions, solve_nlp
+from .ocp.solve import SolveOutcome, SolverOptions, objective_scale, solve_nlp
 from .ocp.transcription import CollocationNLP, Method, TranscriptionSettings
 from .result import TrajectoryResult
 from .verify import Verifier
@@ -236,6 +236,8 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
             strategy = f"direct failed; coarse-to-fine (N = {max(settings.N // 5, 2)})"
     result = package_result(nlp, outcome, g, time_build, time_guess)
     result.summary["solver_options"] = {k: v for k, v in asdict(options).items() if k != "extra"}
+    result.summary["solver_options"]["obj_scaling_factor"] = objective_scale(
+        nlp, options.objective_scaling)
     result.summary["guess"]["strategy"] = strategy
     if coarse_summary is not None and strategy != "direct":
         result.summary["guess"]["coarse"] = {

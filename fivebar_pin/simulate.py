@@ -65,7 +65,8 @@ class TrackingRun:
         settled: both actuated angles ended within the stop band after staying in the
             settling band. settling_time_s: T_ss [s] (None if not settled).
         thermal_loss_J: E at T_ss, or at the end of the run if not settled [J].
-        reason: "settled", or why not ("NaN state", "diverged", "not settled by t_max").
+        reason: "settled", or why not ("NaN state at t = ...", "diverged", "not settled by
+            t_max"). After a NaN state the arrays end at the last finite sample.
         max_tracking_error_rad: max |e_k| over the run and both joints [rad].
         max_projection: largest re-projection correction, ||dq|| [rad] and ||dv|| [rad/s].
     """
@@ -210,7 +211,11 @@ def simulate_tracking(mechanism: Mechanism, result: TrajectoryResult, disturbanc
                 tau = tau + gains.kd * (ref[nv:][act] - v[act])
         ts.append(t), qs.append(q.copy()), vs.append(v.copy()), taus.append(tau)
         if not np.all(np.isfinite(np.r_[q, v, tau])):
-            reason = "NaN state"
+            reason = (f"NaN state at t = {t:.4g} s (Pinocchio's constrained dynamics gave NaN, "
+                      "as at a singular configuration); "
+                      "the run ends at the last finite state")
+            if len(ts) > 1:  # keep the record (and the thermal loss) finite
+                ts.pop(), qs.pop(), vs.pop(), taus.pop()
             break
         max_err = max(max_err, float(np.max(np.abs(e))))
         err_end = np.abs(x_end[:nv][act] - q[act])

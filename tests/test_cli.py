@@ -229,3 +229,13 @@ def test_console_script_bad_urdf_in_a_subprocess(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert proc.stdout == ""
     assert_one_line_error(proc.returncode, proc.stderr, str(bad), command="statics")
+
+
+@pytest.mark.parametrize("value", ["-3", "nan", "auto"])
+def test_switch_bad_objective_scaling(capsys, tmp_path, value):
+    with pytest.raises(SystemExit) as exc:
+        main(["switch", "--example", "1", "--objective-scaling", value, "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2
+    assert f"--objective-scaling: hessian, none or a positive number, got '{value}'" in err
+    assert not list(tmp_path.iterdir())

@@ -340,3 +340,24 @@ def test_coarse_to_fine_strategy_is_recorded(example1):
     assert staged.summary["accepted"] and direct.summary["guess"]["strategy"] == "direct"
     assert staged.summary["joule_energy_J"] == pytest.approx(direct.summary["joule_energy_J"],
                                                              rel=1e-4)
+
+
+def test_radau_rows_use_the_last_collocation_state(projected):
+    """Radau IIA's last point is t_{k+1} with beta_Nc,i = w_i, so Eq. (16) makes X_kNc the
+    quadrature end state x~_{k+1} of Eq. (18), and the transcription writes Eqs. (17)-(19)
+    with X_kNc. At the solution the quadrature sum (what verify checks the jump against)
+    and X_kNc agree to the constraint tolerance (1e-11 in the NLP's rows)."""
+    x_tilde = projected.arrays["x_tilde"]
+    X_last = projected.arrays["X_points"][:, -1, :]
+    assert np.max(np.abs(x_tilde - X_last)) < 1e-10
+
+
+def test_objective_scaling_is_recorded_and_validated(projected):
+    """Default IPOPT objective scaling 1 / (2 (R/Kt^2) h mean w): N = 20 on T = 1.5 s gives
+    h = 0.075 s, Radau Nc = 4 weights average 1/4, so 1 / (2 * 1 * 0.075 * 0.25) = 26.67."""
+    opts = projected.summary["solver_options"]
+    assert opts["objective_scaling"] == "hessian"
+    assert opts["obj_scaling_factor"] == pytest.approx(1.0 / (2 * 0.075 * 0.25), rel=1e-12)
+    for bad in ("auto", 0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="objective_scaling"):
+            SolverOptions(objective_scaling=bad)

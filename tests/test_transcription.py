@@ -161,6 +161,18 @@ def test_projection_rows_of_the_fivebar(fivebar_problem):
         plain.group_rows("manifold")
 
 
+@pytest.mark.parametrize("scheme,per_row", [(CollocationScheme.RADAU, 2),
+                                            (CollocationScheme.LEGENDRE, 2 + 4)])
+def test_jump_rows_of_radau_use_the_last_collocation_state(fivebar_problem, scheme, per_row):
+    """Radau: the jump row x_{k+1} - X_kNc has 2 nonzeros (X_kNc stands for x~_{k+1}, Eq. 16 at
+    tau = 1). Legendre keeps the Eq. (18) sum: x_{k+1}, x_k and the Nc = 4 point derivatives
+    (v for q rows, a for v rows) of the same coordinate."""
+    nlp = CollocationNLP(fivebar_problem, TranscriptionSettings(N=2, Nc=4, scheme=scheme))
+    rows = nlp.group_rows("jump")
+    counts = np.array(ca.DM(nlp._sp_jac, 1.0))[rows].astype(bool).sum(axis=1)
+    assert counts.tolist() == [per_row] * 8
+
+
 # ---------------------------------------------------------------------- layout
 @pytest.mark.parametrize("n,m,nc,N,Nc,n_mu", [(4, 2, 2, 3, 4, 4), (4, 2, 2, 5, 3, 0),
                                                (1, 1, 0, 4, 2, 0), (3, 1, 3, 2, 1, 6)])

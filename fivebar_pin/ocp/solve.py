@@ -9,6 +9,8 @@ last iterate is still returned for inspection.
 
 from __future__ import annotations
 
+import ctypes
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -32,6 +34,13 @@ class SolverOptions:
         max_iter: iteration limit.
         hessian: "exact" or "limited-memory" (quasi-Newton).
         linear_solver: "mumps" or "spral".
+        objective_scaling: IPOPT's ``obj_scaling_factor``. "hessian" (default): the factor
+            that makes the objective's Hessian with respect to the torques the identity on
+            average, 1 / (2 (R/Kt^2) h mean_j w_j) (about 133 for Example 1 on N = 100). The
+            Joule cost of one torque sample is tiny (its Hessian is 2 (R/Kt^2) h w_j ~ 1e-2),
+            so unscaled, the dynamics' curvature dominates the Lagrangian Hessian and IPOPT
+            has to regularise it in most iterations (docs/performance.md). A float sets the
+            factor; None leaves IPOPT's default (1).
         progress: print one line per iteration to stderr.
         extra: further IPOPT options, passed through unchanged.
     """
@@ -41,8 +50,16 @@ class SolverOptions:
     max_iter: int = 3000
     hessian: str = "exact"
     linear_solver: str = "mumps"
+    objective_scaling: str | float | None = "hessian"
     progress: bool = True
     extra: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        scaling = self.objective_scaling
+        if not (scaling is None or scaling == "hessian" or (
+                isinstance(scaling, (int, float)) and np.isfinite(scaling) and scaling > 0)):
+            raise ValueError(f"objective_scaling must be 'hessian', a positive number or None, "
+                             f"got {scaling!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,6 +116,42 @@ class _Progress(ca.Callback):
         return [0]
 
 
+def objective_scale(nlp: CollocationNLP, how: str | float | None) -> float | None:
+    """IPOPT's objective scaling factor for ``SolverOptions.objective_scaling``."""
+    if how is None or not isinstance(how, str):
+        return None if how is None else float(how)
+    return 1.0 / (2.0 * nlp.problem.joule_coefficient * nlp.h * float(np.mean(nlp.colloc.w)))
+
+
+def keep_freed_memory() -> bool:
+    """Ask glibc's malloc to keep freed memory instead of returning it to the system.
+
+    MUMPS allocates its factor and work arrays (several MB here) for every factorisation
+    and frees them afterwards. By default glibc serves such blocks with mmap and unmaps
+    them on free, so each factorisation page-faults its arrays in again: about 15 % of an
+    Example 1 solve was system time (docs/performance.md). Raising the mmap and trim
+    thresholds lets the blocks be reused. Process-wide, called once; a no-op (False) off
+    glibc or when FIVEBAR_PIN_MALLOPT=0.
+    """
+    global _MALLOPT_DONE
+    if _MALLOPT_DONE is not None:
+        return _MALLOPT_DONE
+    _MALLOPT_DONE = False
+    if os.environ.get("FIVEBAR_PIN_MALLOPT", "1") == "0" or not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        m_trim_threshold, m_mmap_threshold = -1, -3  # glibc's <malloc.h>
+        _MALLOPT_DONE = bool(libc.mallopt(m_trim_threshold, 1 << 31)
+                             and libc.mallopt(m_mmap_threshold, 1 << 30))
+    except (OSError, AttributeError):  # not glibc (musl, ...): keep the defaults
+        pass
+    return _MALLOPT_DONE
+
+
+_MALLOPT_DONE: bool | None = None
+
+
 def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = SolverOptions(),
               label: str = "") -> SolveOutcome:
     """Run IPOPT from ``w0``; never raises for a failed solve (see ``success``/``status``)."""
@@ -109,12 +162,16 @@ def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = Solv
         "ipopt.max_iter": options.max_iter, "ipopt.linear_solver": options.linear_solver,
         "ipopt.hessian_approximation": options.hessian,
     }
+    scale = objective_scale(nlp, options.objective_scaling)
+    if scale is not None:
+        opts["ipopt.obj_scaling_factor"] = scale
     if options.hessian == "exact":
         opts["hess_lag"] = nlp.hess_lag
     progress = _Progress(nlp, label=label) if options.progress else None
     if progress is not None:
         opts["iteration_callback"] = progress
     opts.update({f"ipopt.{k}": v for k, v in options.extra.items()})
+    keep_freed_memory()
     solver = ca.nlpsol("ipopt", "ipopt", nlp.nlp, opts)
     w0 = np.clip(np.asarray(w0, float), nlp.lbw, nlp.ubw)
     start = time.perf_counter()

@@ -14,6 +14,8 @@ actuator torques and lam_kj the loop forces. Constraints of element k:
         exactly Eq. (8), without forming M^-1 symbolically)
     Eq. (16):  X_kj = x_k + h sum_i beta_ji [v_ki; a_ki]
     Eq. (18):  x~_{k+1} = x_k + h sum_j w_j [v_kj; a_kj]
+               (Radau: tau_Nc = 1 and beta_Nc,i = w_i, so Eq. (16) gives x~_{k+1} = X_kNc,
+               which the rows below use in place of the sum)
     Eq. (19):  x_{k+1} = x~_{k+1} + (d f_c/dx)(x_{k+1})^T mu_{k+1}         (projection)
     Eq. (20):  f_c(x_{k+1}) = [eta; J v] = 0                                (projection)
     jump:      |x_{k+1} - x~_{k+1}|_inf <= jump_bound                      (projection)
@@ -225,6 +227,12 @@ class CollocationNLP:
             rows_dyn += [r_dyn, r_acc]  # Eq. (15)
             rows_col.append(X - xk - h * sum(col.beta[j, i] * xdots[i] for i in range(lay.Nc)))
         x_tilde = xk + h * sum(col.w[j] * xdots[j] for j in range(lay.Nc))  # Eq. (18)
+        # Radau IIA is stiffly accurate (tau_Nc = 1, beta_Nc,i = w_i): Eq. (16) at the last
+        # point already states X_kNc = x~_{k+1}. The rows below then use X_kNc, one nonzero
+        # per row instead of 2 Nc + 1: the same NLP with a sparser Jacobian, which cuts the
+        # fill of IPOPT's KKT factorisation (docs/performance.md). Legendre keeps Eq. (18).
+        stiffly_accurate = bool(np.isclose(col.tau[-1], 1.0) and np.allclose(col.beta[-1], col.w))
+        x_end = pts[-1][0] if stiffly_accurate else x_tilde
         groups = {"dyn": ca.vertcat(*rows_dyn), "col": ca.vertcat(*rows_col)}
         if lay.n_pp:
             fc_fun = dyn.constraint_expr_fun()
@@ -245,11 +253,11 @@ class CollocationNLP:
         if s.method is Method.PROJECTION:
             fc = dyn.constraint_expr_fun()(x_next)
             dfc = ca.jacobian(fc, x_next)
-            groups["proj"] = x_next - x_tilde - dfc.T @ mu  # Eq. (19)
+            groups["proj"] = x_next - x_end - dfc.T @ mu  # Eq. (19)
             groups["manifold"] = fc / s.length_scale  # Eq. (20)
-            groups["jump"] = x_next - x_tilde
+            groups["jump"] = x_next - x_end
         else:
-            groups["proj"] = x_next - x_tilde  # Eq. (17)
+            groups["proj"] = x_next - x_end  # Eq. (17)
         self._groups = {k: v.numel() for k, v in groups.items()}
         g = ca.vertcat(*groups.values())
         cost = self.problem.joule_coefficient * h * sum(
