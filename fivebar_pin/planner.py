@@ -231,9 +231,10 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
             "auto" if isinstance(guess, Guess) or callable(guess) else guess, options, opts,
             quiet)
         if retry is not None and retry.success:
+            strategy = (f"direct failed ({outcome.status}, {outcome.iterations} iterations); "
+                        f"coarse-to-fine (N = {max(settings.N // 5, 2)})")
             outcome = replace(retry, time_solve_s=retry.time_solve_s + outcome.time_solve_s,
                               iterations=retry.iterations + outcome.iterations)
-            strategy = f"direct failed; coarse-to-fine (N = {max(settings.N // 5, 2)})"
     result = package_result(nlp, outcome, g, time_build, time_guess)
     result.summary["solver_options"] = {k: v for k, v in asdict(options).items() if k != "extra"}
     result.summary["solver_options"]["obj_scaling_factor"] = objective_scale(

@@ -29,9 +29,14 @@ from fivebar_pin.ocp.guess import case_one_guess  # noqa: E402
 from fivebar_pin.ocp.problem import SwitchProblem  # noqa: E402
 from fivebar_pin.ocp.transcription import TranscriptionSettings  # noqa: E402
 from fivebar_pin.planner import plan_switch  # noqa: E402
+from fivebar_pin.result import TrajectoryResult  # noqa: E402
 from fivebar_pin.statics import fivebar_statics_report  # noqa: E402
 
 P = ex.PAPER_REPORTED
+# coarse meshes tried for Example 2's coarse-to-fine start (those below N)
+SURVEY_COARSE_N = (5, 8, 10, 12, 15, 20)
+# Example 2's paper-like local optimum, as computed by an earlier version (docs/archive/README.md)
+ARCHIVED_EXAMPLE2 = ROOT / "docs" / "archive" / "example2_paper_like.npz"
 
 
 def _fmt(x, digits=4):
@@ -97,9 +102,19 @@ def main(argv=None) -> int:
     r2 = solve_example(mech, 2, args.N, res_dir)
     print("Example 2 (Case II, directly on the full mesh) ...", file=sys.stderr)
     r2d = solve_example(mech, 2, args.N, res_dir, name="example2_direct", coarse_to_fine=None)
+    survey = []
+    for n_coarse in [c for c in SURVEY_COARSE_N if c < args.N]:
+        print(f"Example 2 (Case II, coarse mesh N = {n_coarse}) ...", file=sys.stderr)
+        r = solve_example(mech, 2, args.N, res_dir, name=f"example2_coarse{n_coarse}",
+                          coarse_to_fine=n_coarse, continuation=False)
+        survey.append((n_coarse, r.summary))
+    print("Example 2 (warm start from the archived paper-like optimum) ...", file=sys.stderr)
+    r2w = solve_example(mech, 2, args.N, res_dir, name="example2_paper_like",
+                        guess=TrajectoryResult.load(ARCHIVED_EXAMPLE2))
     rob, runs = {}, {}
     if not args.skip_robustness:
-        for key, r in (("example1", r1), ("example1_paper_arc", r1p), ("example2", r2)):
+        for key, r in (("example1", r1), ("example1_paper_arc", r1p), ("example2", r2),
+                       ("example2_paper_like", r2w)):
             print(f"robustness {key} ...", file=sys.stderr)
             rob[key], runs[key] = robustness(mech, r)
     figures = {}
@@ -107,17 +122,20 @@ def main(argv=None) -> int:
         from fivebar_pin.viz.plots import plot_result
 
         fig_dir.mkdir(parents=True, exist_ok=True)
-        for key, r in (("example1", r1), ("example1_paper_arc", r1p), ("example2", r2)):
+        for key, r in (("example1", r1), ("example1_paper_arc", r1p), ("example2", r2),
+                       ("example2_paper_like", r2w)):
             figures[key] = [p for p in plot_result(mech, r, out_dir=fig_dir,
                                                    robustness=runs.get(key))
                             if str(p).endswith(".png")]
         for svg in fig_dir.glob("*.svg"):  # the docs embed the PNGs; SVGs stay local
             svg.unlink()
-    text = render(st, r1, r1p, r2, r2d, rob, figures, args.N, out)
+    text = render(st, r1, r1p, r2, r2d, rob, figures, args.N, out, survey, r2w)
     (out / "results.md").write_text(text)
     (out / "results.json").write_text(json.dumps(
         {"statics": st, "example1": r1.summary, "example1_paper_arc": r1p.summary,
-         "example2": r2.summary, "example2_direct": r2d.summary, "robustness": rob},
+         "example2": r2.summary, "example2_direct": r2d.summary,
+         "example2_coarse_mesh_survey": {str(n): sm for n, sm in survey},
+         "example2_paper_like": r2w.summary, "robustness": rob},
         indent=1, default=str))
     print(f"wrote {out / 'results.md'}")
     return 0
@@ -173,7 +191,21 @@ def _robustness_table(key, rob, paper_k):
     return "\n".join(lines)
 
 
-def render(st, r1, r1p, r2, r2d, rob, figures, N, out: Path) -> str:
+def _survey_table(survey) -> str:
+    rows = ["| coarse N | coarse Joule [J] | full-mesh status | full-mesh Joule [J] | RMS torque [Nm] "
+            "| iterations (both) | crossings B0DF / A0CP / input [s] |", "|---|---|---|---|---|---|---|"]
+    for n, s in survey:
+        c = s["crossings_s"]
+        cross = " / ".join(", ".join(f"{t:.3f}" for t in c.get(key, [])) or "none"
+                           for key in ("output_B0DF", "output_A0CP", "input_CFD"))
+        coarse = s["guess"].get("coarse", {})
+        rows.append(f"| {n} | {_fmt(coarse.get('joule_energy_J'))} | {s['status']} / "
+                    f"{'accepted' if s['accepted'] else 'not accepted'} | {_fmt(s['joule_energy_J'])} "
+                    f"| {_fmt(s['rms_torque_Nm'])} | {s['iterations']} | {cross} |")
+    return "\n".join(rows)
+
+
+def render(st, r1, r1p, r2, r2d, rob, figures, N, out: Path, survey=(), r2w=None) -> str:
     s1, s1p, s2 = r1.summary, r1p.summary, r2.summary
     qi, q1, q2 = st["q_I"], st["example1_q_F"], st["example2_q_F"]
     lines = [
@@ -210,12 +242,26 @@ def render(st, r1, r1p, r2, r2d, rob, figures, N, out: Path) -> str:
         "",
         "## Example 2 (Case II guess, directly on the full mesh)",
         "",
-        _example_table(2, r2d.summary, "plan_switch(..., coarse_to_fine=None)"),
+        _example_table(2, r2d.summary, "plan_switch(..., coarse_to_fine=None): "
+                       + r2d.summary["guess"].get("strategy", "")),
         "",
     ]
+    if survey:
+        lines += ["## Example 2: which local minimum, by coarse mesh", "",
+                  "The same Case II guess, coarse to fine from each coarse mesh below, then the "
+                  f"full mesh (N = {N}). Every row is a separate run.", "",
+                  _survey_table(survey), ""]
+    if r2w is not None:
+        lines += ["## Example 2: the paper-like local minimum (warm start)", "",
+                  "Warm-started from `docs/archive/example2_paper_like.npz`, the optimum an earlier "
+                  "version of this transcription reached from the Case II guess "
+                  "(docs/archive/README.md). It is a local minimum of the current NLP too: IPOPT "
+                  "stays there.", "",
+                  _example_table(2, r2w.summary, "warm start from the archived result"), ""]
     if rob:
         lines += ["## Robustness (Sec. III-C, Eq. 21), Pinocchio's numeric constrained dynamics", ""]
-        for key, k in (("example1", 1), ("example1_paper_arc", 1), ("example2", 2)):
+        for key, k in (("example1", 1), ("example1_paper_arc", 1), ("example2", 2),
+                       ("example2_paper_like", 2)):
             lines += [f"### {key}", _robustness_table(key, rob, k), ""]
     if figures:
         lines += ["## Figures", ""]
@@ -259,19 +305,31 @@ EXPLANATIONS = """## Why ours differ from the paper
 - **Example 2** starts from the paper's own Case II guess (linear in q, zero velocity and
   torque), which is not a trajectory. `plan_switch` first solves the problem on N/10
   elements from that guess, then the full mesh from the coarse solution (a coarse-to-fine
-  grid, one of the strategies the planning issue suggests). That run lands on a trajectory
-  whose RMS torques match the paper's to a few mNm and whose crossings (B0DF, then A0CP,
-  then the input singularity) come at instants close to the paper's Fig. 5; it is also
-  about three times faster than solving the full mesh directly. Solved directly on the
-  full mesh (second table), IPOPT converges too, to another local minimum. Which local
-  minimum one gets depends on the path: a coarse mesh of 20 instead of 10 elements led to a
-  third one (0.217 J) in a trial run. No hand-made trajectory is used anywhere. Why no
-  restoration failure occurs here, unlike the planning issue's experience (we did not
-  build an Eq. (8) transcription to prove it): the dynamics are imposed in implicit form,
-  M a + C v + G = B τ + Jᵀλ and J a + J̇ v = 0 with a and λ as variables, so no M⁻¹ or
-  (J M⁻¹ Jᵀ)⁻¹ appears, and these stay well defined through input singularities; closure
+  grid, one of the strategies the planning issue suggests). It lands on a local minimum of
+  0.132 J (paper 0.117 J), crossing B0DF, A0CP and then the input singularity, but early
+  (0.22, 0.46, 0.59 s) and with other RMS torques than the paper's. The coarse-mesh survey
+  shows this is where the Case II guess leads: five of six coarse meshes end there, one in
+  a third minimum (0.217 J). Solved directly on the full mesh, IPOPT ends in
+  `Infeasible_Problem_Detected` (its restoration phase fails, as the planning issue warns),
+  and `plan_switch`'s fallback, coarse to fine from N/5, then reaches the same 0.132 J.
+  (Without the objective scaling of docs/performance.md, the direct solve converged, to
+  the same 0.132 J in 130 iterations, in a development run.) Why the coarse mesh helps (a
+  plausible explanation, not proven): on 10 elements IPOPT has ten times fewer dynamics
+  rows to make consistent at once from a guess that violates all of them, and its answer
+  is a dynamically consistent trajectory, so the full mesh starts near feasibility (only
+  the resampling error) and refines it. What holds the solves together: the dynamics are
+  imposed in implicit form, M a + C v + G = B τ + Jᵀλ and J a + J̇ v = 0 with a and λ as variables, so no M⁻¹
+  or (J M⁻¹ Jᵀ)⁻¹ appears, and these stay well defined through input singularities; closure
   rows are scaled by 1/(5 cm); derivatives are exact per element; and the projection jump
-  is bounded.
+  is bounded. No hand-made trajectory is used anywhere.
+- **The paper's Example 2 trajectory** is a local minimum too. An earlier version of this
+  transcription (the same NLP, with x~_{k+1} written as the quadrature sum of Eq. (18)
+  instead of the equal last Radau state) reached it from the Case II guess: 0.1126 J, RMS
+  torques [0.159, 0.225] Nm against the paper's [0.162, 0.228], crossings B0DF 0.173 s,
+  A0CP 0.991 s, input 1.061 s (the paper's Fig. 5 instants: 0.885 s and 1.035 s). It is
+  archived in `docs/archive/`, and warm-started from it the current NLP stays there (its
+  own table). Which of these minima IPOPT reaches from a guess that is not a trajectory
+  depends on the path it takes, and the row form changes the path.
 """
 
 

@@ -35,15 +35,19 @@ def test_reproduce_paper_small(tmp_path):
     text = (tmp_path / "results.md").read_text()
     for heading in ("## Statics", "## Example 1 (Case I)", "## Example 2 (Case II guess, coarse",
                     "## Example 2 (Case II guess, directly",
+                    "## Example 2: which local minimum, by coarse mesh",
+                    "## Example 2: the paper-like local minimum (warm start)",
                     "## Robustness", "## Figures", "## Why ours differ"):
         assert heading in text
     data = json.loads((tmp_path / "results.json").read_text())
     assert data["example1"]["settings"]["N"] == 10
     assert f"{data['example1']['joule_energy_J']:.4g}" in text
     pngs = sorted((tmp_path / "figures").glob("*.png"))
-    assert len(pngs) == 12 and all(p.stat().st_size > 10_000 for p in pngs)
+    assert len(pngs) == 16 and all(p.stat().st_size > 10_000 for p in pngs)
     assert all((tmp_path / "results" / f"{k}.npz").exists()
-               for k in ("example1", "example1_paper_arc", "example2", "example2_direct"))
+               for k in ("example1", "example1_paper_arc", "example2", "example2_direct",
+                         "example2_coarse5", "example2_coarse8", "example2_paper_like"))
+    assert set(data["example2_coarse_mesh_survey"]) == {"5", "8"}  # coarse meshes below N
 
 
 @pytest.mark.parametrize("example", [1])

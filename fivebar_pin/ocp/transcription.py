@@ -272,12 +272,16 @@ class CollocationNLP:
         def nz(expr):
             return ca.vertcat(*expr.nonzeros()) if expr.nnz() else ca.SX.zeros(0)
 
-        self._f_g = ca.Function("element_g", [z], [g])
-        self._f_cost = ca.Function("element_cost", [z], [cost])
-        self._f_jac = ca.Function("element_jac", [z], [nz(jac)])
-        self._f_grad = ca.Function("element_grad", [z], [nz(grad)])
-        self._f_hess = ca.Function("element_hess", [z, sigma, lam_g], [nz(hess)])
-        self._f_x_tilde = ca.Function("element_x_tilde", [z], [x_tilde])
+        # common subexpression elimination: the RNEA expressions of the Nc points share much
+        # (element Jacobian 7900 -> 3800 SX instructions, Hessian 12522 -> 8840), and IPOPT
+        # evaluates these functions every iteration (docs/performance.md)
+        cse = {"cse": True}
+        self._f_g = ca.Function("element_g", [z], [g], cse)
+        self._f_cost = ca.Function("element_cost", [z], [cost], cse)
+        self._f_jac = ca.Function("element_jac", [z], [nz(jac)], cse)
+        self._f_grad = ca.Function("element_grad", [z], [nz(grad)], cse)
+        self._f_hess = ca.Function("element_hess", [z, sigma, lam_g], [nz(hess)], cse)
+        self._f_x_tilde = ca.Function("element_x_tilde", [z], [x_tilde], cse)
         self.ng_element = g.numel()
 
     def group_rows(self, name: str) -> slice:
