@@ -361,3 +361,19 @@ def test_objective_scaling_is_recorded_and_validated(projected):
     for bad in ("auto", 0.0, -1.0, float("nan")):
         with pytest.raises(ValueError, match="objective_scaling"):
             SolverOptions(objective_scaling=bad)
+
+
+@pytest.mark.parametrize("setting,expected", [("1", "True"), ("0", "False")])
+def test_keep_freed_memory_is_process_wide_and_can_be_turned_off(setting, expected):
+    """glibc's mallopt is applied once per process (on Linux with glibc), unless
+    FIVEBAR_PIN_MALLOPT=0; a second call returns the first answer."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("from fivebar_pin.ocp.solve import keep_freed_memory as k; "
+            "a = k(); b = k(); assert a == b; print(a)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={**os.environ, "FIVEBAR_PIN_MALLOPT": setting}, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == (expected if sys.platform.startswith("linux") else "False")
