@@ -59,6 +59,9 @@ def main(argv=None) -> int:
                         help="environment of the measured processes")
     parser.add_argument("--switch-args", default="", help="extra `fivebar-pin switch` arguments")
     args = parser.parse_args(argv)
+    bad = [item for item in args.env if "=" not in item or item.startswith("=")]
+    if bad:
+        parser.error(f"--env wants KEY=VALUE, got {', '.join(map(repr, bad))}")
     env = dict(item.split("=", 1) for item in args.env)
     extra = shlex.split(args.switch_args)
     cols = ["wall_s", "time_build_s", "time_guess_s", "time_solve_s", "iterations",

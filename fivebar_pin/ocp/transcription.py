@@ -229,8 +229,9 @@ class CollocationNLP:
         x_tilde = xk + h * sum(col.w[j] * xdots[j] for j in range(lay.Nc))  # Eq. (18)
         # Radau IIA is stiffly accurate (tau_Nc = 1, beta_Nc,i = w_i): Eq. (16) at the last
         # point already states X_kNc = x~_{k+1}. The rows below then use X_kNc, one nonzero
-        # per row instead of 2 Nc + 1: the same NLP with a sparser Jacobian, which cuts the
-        # fill of IPOPT's KKT factorisation (docs/performance.md). Legendre keeps Eq. (18).
+        # per row where the sum has Nc + 1 (x_k and the Nc point derivatives): the same NLP
+        # with a sparser Jacobian, which cuts the fill of IPOPT's KKT factorisation
+        # (docs/performance.md). Legendre keeps Eq. (18).
         stiffly_accurate = bool(np.isclose(col.tau[-1], 1.0) and np.allclose(col.beta[-1], col.w))
         x_end = pts[-1][0] if stiffly_accurate else x_tilde
         groups = {"dyn": ca.vertcat(*rows_dyn), "col": ca.vertcat(*rows_col)}
