@@ -33,15 +33,16 @@ def _finite_floats(values, what: str) -> np.ndarray:
 
 
 def _objective_scaling(text: str):
-    """--objective-scaling: "hessian", "none" or a positive finite factor."""
-    if text in ("hessian", "none"):
-        return None if text == "none" else text
+    """--objective-scaling: "hessian", "none" or a factor, checked by SolverOptions."""
+    from .ocp.solve import SolverOptions
+
+    named = {"hessian": "hessian", "none": None}
     try:
-        value = float(text)
+        value = named[text] if text in named else float(text)
+        SolverOptions(objective_scaling=value)
     except ValueError:
-        value = float("nan")
-    if not (np.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"hessian, none or a positive number, got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"hessian, none or a positive number, got {text!r}") from None
     return value
 
 

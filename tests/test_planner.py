@@ -8,6 +8,9 @@ Everything here runs in the default test run (each solve about 1-2 s). The full-
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -367,10 +370,6 @@ def test_objective_scaling_is_recorded_and_validated(projected):
 def test_keep_freed_memory_is_process_wide_and_can_be_turned_off(setting, expected):
     """glibc's mallopt is applied once per process (on Linux with glibc), unless
     FIVEBAR_PIN_MALLOPT=0; a second call returns the first answer."""
-    import os
-    import subprocess
-    import sys
-
     code = ("from fivebar_pin.ocp.solve import keep_freed_memory as k; "
             "a = k(); b = k(); assert a == b; print(a)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -10,6 +10,7 @@ last iterate is still returned for inspection.
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 import sys
 import time
@@ -123,6 +124,7 @@ def objective_scale(nlp: CollocationNLP, how: str | float | None) -> float | Non
     return 1.0 / (2.0 * nlp.problem.joule_coefficient * nlp.h * float(np.mean(nlp.colloc.w)))
 
 
+@functools.cache
 def keep_freed_memory() -> bool:
     """Ask glibc's malloc to keep freed memory instead of returning it to the system.
 
@@ -130,26 +132,17 @@ def keep_freed_memory() -> bool:
     and frees them afterwards. By default glibc serves such blocks with mmap and unmaps
     them on free, so each factorisation page-faults its arrays in again: about 15 % of an
     Example 1 solve was system time (docs/performance.md). Raising the mmap and trim
-    thresholds lets the blocks be reused. Process-wide, called once; a no-op (False) off
-    glibc or when FIVEBAR_PIN_MALLOPT=0.
+    thresholds lets the blocks be reused. Process-wide, done once (cached); a no-op (False)
+    off glibc or when FIVEBAR_PIN_MALLOPT=0.
     """
-    global _MALLOPT_DONE
-    if _MALLOPT_DONE is not None:
-        return _MALLOPT_DONE
-    _MALLOPT_DONE = False
     if os.environ.get("FIVEBAR_PIN_MALLOPT", "1") == "0" or not sys.platform.startswith("linux"):
         return False
     try:
-        libc = ctypes.CDLL("libc.so.6")
-        m_trim_threshold, m_mmap_threshold = -1, -3  # glibc's <malloc.h>
-        _MALLOPT_DONE = bool(libc.mallopt(m_trim_threshold, 1 << 31)
-                             and libc.mallopt(m_mmap_threshold, 1 << 30))
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
     except (OSError, AttributeError):  # not glibc (musl, ...): keep the defaults
-        pass
-    return _MALLOPT_DONE
-
-
-_MALLOPT_DONE: bool | None = None
+        return False
+    m_trim_threshold, m_mmap_threshold = -1, -3  # glibc's <malloc.h>
+    return bool(mallopt(m_trim_threshold, 1 << 31) and mallopt(m_mmap_threshold, 1 << 30))
 
 
 def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = SolverOptions(),
