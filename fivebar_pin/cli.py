@@ -1,22 +1,45 @@
 """The ``fivebar-pin`` command line: parse, call the library, print. No logic of its own.
 
-Commands: ``statics``, ``switch``, ``play``, ``plot``, ``robustness``. Errors of the library
-(bad URDF, unreachable goal, failed solve, corrupt result) print one clear line on stderr
-and exit non-zero (2 for bad input, 1 for a solve that did not succeed or was not accepted).
+Commands: ``statics``, ``switch``, ``show``, ``play``, ``plot``, ``robustness``.
+
+Exit codes (the same for every command; README.md and docs/reliability.md):
+
+====  =====================================================================================
+0     success (``switch``: the result is accepted: solver success AND every check)
+1     ``switch`` solved but rejected, or the solver failed (the result is saved, marked
+      rejected); a result that could not be written (disk full); an internal error (a bug:
+      the message says so; ``--debug`` shows the traceback)
+2     bad input, found before any work where possible: a bad argument, model file, result
+      file, unreachable goal, an NLP that will not fit; one line on stderr naming the input
+130   interrupted by SIGINT (Ctrl-C): the run stops at once, nothing is retried or written
+141   standard output closed early (SIGPIPE, e.g. piped into ``head``)
+143   terminated by SIGTERM: as for SIGINT
+====  =====================================================================================
+
+Every error is one line on stderr, ``fivebar-pin COMMAND: error: ...``; no traceback reaches
+a user unless ``--debug`` is given.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import json
+import math
+import os
 import signal
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .errors import FivebarPinError, ProblemError
+from .errors import FivebarPinError, Interrupted, ModelError, ProblemError, SolveError
+
+EXIT_OK, EXIT_REJECTED, EXIT_BAD_INPUT, EXIT_BROKEN_PIPE = 0, 1, 2, 141
+DEFAULT_TIME_LIMIT_S = 900.0  # switch --time-limit: the whole planning call [s]
+MAX_PORT = 65535
 
 
 def _print_json(obj) -> None:
@@ -28,8 +51,45 @@ def _print_json(obj) -> None:
 def _finite_floats(values, what: str) -> np.ndarray:
     arr = np.asarray(values, float)
     if not np.all(np.isfinite(arr)):
-        raise FivebarPinError(f"{what}: NaN or inf in {values}")
+        raise ProblemError(f"{what}: NaN or inf in {values}")
     return arr
+
+
+# ---------------------------------------------------------------------- argument types
+def _number(kind: str):
+    """An argparse type: a finite float that is 'any', 'positive' or 'nonnegative'."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+        if kind == "positive" and not value > 0:
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+        if kind == "nonnegative" and not value >= 0:
+            raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+        return value
+    parse.__name__ = f"{kind} number"
+    return parse
+
+
+def _integer(low: int, high: int | None = None):
+    """An argparse type: an integer within [low, high]."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if value < low or (high is not None and value > high):
+            bound = f">= {low}" if high is None else f"within {low}..{high}"
+            raise argparse.ArgumentTypeError(f"must be {bound}, got {text!r}")
+        return value
+    parse.__name__ = "integer"
+    return parse
+
+
+FINITE, POSITIVE, NONNEGATIVE = _number("any"), _number("positive"), _number("nonnegative")
 
 
 def _objective_scaling(text: str):
@@ -46,11 +106,51 @@ def _objective_scaling(text: str):
     return value
 
 
+def _result_name(text: str) -> str:
+    """--name: a file name (kept whole: trial.1 -> trial.1.npz), not a path."""
+    if not text or text in (".", "..") or "/" in text or os.sep in text or "\0" in text:
+        raise argparse.ArgumentTypeError(f"a file name without directories, got {text!r} "
+                                         "(use --out DIR for the directory)")
+    return text
+
+
+# ---------------------------------------------------------------------- shared checks
+def _readable_file(path: Path, what: str, error=ModelError) -> Path:
+    if not path.exists():
+        raise error(f"{path}: no such file ({what})")
+    if path.is_dir():
+        raise error(f"{path}: is a directory, not a {what}")
+    if not os.access(path, os.R_OK):
+        raise error(f"{path}: not readable (permission denied)")
+    return path
+
+
+def writable_directory(path: Path, what: str = "--out") -> Path:
+    """Check, before any work is done, that files can be created in ``path`` (which need not
+    exist yet: then in its nearest existing ancestor, which is where it will be created).
+    Nothing is created here. ProblemError naming the option and the reason otherwise."""
+    path = Path(path)
+    probe = path
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ProblemError(f"{what} {path}: {probe} exists and is not a directory")
+    try:
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as exc:
+        raise ProblemError(f"{what} {path}: cannot write there ({exc.strerror or exc})") from None
+    return path
+
+
 def _mechanism(args):
     from .examples import FIVEBAR_URDF
     from .mechanism import Mechanism
 
     path = Path(args.urdf) if getattr(args, "urdf", None) else FIVEBAR_URDF
+    _readable_file(path, "URDF+ model file")
     gravity = _finite_floats(args.gravity, "--gravity") if getattr(args, "gravity", None) else None
     kw = {"gravity": gravity} if gravity is not None else {}
     return Mechanism.from_urdf(path, actuated=getattr(args, "actuated", None) or None, **kw)
@@ -64,6 +164,9 @@ def cmd_statics(args) -> int:
     mech = _mechanism(args)
     if args.actuated_q is not None or not is_paper_fivebar(mech):
         q_act = None if args.actuated_q is None else _finite_floats(args.actuated_q, "--actuated-q")
+        if q_act is not None and q_act.shape != (mech.n_actuated,):
+            raise ProblemError(f"--actuated-q needs {mech.n_actuated} values (joints "
+                               f"{', '.join(mech.actuated_joints)}), got {q_act.size}")
         q_start = None if args.branch is None else _finite_floats(args.branch, "--branch")
         if q_start is not None and q_start.shape != (mech.nv,):
             raise ProblemError(f"--branch needs {mech.nv} values (Pinocchio order "
@@ -76,7 +179,7 @@ def cmd_statics(args) -> int:
         _print_json(report)
     else:
         print(format_statics(report))
-    return 0
+    return EXIT_OK
 
 
 # ---------------------------------------------------------------------- switch
@@ -86,40 +189,50 @@ def cmd_switch(args) -> int:
     from .ocp.solve import SolverOptions
     from .ocp.transcription import Method, TranscriptionSettings
     from .planner import plan_switch
-    from .result import TrajectoryResult
+    from .result import TrajectoryResult, result_path
     from .switch_targets import resolve_targets
 
-    mech = _mechanism(args)
-    start, goal, labels = resolve_targets(mech, args)
-    problem = SwitchProblem(mech, start, goal, args.T, labels=labels,
-                            torque_bound=args.torque_bound, velocity_bound=args.velocity_bound)
+    out_dir = writable_directory(Path(args.out))  # before any work: never fail after a solve
+    name = args.name or (f"example{args.example}" if args.example else "switch")
     try:
         settings = TranscriptionSettings(method=Method(args.transcription), N=args.N, Nc=args.Nc,
                                          scheme=CollocationScheme(args.scheme),
                                          project_points=args.project_points)
+        options = SolverOptions(max_iter=args.max_iter, progress=not args.quiet,
+                                objective_scaling=args.objective_scaling)
     except ValueError as exc:
         raise ProblemError(str(exc)) from None
+    mech = _mechanism(args)
     guess = args.guess
     if guess not in ("auto", "linear"):
-        guess = TrajectoryResult.load(guess)
+        guess = TrajectoryResult.load(_readable_file(Path(guess), "result file (--guess)",
+                                                     ProblemError))
         guess.check_mechanism(mech)
-    result = plan_switch(problem, settings, guess=guess,
-                         options=SolverOptions(max_iter=args.max_iter, progress=not args.quiet,
-                                               objective_scaling=args.objective_scaling),
-                         quiet=args.quiet)
-    name = args.name or (f"example{args.example}" if args.example else "switch")
-    path = (Path(args.out) / name).with_suffix(".npz")
-    result.summary["result_file"] = str(path)  # the summary names its own file
-    result.save(path)
+    start, goal, labels = resolve_targets(mech, args)
+    problem = SwitchProblem(mech, start, goal, args.T, labels=labels,
+                            torque_bound=args.torque_bound, velocity_bound=args.velocity_bound)
+    result = plan_switch(problem, settings, guess=guess, options=options, quiet=args.quiet,
+                         time_limit_s=args.time_limit)
+    wanted = result_path(out_dir / name)
+    try:
+        path = result.save(wanted, force=args.force)
+    except OSError as exc:
+        print(f"fivebar-pin switch: error: the result could not be written to {wanted} "
+              f"({exc.strerror or exc}); nothing was saved", file=sys.stderr)
+        return EXIT_REJECTED
+    if path != wanted:
+        print(f"fivebar-pin switch: {wanted} exists, kept; this result is {path} "
+              "(--force replaces)", file=sys.stderr)
     s = result.summary
     if args.json:
-        _print_json({k: v for k, v in s.items() if k != "guess"} | {"guess_case": s["guess"]["case"]})
+        _print_json({k: v for k, v in s.items() if k != "guess"}
+                    | {"guess_case": s["guess"]["case"], "result_file": str(path)})
     else:
-        print(_format_switch(s))
-    return 0 if s["accepted"] else 1
+        print(_format_switch(s, path))
+    return EXIT_OK if result.accepted else EXIT_REJECTED
 
 
-def _format_switch(s: dict) -> str:
+def _format_switch(s: dict, path: Path) -> str:
     lines = [
         f"status      {s['status']}  ({s['iterations']} iterations, build {s['time_build_s']:.2f} s,"
         f" guess {s['time_guess_s']:.2f} s, solve {s['time_solve_s']:.2f} s)",
@@ -135,9 +248,8 @@ def _format_switch(s: dict) -> str:
         "crossings   " + ", ".join(f"{k}: {[round(t, 3) for t in v]} s"
                                    for k, v in s["crossings_s"].items()),
         *[f"warning     {w}" for w in s.get("warnings", [])],
-        f"result      {s.get('result_file')}",
-        f"watch it    fivebar-pin play {s.get('result_file')}   "
-        f"(or --html FILE for a page to share)",
+        f"result      {path}" + ("" if s["accepted"] else "  (REJECTED: marked so in the file)"),
+        f"watch it    fivebar-pin play {path}   (or --html FILE for a page to share)",
     ]
     return "\n".join(lines)
 
@@ -148,7 +260,26 @@ def _load_result(args, mech):
 
     result = TrajectoryResult.load(args.result)
     result.check_mechanism(mech)
+    if not result.accepted:
+        print(f"fivebar-pin {args.command}: warning: {args.result} is a REJECTED result ("
+              f"{'; '.join(result.rejection_reasons)})", file=sys.stderr)
     return result
+
+
+def _rejected_label(result) -> str | None:
+    return None if result.accepted else "REJECTED: " + "; ".join(result.rejection_reasons)
+
+
+def cmd_show(args) -> int:
+    from .result import TrajectoryResult
+
+    result = TrajectoryResult.load(args.result)
+    s = dict(result.summary)
+    if args.json:
+        _print_json(s)
+    else:
+        print(_format_switch(s, Path(args.result)))
+    return EXIT_OK
 
 
 def cmd_play(args) -> int:
@@ -158,27 +289,30 @@ def cmd_play(args) -> int:
     result = _load_result(args, mech)
     kw = _player_kwargs(mech, result, args.end_effector)
     if args.html:
-        path = export_html(mech, result.t, result.q, args.html, **kw)
+        html = Path(args.html)
+        writable_directory(html.parent if str(html.parent) else Path("."), "--html")
+        if html.is_dir():
+            raise ProblemError(f"--html {html}: is a directory; give a file name")
+        path = export_html(mech, result.t, result.q, html, **kw)
         print(f"wrote {path} (open it in a browser: it replays with no server)")
-        return 0
+        return EXIT_OK
     vis, url = serve(mech, result.t, result.q, port=args.port, open_browser=not args.no_browser,
                      **kw)
     print(f"Meshcat viewer: {url}  (play/pause/scrub under Animations; Ctrl-C to stop)",
           flush=True)
     try:
         if not args.no_wait:
-            signal.signal(signal.SIGTERM, _raise_interrupt)
             while True:
                 time.sleep(1.0)
     except KeyboardInterrupt:
         pass
     finally:
         stop(vis)  # never leave a Meshcat server behind
-    return 0
+    return EXIT_OK
 
 
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt
+def _raise_interrupted(signum, frame):
+    raise Interrupted(signum)
 
 
 def _player_kwargs(mech, result, frame: str | None = None) -> dict:
@@ -196,7 +330,7 @@ def _player_kwargs(mech, result, frame: str | None = None) -> dict:
         frame = "link_payload" if model.existFrame("link_payload") else bodies[-1]
     elif not model.existFrame(frame):
         raise ProblemError(f"--end-effector: no frame named \"{frame}\" in {mech.name}")
-    return {"ee_frame": frame, "markers": markers}
+    return {"ee_frame": frame, "markers": markers, "banner": _rejected_label(result)}
 
 
 def cmd_plot(args) -> int:
@@ -204,7 +338,7 @@ def cmd_plot(args) -> int:
 
     mech = _mechanism(args)
     result = _load_result(args, mech)
-    out_dir = args.out or Path(args.result).parent
+    out_dir = writable_directory(Path(args.out) if args.out else Path(args.result).parent)
     runs = None
     if args.robustness:  # Fig. 6: the disturbed PI runs beside the optimum
         from .simulate import PIGains, robustness_study
@@ -213,9 +347,10 @@ def cmd_plot(args) -> int:
         robustness_study(mech, result, gains=PIGains(kp=args.kp, ki=args.ki, kd=args.kd),
                          joint_damping=args.joint_damping, runs_out=found)
         runs = dict(found)  # labelled "PI, tau_d <signs>" by the plot
-    for path in plot_result(mech, result, out_dir=out_dir, robustness=runs):
+    for path in plot_result(mech, result, out_dir=out_dir, robustness=runs,
+                            stem=Path(args.result).name.removesuffix(".npz")):
         print(f"wrote {path}")
-    return 0
+    return EXIT_OK
 
 
 def cmd_robustness(args) -> int:
@@ -228,13 +363,15 @@ def cmd_robustness(args) -> int:
     if args.json:
         _print_json(report)
     else:
+        if not report["result_accepted"]:
+            print(f"result      REJECTED ({'; '.join(report['result_rejection_reasons'])})")
         for sign, run in report["runs"].items():
             ts = run["settling_time_s"]
             print(f"tau_d {sign}: settling {'never' if ts is None else f'{ts:.3f} s'}, "
                   f"thermal loss {run['thermal_loss_J']:.4f} J  {run.get('reason', '')}")
         print(f"worst thermal loss {report['worst_thermal_loss_J']:.4f} J, optimum "
               f"{report['optimal_thermal_loss_J']:.4f} J")
-    return 0
+    return EXIT_OK
 
 
 # ---------------------------------------------------------------------- parser
@@ -242,20 +379,28 @@ def _add_model_args(p) -> None:
     p.add_argument("--urdf", help="URDF+ file of the mechanism (default: models/fivebar.urdf)")
     p.add_argument("--actuated", nargs="+", metavar="NAME",
                    help="actuated joints (default: those with a <transmission>)")
-    p.add_argument("--gravity", nargs=3, type=float, metavar=("GX", "GY", "GZ"),
+    p.add_argument("--gravity", nargs=3, type=FINITE, metavar=("GX", "GY", "GZ"),
                    help="world gravity [m/s^2] (default 0 -9.81 0)")
 
 
 def _add_gain_args(p) -> None:
-    p.add_argument("--kp", type=float, default=1.0, help="[N m/rad] (paper: 1)")
-    p.add_argument("--ki", type=float, default=0.1,
+    p.add_argument("--kp", type=NONNEGATIVE, default=1.0, help="[N m/rad] (paper: 1)")
+    p.add_argument("--ki", type=NONNEGATIVE, default=0.1,
                    help="[N m/rad], multiplies the sum of errors over steps (paper: 0.1)")
-    p.add_argument("--kd", type=float, default=0.0, help="[N m s/rad] (paper: none)")
-    p.add_argument("--joint-damping", type=float, default=0.0, help="[N m s/rad] on every joint")
+    p.add_argument("--kd", type=NONNEGATIVE, default=0.0, help="[N m s/rad] (paper: none)")
+    p.add_argument("--joint-damping", type=NONNEGATIVE, default=0.0,
+                   help="[N m s/rad] on every joint")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with errors in one line (the usage is one --help away), exit code 2."""
+
+    def error(self, message):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="fivebar-pin",
         description="Dynamic output-mode switching of closed-chain mechanisms "
                     "(Pinocchio + CasADi + IPOPT).")
@@ -263,9 +408,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("statics", help="static holding torques, energies, modes")
     _add_model_args(p)
-    p.add_argument("--actuated-q", nargs="+", type=float, metavar="V",
+    p.add_argument("--actuated-q", nargs="+", type=FINITE, metavar="V",
                    help="actuated coordinates [rad or m]: assemble and report (any mechanism)")
-    p.add_argument("--branch", nargs="+", type=float, metavar="Q",
+    p.add_argument("--branch", nargs="+", type=FINITE, metavar="Q",
                    help="configuration (Pinocchio order) Newton starts from: picks the assembly "
                         "branch (default: the reference configuration)")
     p.add_argument("--end-effector", metavar="FRAME", help="frame for output singularities")
@@ -276,48 +421,62 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_args(p)
     g = p.add_mutually_exclusive_group()
     g.add_argument("--example", type=int, choices=(1, 2), help="the paper's Example 1 or 2")
-    g.add_argument("--from", dest="q_from", nargs="+", type=float, metavar="Q",
+    g.add_argument("--from", dest="q_from", nargs="+", type=FINITE, metavar="Q",
                    help="start configuration (five-bar: paper angles phi psi rho theta [rad]; "
                         "other mechanisms: Pinocchio joint order); default: q_I = 0")
-    p.add_argument("--to", dest="q_to", nargs="+", type=float, metavar="Q",
+    p.add_argument("--to", dest="q_to", nargs="+", type=FINITE, metavar="Q",
                    help="goal configuration, same convention as --from")
-    p.add_argument("--from-actuated", nargs="+", type=float, metavar="V",
+    p.add_argument("--from-actuated", nargs="+", type=FINITE, metavar="V",
                    help="start: actuated coordinates, passive ones assembled (see --branch)")
-    p.add_argument("--to-actuated", nargs="+", type=float, metavar="V",
+    p.add_argument("--to-actuated", nargs="+", type=FINITE, metavar="V",
                    help="goal: actuated coordinates, passive ones assembled (see --branch)")
-    p.add_argument("--branch", nargs="+", type=float, metavar="Q",
+    p.add_argument("--branch", nargs="+", type=FINITE, metavar="Q",
                    help="configuration (Pinocchio order) on the assembly branch to use for "
                         "--from-actuated/--to-actuated (default: reference, then start)")
-    p.add_argument("--to-point", nargs=2, type=float, metavar=("X", "Y"),
+    p.add_argument("--to-point", nargs=2, type=FINITE, metavar=("X", "Y"),
                    help="five-bar: goal end-effector point P [m] ...")
-    p.add_argument("--output-mode", nargs=2, type=int, metavar=("SA", "SB"),
+    p.add_argument("--output-mode", nargs=2, type=int, choices=(-1, 1), metavar=("SA", "SB"),
                    help="... and the wanted output mode (signs of dyads A0CP, B0DF: +1/-1)")
-    p.add_argument("--N", type=int, default=100, help="elements (default 100)")
-    p.add_argument("--Nc", type=int, default=4, help="collocation points per element (default 4)")
-    p.add_argument("--T", type=float, default=1.5, help="horizon [s] (default 1.5)")
+    p.add_argument("--N", type=_integer(1), default=100, help="elements (default 100)")
+    p.add_argument("--Nc", type=_integer(1, 10), default=4,
+                   help="collocation points per element, 1..10 (default 4)")
+    p.add_argument("--T", type=POSITIVE, default=1.5, help="horizon [s] (default 1.5)")
     p.add_argument("--transcription", choices=("projection", "plain"), default="projection")
     p.add_argument("--scheme", choices=("radau", "legendre"), default="radau")
     p.add_argument("--project-points", action="store_true",
                    help="also project the collocation states onto the closure manifold")
     p.add_argument("--guess", default="auto", help="auto | linear | a saved result (.npz)")
-    p.add_argument("--torque-bound", type=float, help="|tau| bound [N m]")
-    p.add_argument("--velocity-bound", type=float, help="|v| bound [rad/s]")
-    p.add_argument("--max-iter", type=int, default=3000)
+    p.add_argument("--torque-bound", type=POSITIVE, help="|tau| bound [N m]")
+    p.add_argument("--velocity-bound", type=POSITIVE, help="|v| bound [rad/s]")
+    p.add_argument("--max-iter", type=_integer(0), default=3000,
+                   help="IPOPT iterations per solve (default 3000)")
+    p.add_argument("--time-limit", type=POSITIVE, default=DEFAULT_TIME_LIMIT_S, metavar="S",
+                   help=f"wall-clock limit of the planning [s] (default {DEFAULT_TIME_LIMIT_S:g});"
+                        " an NLP whose first iterations would not fit is refused up front")
     p.add_argument("--objective-scaling", default="hessian", type=_objective_scaling,
                    metavar="hessian|none|FACTOR",
                    help="IPOPT objective scaling: hessian (default, unit mean torque Hessian), "
                         "none, or a positive factor")
     p.add_argument("--out", default="results", help="output directory (default results/)")
-    p.add_argument("--name", help="result file stem (default exampleK or switch)")
+    p.add_argument("--name", type=_result_name,
+                   help="result file name, kept whole, .npz appended (default exampleK or "
+                        "switch); an existing file is never replaced: NAME-2.npz, ... instead")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing result of that name (atomically)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=cmd_switch)
+
+    p = sub.add_parser("show", help="print a saved result's summary (checked on load)")
+    p.add_argument("result")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_show)
 
     p = sub.add_parser("play", help="Meshcat playback of a result in a browser tab")
     _add_model_args(p)
     p.add_argument("result")
     p.add_argument("--html", metavar="FILE", help="write a self-contained HTML replay instead")
-    p.add_argument("--port", type=int, help="Meshcat server port")
+    p.add_argument("--port", type=_integer(1, MAX_PORT), help="Meshcat server port (1..65535)")
     p.add_argument("--end-effector", metavar="FRAME",
                    help="frame whose path is drawn (default: link_payload, else the last body)")
     p.add_argument("--no-browser", action="store_true", help="do not open a browser tab")
@@ -339,20 +498,80 @@ def build_parser() -> argparse.ArgumentParser:
     _add_gain_args(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_robustness)
+    for command in sub.choices.values():
+        command.add_argument("--debug", action="store_true",
+                             help="show the Python traceback of an error (for bug reports)")
     return parser
 
 
 def main(argv=None) -> int:
+    """Run one command; returns the exit code of the module table (never raises)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a malformed command line (2, one line printed)
+        return int(exc.code or 0) if isinstance(exc.code, int) or exc.code is None else 2
+    previous = None
+    if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
+        try:  # SIGTERM unwinds like Ctrl-C (temporary files removed), exit 143
+            previous = signal.signal(signal.SIGTERM, _raise_interrupted)
+        except ValueError:  # not the main thread
+            previous = None
     try:
         return args.func(args)
-    except FivebarPinError as exc:
-        print(f"fivebar-pin {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    except Interrupted as exc:
+        print(f"fivebar-pin {args.command}: interrupted ({signal.Signals(exc.signum).name}); "
+              "nothing was written", file=sys.stderr)
+        return exc.exit_code
     except KeyboardInterrupt:
-        print(f"fivebar-pin {args.command}: interrupted", file=sys.stderr)
-        return 130
+        print(f"fivebar-pin {args.command}: interrupted (SIGINT); nothing was written",
+              file=sys.stderr)
+        return 128 + signal.SIGINT
+    except SolveError as exc:
+        if args.debug:
+            raise
+        print(f"fivebar-pin {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_REJECTED
+    except FivebarPinError as exc:
+        if args.debug:
+            raise
+        print(f"fivebar-pin {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except BrokenPipeError:
+        _silence_stdout()
+        return EXIT_BROKEN_PIPE
+    except OSError as exc:
+        if args.debug:
+            raise
+        if exc.errno == errno.EPIPE:
+            _silence_stdout()
+            return EXIT_BROKEN_PIPE
+        where = f" ({exc.filename})" if exc.filename else ""
+        print(f"fivebar-pin {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return EXIT_REJECTED
+    except Exception as exc:  # a bug: say so, in one line, and how to see the traceback
+        if args.debug:
+            raise
+        print(f"fivebar-pin {args.command}: internal error (a bug, please report it): "
+              f"{type(exc).__name__}: {exc} (--debug shows the traceback)", file=sys.stderr)
+        return EXIT_REJECTED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+        try:
+            sys.stdout.flush()
+        except (BrokenPipeError, ValueError, OSError):
+            _silence_stdout()
+
+
+def _silence_stdout() -> None:
+    """After EPIPE: point stdout at /dev/null so the interpreter's final flush stays quiet."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -34,3 +34,20 @@ class SolveError(FivebarPinError):
 
 class ResultFileError(FivebarPinError):
     """A saved result is missing, truncated, corrupt, or from another mechanism."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """The run was stopped by a signal (SIGINT = Ctrl-C, SIGTERM): nothing is retried or saved.
+
+    ``signum``: the signal; the command line exits with 128 + signum (130, 143).
+    """
+
+    def __init__(self, signum: int):
+        import signal
+
+        super().__init__(f"interrupted by {signal.Signals(signum).name}")
+        self.signum = int(signum)
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum

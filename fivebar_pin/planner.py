@@ -10,7 +10,13 @@ requested guess. If that fails, a coarse-to-fine continuation: the same problem 
 of N/5 elements (cheaper, wider basin), its solution resampled as the guess on the full
 mesh. A solve that still fails is returned with ``status`` and ``accepted = False`` and its
 last iterate, never silently as a success; :class:`~fivebar_pin.errors.SolveError` is raised
-only by callers that ask for it (``raise_on_failure``).
+only by callers that ask for it (``raise_on_failure``). ``accepted`` is decided in one place,
+:func:`fivebar_pin.result.acceptance` (solver success AND every check), never here.
+
+An interrupt (Ctrl-C, SIGTERM) is never a failure to retry: it raises
+:class:`~fivebar_pin.errors.Interrupted` out of :func:`plan_switch` at once. A time limit
+(``time_limit_s``) bounds the whole call: each IPOPT run gets what is left of it, and no
+retry starts once it is spent.
 """
 
 from __future__ import annotations
@@ -24,7 +30,8 @@ import numpy as np
 
 from . import fivebar as fb
 from .dynamics import SymbolicDynamics
-from .errors import FivebarPinError, SolveError
+from .errors import FivebarPinError, ProblemError, SolveError
+from .fingerprint import mechanism_fingerprint
 from .evaluate import crossings, joule_energy, torque_metrics, work_between
 from .examples import fivebar_measures, is_paper_fivebar
 from .ocp.collocation import lagrange_basis
@@ -35,6 +42,9 @@ from .ocp.transcription import CollocationNLP, Method, TranscriptionSettings
 from .result import TrajectoryResult
 from .verify import Verifier
 from .assembly import Assembler
+
+
+GUESS_NAMES = ("auto", "linear")
 
 
 def _log(msg: str, quiet: bool) -> None:
@@ -97,14 +107,12 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
             f"and compare (re-simulation error {check.resim_max_error_q:.3g} rad)")
     summary = {
         "mechanism": mech.name,
+        "mechanism_sha256": mechanism_fingerprint(mech),
         "urdf": mech.source.path if mech.source else None,
         "joint_names": list(mech.joint_names),
         "actuated_joints": list(mech.actuated_joints),
         "status": outcome.status,
         "solved": solved,
-        "accepted": bool(solved and check.accepted),
-        "rejection_reasons": ([] if solved else [f"IPOPT: {outcome.status}"])
-        + list(check.reasons),
         "warnings": warnings,
         "iterations": outcome.iterations,
         "time_build_s": time_build_s,
@@ -136,8 +144,28 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
     return TrajectoryResult(arrays, summary)
 
 
+class _Deadline:
+    """What is left of a time limit [s] (None: no limit), as IPOPT's max_wall_time."""
+
+    def __init__(self, limit_s: float | None):
+        self.limit_s = limit_s
+        self._end = None if limit_s is None else time.perf_counter() + limit_s
+
+    def remaining(self) -> float | None:
+        return None if self._end is None else self._end - time.perf_counter()
+
+    def spent(self) -> bool:
+        left = self.remaining()
+        return left is not None and left <= 0.0
+
+    def options(self, opts: SolverOptions) -> SolverOptions:
+        left = self.remaining()
+        return opts if left is None else replace(opts, max_wall_time=max(left, 1e-3))
+
+
 def _coarse_then_fine(problem: SwitchProblem, nlp: CollocationNLP, n_coarse: int, guess,
-                      options: SolverOptions, opts: SolverOptions, quiet: bool):
+                      options: SolverOptions, opts: SolverOptions, quiet: bool,
+                      deadline: _Deadline):
     """Solve on ``n_coarse`` elements, then on ``nlp``'s mesh warm-started from that solution.
 
     Returns the fine outcome (iterations and solve time summed over both stages) and the
@@ -147,13 +175,13 @@ def _coarse_then_fine(problem: SwitchProblem, nlp: CollocationNLP, n_coarse: int
     _log(f"coarse mesh first: N = {n_coarse}, then N = {nlp.settings.N}", quiet)
     try:
         coarse = plan_switch(problem, settings, guess, options, continuation=False,
-                             coarse_to_fine=None, quiet=quiet)
+                             coarse_to_fine=None, quiet=quiet, time_limit_s=deadline.remaining())
     except FivebarPinError as exc:  # e.g. no Case I arc assembles on the coarse grid
         _log(f"coarse mesh abandoned: {exc}", quiet)
         return None, None
-    if not coarse.summary["solved"]:
+    if not coarse.summary["solved"] or deadline.spent():
         return None, coarse.summary
-    fine = solve_nlp(nlp, warm_start_guess(nlp, coarse).w, opts)
+    fine = solve_nlp(nlp, warm_start_guess(nlp, coarse).w, deadline.options(opts))
     fine = replace(fine, time_solve_s=fine.time_solve_s + coarse.summary["time_solve_s"],
                    iterations=fine.iterations + coarse.summary["iterations"])
     _log(f"IPOPT (fine, from the coarse solution): {fine.status}, {fine.iterations} iterations "
@@ -165,7 +193,8 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
                 guess: Guess | TrajectoryResult | str | Callable = "auto",
                 options: SolverOptions | None = None, continuation: bool = True,
                 quiet: bool = False, raise_on_failure: bool = False,
-                coarse_to_fine: str | int | None = "auto") -> TrajectoryResult:
+                coarse_to_fine: str | int | None = "auto",
+                time_limit_s: float | None = None) -> TrajectoryResult:
     """Transcribe, guess, solve, verify and evaluate a switch.
 
     Args:
@@ -183,12 +212,31 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
         coarse_to_fine: "auto": a Case II guess (which is not a trajectory: zero velocity and
             torque) on N >= 40 elements is first solved on N/10 elements, and that solution
             warm-starts the full mesh; an int: that coarse N, for any guess; None: never.
+        time_limit_s: wall-clock limit [s] of the whole call (None: none); checked against
+            the NLP's size estimate before it is built (ProblemError if even its first
+            iterations would not fit), then given to IPOPT as max_wall_time.
+
+    Raises:
+        ProblemError: an unknown guess name, a bad time limit, an NLP that will not fit.
+        Interrupted: SIGINT / SIGTERM during the solve (nothing is retried).
     """
     settings = settings or TranscriptionSettings()
     options = options or SolverOptions()
+    if isinstance(guess, str) and guess not in GUESS_NAMES:
+        raise ProblemError(f"guess {guess!r} is not one of {', '.join(GUESS_NAMES)} (or a "
+                           "Guess, a callable nlp -> Guess, or a TrajectoryResult)")
+    if not (isinstance(guess, (str, Guess, TrajectoryResult)) or callable(guess)):
+        raise ProblemError(f"guess must be a name, a Guess, a callable or a TrajectoryResult, "
+                           f"got {type(guess).__name__}")
+    if isinstance(guess, TrajectoryResult):
+        guess.check_mechanism(problem.mechanism)
+    if time_limit_s is not None and not (np.isfinite(time_limit_s) and time_limit_s > 0):
+        raise ProblemError(f"time_limit_s must be a positive number of seconds, got "
+                           f"{time_limit_s}")
+    deadline = _Deadline(time_limit_s)
     dyn = SymbolicDynamics(problem.mechanism)
     t0 = time.perf_counter()
-    nlp = CollocationNLP(problem, settings, dyn)
+    nlp = CollocationNLP(problem, settings, dyn, time_limit_s=deadline.remaining())
     time_build = time.perf_counter() - t0
     _log(f"NLP: {nlp.layout.nw} variables, {nlp.ng} constraints, built in {time_build:.3f} s",
          quiet)
@@ -218,28 +266,33 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
         coarse_guess = "linear" if g.case == "II" else (
             "auto" if isinstance(guess, (Guess, TrajectoryResult)) or callable(guess) else guess)
         outcome, coarse_summary = _coarse_then_fine(problem, nlp, int(n_coarse), coarse_guess,
-                                                    options, opts, quiet)
+                                                    options, opts, quiet, deadline)
         strategy = f"coarse-to-fine (N = {n_coarse}, then {settings.N})"
-    if outcome is None or not outcome.success:
+    if (outcome is None or not outcome.success) and (outcome is None or not deadline.spent()):
         strategy = "direct"
-        outcome = solve_nlp(nlp, g.w, opts)
+        outcome = solve_nlp(nlp, g.w, deadline.options(opts))
         _log(f"IPOPT: {outcome.status} after {outcome.iterations} iterations, "
              f"{outcome.time_solve_s:.2f} s", quiet)
-    if not outcome.success and continuation and settings.N >= 10:
+    if not outcome.success and continuation and settings.N >= 10 and not deadline.spent():
         retry, coarse_summary = _coarse_then_fine(
             problem, nlp, max(settings.N // 5, 2),
             "auto" if isinstance(guess, Guess) or callable(guess) else guess, options, opts,
-            quiet)
+            quiet, deadline)
         if retry is not None and retry.success:
             strategy = (f"direct failed ({outcome.status}, {outcome.iterations} iterations); "
                         f"coarse-to-fine (N = {max(settings.N // 5, 2)})")
             outcome = replace(retry, time_solve_s=retry.time_solve_s + outcome.time_solve_s,
                               iterations=retry.iterations + outcome.iterations)
     result = package_result(nlp, outcome, g, time_build, time_guess)
-    result.summary["solver_options"] = {k: v for k, v in asdict(options).items() if k != "extra"}
+    result.summary["solver_options"] = {k: v for k, v in asdict(options).items()
+                                        if k not in ("extra", "max_wall_time")}
     result.summary["solver_options"]["obj_scaling_factor"] = objective_scale(
         nlp, options.objective_scaling)
     result.summary["guess"]["strategy"] = strategy
+    result.summary["time_limit_s"] = time_limit_s
+    if deadline.spent() and not outcome.success:
+        result.summary["warnings"].append(
+            f"the time limit of {time_limit_s:g} s was reached; no further strategy was tried")
     if coarse_summary is not None and strategy != "direct":
         result.summary["guess"]["coarse"] = {
             k: coarse_summary[k] for k in ("status", "iterations", "time_solve_s",

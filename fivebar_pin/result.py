@@ -1,6 +1,11 @@
 """A solved (or failed) trajectory: arrays at knots and collocation points, saved atomically.
 
-Files: ``NAME.npz`` (arrays) and ``NAME.json`` (summary and settings). Arrays, SI units,
+One result is ONE file, ``NAME.npz`` (format 2): the arrays below, the JSON summary (status,
+settings, metrics, mechanism name, joints and fingerprint) as the entry ``_summary_json``,
+and ``_sha256``, one SHA-256 over every array (name, dtype, shape, bytes) and the summary.
+:meth:`TrajectoryResult.load` requires that digest and refuses a file whose content does not
+match it, a file for another mechanism, and arrays of the wrong shape, non-finite or out of
+time order. ``fivebar-pin show NAME.npz`` prints the summary. Arrays, SI units,
 Pinocchio joint order (``joint_names``), actuated order (``actuated_joints``) for torques:
 
 =================  ==============  ==================================================
@@ -32,6 +37,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import itertools
 import json
 import os
 import tempfile
@@ -45,7 +51,31 @@ from .errors import ResultFileError
 
 ARRAY_KEYS = ("t", "q", "v", "tau", "t_points", "X_points", "a_points", "tau_points",
               "lam_points", "mu", "x_tilde")
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+SUMMARY_KEY = "_summary_json"  # the summary, UTF-8 JSON bytes as a uint8 array
+DIGEST_KEY = "_sha256"  # content digest, see content_digest()
+SUFFIX = ".npz"
+_SIGNATURE = b"PK\x03\x04"  # every .npz is a zip archive
+
+
+def acceptance(summary: dict) -> tuple[bool, list[str]]:
+    """THE decision (the only one): a result is accepted when the solver succeeded AND
+    every verification check passed (and nothing else rejected it).
+
+    Reads ``solved`` and ``status`` (the solver), ``checks_passed`` and ``check_reasons``
+    (:class:`fivebar_pin.verify.Verification`) and ``extra_rejections`` (e.g. a limit a
+    trajectory breaks). A summary without verification is not accepted. Returns
+    (accepted, reasons for rejection).
+    """
+    reasons = []
+    if not summary.get("solved", False):
+        reasons.append(f"IPOPT: {summary.get('status', 'not solved')}")
+    if "checks_passed" not in summary:
+        reasons.append("not verified")
+    elif not summary["checks_passed"]:
+        reasons += [str(r) for r in summary.get("check_reasons", ())] or ["verification failed"]
+    reasons += [str(r) for r in summary.get("extra_rejections", ())]
+    return not reasons, reasons
 
 
 @dataclass(eq=False)
@@ -53,11 +83,21 @@ class TrajectoryResult:
     """A trajectory of a closed chain with its provenance and checks.
 
     ``arrays`` holds the keys of the module table; ``summary`` the JSON-serialisable
-    metadata (status, settings, metrics, mechanism name and joint names).
+    metadata (status, settings, metrics, mechanism name and joint names). ``accepted`` and
+    ``rejection_reasons`` in the summary are always those of :func:`acceptance`: they are
+    (re)computed here from the solver status and the checks, whatever the caller passed.
+    ``path``: the file it was loaded from or last saved to (None for a fresh result).
     """
 
     arrays: dict[str, np.ndarray]
     summary: dict = field(default_factory=dict)
+    path: Path | None = None
+
+    def __post_init__(self):
+        self.summary = dict(self.summary)
+        accepted, reasons = acceptance(self.summary)
+        self.summary["accepted"] = accepted
+        self.summary["rejection_reasons"] = reasons
 
     def __getattr__(self, name):
         arrays = self.__dict__.get("arrays", {})
@@ -72,7 +112,12 @@ class TrajectoryResult:
 
     @property
     def accepted(self) -> bool:
-        return bool(self.summary.get("accepted", False))
+        """Solver success and every check (:func:`acceptance`)."""
+        return acceptance(self.summary)[0]
+
+    @property
+    def rejection_reasons(self) -> list[str]:
+        return acceptance(self.summary)[1]
 
     # ------------------------------------------------------------------ sampling
     def sample(self, times: np.ndarray) -> dict[str, np.ndarray]:
@@ -112,55 +157,107 @@ class TrajectoryResult:
         return out
 
     # ------------------------------------------------------------------ files
-    def save(self, path: str | Path) -> Path:
-        """Write ``path`` (.npz) and its .json summary, each atomically (temp file + rename).
+    def save(self, path: str | Path, force: bool = False) -> Path:
+        """Write the result as ONE file, atomically; never overwrite without ``force``.
 
-        The summary records the SHA-256 of the .npz, so a pair left mismatched by an
-        interrupted save (new arrays, old summary) is refused by :meth:`load`.
+        ``path`` gets the suffix ``.npz`` appended unless it already ends with it (a name
+        such as ``trial.1`` is kept whole: ``trial.1.npz``). The file is written to a
+        temporary file beside it, flushed to disk, and then linked into place under the
+        first free name among ``NAME.npz``, ``NAME-2.npz``, ``NAME-3.npz``, ... (an existing
+        result, accepted or not, is never replaced, and two concurrent saves to one name
+        both survive under distinct names); ``force=True`` replaces ``NAME.npz`` atomically.
+        A reader sees the old file or the new one, whole, never a part.
+
+        Returns the path written (also kept as ``self.path``). OSError (disk full,
+        permission) propagates after the temporary file is removed.
         """
-        path = Path(path).with_suffix(".npz")
-        path.parent.mkdir(parents=True, exist_ok=True)
+        target = result_path(path)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        blob = self.to_bytes()
+        written = place_file(target, blob, replace=force)
+        self.path = written
+        return written
+
+    def to_bytes(self) -> bytes:
+        """The file's bytes: arrays, summary and digest in one .npz (format 2)."""
+        accepted, reasons = acceptance(self.summary)
+        summary = dict(self.summary, format_version=FORMAT_VERSION, accepted=accepted,
+                       rejection_reasons=reasons)
+        summary.pop("result_file", None)  # a file does not name itself: it can be moved
+        text = json.dumps(summary, indent=2, sort_keys=True, default=json_default,
+                          allow_nan=True).encode("utf-8")
+        arrays = {k: np.asarray(v) for k, v in self.arrays.items()}
+        for key, value in arrays.items():
+            if value.dtype == object:
+                raise TypeError(f"result array {key!r} has dtype object (not storable)")
+        digest = content_digest(arrays, text)
         buffer = io.BytesIO()
-        np.savez_compressed(buffer, **self.arrays)
-        blob = buffer.getvalue()
-        summary = dict(self.summary, format_version=FORMAT_VERSION,
-                       arrays_sha256=hashlib.sha256(blob).hexdigest())
-        atomic_write(path, lambda f: f.write(blob))
-        atomic_write(path.with_suffix(".json"),
-                      lambda f: f.write(json.dumps(summary, indent=2, default=json_default).encode()))
-        return path
+        np.savez_compressed(buffer, **arrays, **{SUMMARY_KEY: np.frombuffer(text, np.uint8),
+                                                 DIGEST_KEY: np.array(digest)})
+        return buffer.getvalue()
 
     @classmethod
     def load(cls, path: str | Path) -> "TrajectoryResult":
-        """Read a result written by :meth:`save`; ResultFileError if missing or corrupt."""
+        """Read and check a result written by :meth:`save`.
+
+        Raises ResultFileError, naming the file, when it is missing, not a result file,
+        from an older format, altered (its digest does not match its content), or holds
+        arrays of the wrong shape, non-finite values or times out of order.
+        """
         path = Path(path)
         if path.suffix == ".json":
-            path = path.with_suffix(".npz")
+            raise ResultFileError(
+                f"{path}: a result is its .npz file (format {FORMAT_VERSION}: arrays and "
+                f"summary in one file); give {path.with_suffix(SUFFIX)}")
+        if path.is_dir():
+            raise ResultFileError(f"{path}: is a directory, not a result file")
         if not path.exists():
             raise ResultFileError(f"{path}: no such result file")
         try:
+            with open(path, "rb") as f:
+                head = f.read(4)
+        except OSError as exc:
+            raise ResultFileError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        if head != _SIGNATURE:
+            raise ResultFileError(f"{path}: not a fivebar_pin result file (not a .npz archive)")
+        try:
             with np.load(path, allow_pickle=False) as data:
                 arrays = {k: np.array(data[k]) for k in data.files}
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-            raise ResultFileError(f"{path}: not a readable result file ({exc})") from None
-        missing = [k for k in ARRAY_KEYS if k not in arrays]
-        if missing:
-            raise ResultFileError(f"{path}: missing arrays {', '.join(missing)}")
-        meta = path.with_suffix(".json")
+        except ValueError as exc:
+            why = ("it holds Python objects, which are never loaded (unsafe)"
+                   if "pickle" in str(exc) else str(exc))
+            raise ResultFileError(f"{path}: not a readable result file ({why})") from None
+        except (OSError, zipfile.BadZipFile, EOFError, KeyError, RuntimeError,
+                NotImplementedError, UnicodeDecodeError, OverflowError, MemoryError) as exc:
+            raise ResultFileError(f"{path}: not a readable result file (truncated or corrupt:"
+                                  f" {type(exc).__name__}: {exc})") from None
+        if SUMMARY_KEY not in arrays or DIGEST_KEY not in arrays:
+            old = "arrays_sha256" in (path.with_suffix(".json").read_text(errors="replace")
+                                      if path.with_suffix(".json").is_file() else "")
+            raise ResultFileError(
+                f"{path}: " + ("written by an older fivebar_pin (format 1, summary in a "
+                               "separate .json); convert it with python scripts/"
+                               "migrate_results.py FILE, or solve again" if old else
+                               "not a fivebar_pin result file (no summary and digest inside)"))
+        text = arrays.pop(SUMMARY_KEY)
+        digest = arrays.pop(DIGEST_KEY)
+        if text.dtype != np.uint8 or text.ndim != 1 or digest.ndim != 0 or digest.dtype.kind != "U":
+            raise ResultFileError(f"{path}: malformed summary or digest entry")
+        text = text.tobytes()
+        if str(digest) != content_digest(arrays, text):
+            raise ResultFileError(f"{path}: content does not match its SHA-256 (the file was "
+                                  "altered or damaged); solve again")
         try:
-            summary = json.loads(meta.read_text())
-        except FileNotFoundError:
-            raise ResultFileError(f"{meta}: summary file missing beside {path.name}") from None
-        except json.JSONDecodeError as exc:
-            raise ResultFileError(f"{meta}: corrupt JSON ({exc})") from None
-        digest = summary.get("arrays_sha256")
-        if digest is not None and digest != hashlib.sha256(path.read_bytes()).hexdigest():
-            raise ResultFileError(f"{meta}: summary does not belong to {path.name} (SHA-256 "
-                                  "differs: an interrupted or partial save?)")
-        n_knots = arrays["t"].shape[0]
-        if arrays["q"].shape[0] != n_knots or arrays["tau"].shape[0] != n_knots:
-            raise ResultFileError(f"{path}: inconsistent array lengths")
-        return cls(arrays, summary)
+            summary = json.loads(text.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ResultFileError(f"{path}: corrupt summary ({exc})") from None
+        if not isinstance(summary, dict):
+            raise ResultFileError(f"{path}: the summary is not a JSON object")
+        if summary.get("format_version") != FORMAT_VERSION:
+            raise ResultFileError(f"{path}: format {summary.get('format_version')!r}, this "
+                                  f"fivebar_pin reads format {FORMAT_VERSION}")
+        validate_arrays(arrays, summary, str(path))
+        return cls(arrays, summary, path=path)
 
     def verify(self, mechanism):
         """Recompute the feasibility checks of :mod:`fivebar_pin.verify` from the arrays.
@@ -182,13 +279,83 @@ class TrajectoryResult:
                                a["x_tilde"], check_jump=settings.get("method") != "plain")
 
     def check_mechanism(self, mechanism) -> None:
-        """ResultFileError unless this result was computed for ``mechanism``'s joints."""
+        """ResultFileError unless this result was computed for ``mechanism``: the same joints,
+        actuators and fingerprint (tree, inertias, closures, gravity; fivebar_pin.fingerprint)."""
+        from .fingerprint import mechanism_fingerprint
+
         names = tuple(self.summary.get("joint_names", ()))
+        where = f"{self.path}: " if self.path else ""
         if names != tuple(mechanism.joint_names) or \
                 tuple(self.summary.get("actuated_joints", ())) != tuple(mechanism.actuated_joints):
             raise ResultFileError(
-                f"result is for mechanism {self.summary.get('mechanism')!r} with joints "
+                f"{where}result is for mechanism {self.summary.get('mechanism')!r} with joints "
                 f"{list(names)}, not {mechanism.name!r} with joints {list(mechanism.joint_names)}")
+        saved = self.summary.get("mechanism_sha256")
+        if saved is None:
+            raise ResultFileError(f"{where}result records no mechanism fingerprint; solve again")
+        if saved != mechanism_fingerprint(mechanism):
+            src = self.summary.get("urdf")
+            raise ResultFileError(
+                f"{where}result is for another mechanism than {mechanism.name!r} (same joint "
+                "names, but its geometry, inertias, closures, actuators or gravity differ"
+                + (f"; it was computed for {src}" if src else "") + ")")
+
+
+def result_path(path: str | Path) -> Path:
+    """``path`` with ``.npz`` appended unless it ends with it (names are kept whole)."""
+    path = Path(path)
+    return path if path.name.endswith(SUFFIX) else path.with_name(path.name + SUFFIX)
+
+
+def content_digest(arrays: dict[str, np.ndarray], summary_json: bytes) -> str:
+    """SHA-256 over the summary's JSON bytes and every array's name, dtype, shape and bytes
+    (sorted by name): an edit anywhere, in the arrays or the summary, changes it."""
+    h = hashlib.sha256(b"fivebar_pin result v2\0")
+    h.update(len(summary_json).to_bytes(8, "little"))
+    h.update(summary_json)
+    for key in sorted(arrays):
+        arr = np.ascontiguousarray(arrays[key])
+        h.update(f"\0{key}\0{arr.dtype.str}\0{arr.shape}\0".encode())
+        h.update(arr.tobytes())
+    return h.hexdigest()
+
+
+def validate_arrays(arrays: dict, summary: dict, where: str) -> None:
+    """ResultFileError unless the arrays have the shapes of the module table, consistent
+    with the summary's joints and actuators, are finite, and times increase."""
+    missing = [k for k in ARRAY_KEYS if k not in arrays]
+    if missing:
+        raise ResultFileError(f"{where}: missing arrays {', '.join(missing)}")
+    nv, m = len(summary.get("joint_names", ())), len(summary.get("actuated_joints", ()))
+    if nv == 0 or m == 0:
+        raise ResultFileError(f"{where}: the summary names no joints or no actuated joints")
+    t, tp = arrays["t"], arrays["t_points"]
+    if t.ndim != 1 or t.size < 2 or tp.ndim != 2 or tp.shape[0] != t.size - 1:
+        raise ResultFileError(f"{where}: t has shape {t.shape} and t_points {tp.shape}: "
+                              "expected (N+1,) and (N, Nc)")
+    n_el, nc_pts = tp.shape
+    expected = {"q": (n_el + 1, nv), "v": (n_el + 1, nv), "tau": (n_el + 1, m),
+                "X_points": (n_el, nc_pts, 2 * nv), "a_points": (n_el, nc_pts, nv),
+                "tau_points": (n_el, nc_pts, m), "x_tilde": (n_el, 2 * nv)}
+    for key, shape in expected.items():
+        if arrays[key].shape != shape:
+            raise ResultFileError(f"{where}: {key} has shape {arrays[key].shape}, expected "
+                                  f"{shape} for {n_el} elements, {nv} joints, {m} actuators")
+    if arrays["lam_points"].ndim != 3 or arrays["lam_points"].shape[:2] != (n_el, nc_pts):
+        raise ResultFileError(f"{where}: lam_points has shape {arrays['lam_points'].shape}")
+    for key in ARRAY_KEYS:
+        arr = arrays[key]
+        if arr.dtype.kind not in "fiu":
+            raise ResultFileError(f"{where}: {key} is not numeric (dtype {arr.dtype})")
+        if not np.all(np.isfinite(arr)):
+            rows = np.unique(np.nonzero(~np.isfinite(arr.reshape(arr.shape[0], -1)))[0])
+            raise ResultFileError(f"{where}: {key} has NaN or inf (rows {rows[:5].tolist()})")
+    if not np.all(np.diff(t) > 0):
+        raise ResultFileError(f"{where}: knot times t are not strictly increasing")
+    inside = (tp > t[:-1, None]) & (tp <= t[1:, None] + 1e-12 * max(1.0, abs(t[-1])))
+    if not np.all(inside) or not np.all(np.diff(tp, axis=1) > 0):
+        raise ResultFileError(f"{where}: collocation times t_points are not inside their "
+                              "elements in increasing order")
 
 
 def json_default(obj):
@@ -197,22 +364,117 @@ def json_default(obj):
         return obj.tolist()
     if isinstance(obj, (np.floating, np.integer, np.bool_)):
         return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
     if hasattr(obj, "value"):
         return obj.value
     raise TypeError(f"not JSON serialisable: {type(obj)}")
 
 
-def atomic_write(path: Path, write) -> None:
-    """Write ``path`` through ``write(binary_file)`` into a temp file beside it, then rename."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _sweep_stale_temporaries(path: Path) -> None:
+    """Remove temporaries of ``path`` left by a process that was killed mid-write."""
+    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
+        parts = tmp.name[len(path.name) + 2:].split(".")
+        if parts and parts[0].isdigit() and not _pid_alive(int(parts[0])):
+            try:
+                tmp.unlink()
+            except OSError:
+                pass
+
+
+def _write_temporary(path: Path, write) -> str:
+    """A flushed, fsynced temporary file beside ``path`` written by ``write(binary_file)``."""
+    _sweep_stale_temporaries(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{os.getpid()}.",
+                               suffix=".tmp")
     umask = os.umask(0)
     os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; results are ordinary files
     try:
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; results are ordinary files
         with os.fdopen(fd, "wb") as f:
             write(f)
             f.flush()
             os.fsync(f.fileno())
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return tmp
+
+
+def _fsync_dir(directory: Path) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _candidates(path: Path):
+    yield path
+    stem = path.name[: -len(SUFFIX)] if path.name.endswith(SUFFIX) else path.name
+    k = 2
+    while True:
+        yield path.with_name(f"{stem}-{k}{SUFFIX if path.name.endswith(SUFFIX) else ''}")
+        k += 1
+
+
+def place_file(path: Path, data: bytes, replace: bool = False, max_names: int = 10000) -> Path:
+    """Write ``data`` to ``path`` atomically: the whole file appears at once or not at all.
+
+    ``replace``: atomically replace an existing ``path``. Otherwise the first free name of
+    ``path``, ``NAME-2.npz``, ``NAME-3.npz``, ... is taken with a hard link (which fails if
+    the name exists, so concurrent writers never overwrite each other). Returns the path.
+    """
+    tmp = _write_temporary(path, lambda f: f.write(data))
+    try:
+        if replace:
+            os.replace(tmp, path)
+            tmp = None
+            _fsync_dir(path.parent)
+            return path
+        for candidate in itertools.islice(_candidates(path), max_names):
+            try:
+                os.link(tmp, candidate)
+            except FileExistsError:
+                continue
+            except OSError:  # no hard links here: reserve the name, then rename onto it
+                try:
+                    fd = os.open(candidate, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666)
+                except FileExistsError:
+                    continue
+                os.close(fd)
+                os.replace(tmp, candidate)
+                tmp = None
+            _fsync_dir(path.parent)
+            return candidate
+        raise FileExistsError(f"{path}: {max_names} results of this name exist already")
+    finally:
+        if tmp is not None and os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def atomic_write(path: Path, write) -> None:
+    """Write ``path`` through ``write(binary_file)`` into a temp file beside it, then rename
+    onto ``path`` (replacing it). For exports (HTML pages, figures), not results."""
+    path = Path(path)
+    tmp = _write_temporary(path, write)
+    try:
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -52,6 +52,14 @@ class PIGains:
     ki: float = 0.1
     kd: float = 0.0
 
+    def __post_init__(self):
+        from .errors import ProblemError
+
+        for name in ("kp", "ki", "kd"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ProblemError(f"PI gain {name} must be a finite number >= 0, got {value!r}")
+
 
 @dataclass(frozen=True, eq=False)
 class TrackingRun:
@@ -269,6 +277,12 @@ def robustness_study(mechanism: Mechanism, result: TrajectoryResult, gains: PIGa
     :func:`simulate_tracking`. If ``runs_out`` is a dict, the :class:`TrackingRun` of each
     sign pair is stored in it (for plots, Fig. 6).
     """
+    from .errors import ProblemError
+
+    result.check_mechanism(mechanism)
+    for name, value in (("joint_damping", joint_damping), ("fraction", fraction)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            raise ProblemError(f"{name} must be a finite number >= 0, got {value!r}")
     rms = np.sqrt(np.mean(np.asarray(result.tau) ** 2, axis=0))
     if kw.get("symbolic") is None:
         kw["symbolic"] = SymbolicDynamics(mechanism)
@@ -283,7 +297,9 @@ def robustness_study(mechanism: Mechanism, result: TrajectoryResult, gains: PIGa
                       "max_tracking_error_rad": run.max_tracking_error_rad}
     coef = kw.get("joule_coefficient") or result.summary.get("joule_coefficient", 1.0)
     e_opt, source = optimal_thermal_loss(result, coef)
-    return {"runs": runs, "all_settled": all(r["settled"] for r in runs.values()),
+    return {"result_accepted": result.accepted,
+            "result_rejection_reasons": result.rejection_reasons,
+            "runs": runs, "all_settled": all(r["settled"] for r in runs.values()),
             "worst_thermal_loss_J": max(r["thermal_loss_J"] for r in runs.values()),
             "optimal_thermal_loss_J": e_opt, "optimal_thermal_loss_source": source,
             "tau_rms_Nm": rms.tolist(), "gains": asdict(gains), "joint_damping": joint_damping,

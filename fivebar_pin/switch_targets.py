@@ -75,12 +75,19 @@ def resolve_targets(mechanism, args) -> tuple[np.ndarray, np.ndarray, dict]:
 
     def assembled(values, what, q_ref):
         v = np.asarray(values, float)
+        if v.shape != (mechanism.n_actuated,):
+            raise ProblemError(f"{what} needs {mechanism.n_actuated} values, one per actuated "
+                               f"joint ({', '.join(mechanism.actuated_joints)}), got {v.size}")
         if not np.all(np.isfinite(v)):
             raise ProblemError(f"{what} contains NaN or inf: {values}")
         q = Assembler(dyn).assemble(v, q_ref).q
         labels[what] = {"actuated": v.tolist(), "q": q.tolist()}
         return q
 
+    if getattr(args, "from_actuated", None) is not None and args.q_from:
+        raise ProblemError("give the start once: --from or --from-actuated, not both")
+    if getattr(args, "to_actuated", None) is not None and args.q_to is not None:
+        raise ProblemError("give the goal once: --to or --to-actuated, not both")
     if getattr(args, "from_actuated", None) is not None:
         q_start = assembled(args.from_actuated, "--from-actuated",
                             mechanism.neutral() if branch is None else branch)

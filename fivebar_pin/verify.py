@@ -75,8 +75,11 @@ class Verification:
     reasons: tuple[str, ...]
 
     def as_dict(self) -> dict:
+        """The metrics, with ``accepted`` / ``reasons`` as ``checks_passed`` /
+        ``check_reasons``: only :func:`fivebar_pin.result.acceptance` says ``accepted``."""
         d = asdict(self)
-        d["reasons"] = list(self.reasons)
+        d["checks_passed"] = d.pop("accepted")
+        d["check_reasons"] = list(d.pop("reasons"))
         return d
 
 

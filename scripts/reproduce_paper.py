@@ -61,9 +61,8 @@ def solve_example(mech, k, N, out: Path, guess="auto", name=None, **kw):
     result = plan_switch(prob, TranscriptionSettings(N=N, Nc=ex.N_COLLOCATION), guess=guess,
                          quiet=True, **kw)
     result.summary["wall_time_s"] = time.perf_counter() - t0
-    path = (out / (name or f"example{k}")).with_suffix(".npz")
-    result.summary["result_file"] = str(path)
-    result.save(path)
+    path = out / f"{name or f'example{k}'}.npz"
+    result.save(path, force=True)  # regenerated docs replace the previous run's files
     return result
 
 

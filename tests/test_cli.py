@@ -19,6 +19,7 @@ from fivebar_pin.examples import example_configurations, load_fivebar
 from fivebar_pin.ocp.problem import SwitchProblem
 from fivebar_pin.ocp.transcription import TranscriptionSettings
 from fivebar_pin.planner import plan_switch
+from fivebar_pin.result import TrajectoryResult
 
 REPO = Path(__file__).resolve().parents[1]
 from conftest import URDFPLUS_DIR  # noqa: E402
@@ -105,10 +106,10 @@ def test_switch_example1_json(capsys, tmp_path):
     assert summary["r_p_m"] <= 1e-9 and summary["r_v_mps"] <= 1e-9 and summary["e_W"] <= 1e-4
     path = Path(summary["result_file"])
     assert path == tmp_path / "example1.npz"
-    assert path.exists() and path.with_suffix(".json").exists()
-    saved = json.loads(path.with_suffix(".json").read_text())
-    assert saved["result_file"] == str(path)  # the saved summary names its own file
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["example1.npz"]  # one file
+    saved = TrajectoryResult.load(path).summary
     assert saved["joule_energy_J"] == summary["joule_energy_J"]
+    assert saved["accepted"] is True
 
 
 def test_switch_failed_solve_exits_1_and_says_not_accepted(capsys, tmp_path):
@@ -179,7 +180,7 @@ def test_switch_goal_far_off_the_manifold_says_how_far(capsys, tmp_path):
 def test_switch_nan_goal(capsys, tmp_path):
     code, _, err = run(capsys, "switch", "--to", "nan", 0, 0, 0, "--quiet", "--out", tmp_path)
     assert code == 2
-    assert_one_line_error(code, err, "NaN", "--to", command="switch")
+    assert_one_line_error(code, err, "must be finite", "--to", command="switch")
 
 
 def test_play_missing_result(capsys, tmp_path):
@@ -193,20 +194,9 @@ def test_play_corrupt_result(capsys, tmp_path, saved_result):
     bad = tmp_path / "corrupt.npz"
     data = saved_result.read_bytes()
     bad.write_bytes(data[: len(data) // 2])
-    bad.with_suffix(".json").write_bytes(saved_result.with_suffix(".json").read_bytes())
     code, _, err = run(capsys, "play", bad, "--no-browser", "--no-wait")
     assert code == 2
     assert_one_line_error(code, err, str(bad), "not a readable result file", command="play")
-
-
-def test_play_result_with_corrupt_summary(capsys, tmp_path, saved_result):
-    bad = tmp_path / "badjson.npz"
-    bad.write_bytes(saved_result.read_bytes())
-    bad.with_suffix(".json").write_text('{"status": "Solve_Succ')
-    code, _, err = run(capsys, "play", bad, "--no-browser", "--no-wait")
-    assert code == 2
-    assert_one_line_error(code, err, str(bad.with_suffix(".json")), "corrupt JSON",
-                          command="play")
 
 
 def test_play_result_of_another_mechanism(capsys, saved_result):
@@ -233,9 +223,9 @@ def test_console_script_bad_urdf_in_a_subprocess(tmp_path):
 
 @pytest.mark.parametrize("value", ["-3", "nan", "auto"])
 def test_switch_bad_objective_scaling(capsys, tmp_path, value):
-    with pytest.raises(SystemExit) as exc:
-        main(["switch", "--example", "1", "--objective-scaling", value, "--out", str(tmp_path)])
+    code = main(["switch", "--example", "1", "--objective-scaling", value, "--out", str(tmp_path)])
     err = capsys.readouterr().err
-    assert exc.value.code == 2
-    assert f"--objective-scaling: hessian, none or a positive number, got '{value}'" in err
+    assert code == 2
+    assert_one_line_error(code, err, f"--objective-scaling: hessian, none or a positive number, "
+                          f"got '{value}'", command="switch")
     assert not list(tmp_path.iterdir())

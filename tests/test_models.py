@@ -459,7 +459,7 @@ def test_cli_statics_bad_values(capsys):
     code, _, err = run_cli(capsys, "statics", "--urdf", str(FOURBAR), "--actuated-q", "1", "2")
     assert code == 2 and "--actuated-q needs 1 values (joints crank), got 2" in err
     code, _, err = run_cli(capsys, "statics", "--urdf", str(FOURBAR), "--actuated-q", "nan")
-    assert code == 2 and "NaN or inf" in err
+    assert code == 2 and "--actuated-q: must be finite" in err
 
 
 def test_cli_statics_fourbar(capsys):

@@ -122,17 +122,15 @@ def _assert_same_result(a: TrajectoryResult, b: TrajectoryResult):
 def test_save_load_round_trip_is_exact(projected, tmp_path):
     path = projected.save(tmp_path / "sub" / "ex1")
     assert path == tmp_path / "sub" / "ex1.npz" and path.exists()
-    assert path.with_suffix(".json").exists()
+    assert [p.name for p in path.parent.iterdir()] == ["ex1.npz"]  # one file, one result
     loaded = TrajectoryResult.load(path)
+    assert loaded.path == path
     _assert_same_result(projected, loaded)
     summary = dict(loaded.summary)
-    assert summary.pop("format_version") == 1
-    assert len(summary.pop("arrays_sha256")) == 64  # ties the summary to its arrays
+    assert summary.pop("format_version") == 2
     # JSON turns tuples into lists; the original summary holds only JSON types
     assert summary == json.loads(json.dumps(projected.summary))
     assert summary == projected.summary
-    # loading the .json names the same result
-    _assert_same_result(projected, TrajectoryResult.load(path.with_suffix(".json")))
 
 
 def test_sample_at_collocation_points_and_shapes(projected):
@@ -162,28 +160,16 @@ def test_truncated_npz_raises_result_file_error(projected, tmp_path):
     bad = tmp_path / "truncated.npz"
     data = good.read_bytes()
     bad.write_bytes(data[: len(data) // 2])
-    bad.with_suffix(".json").write_bytes(good.with_suffix(".json").read_bytes())
     with pytest.raises(ResultFileError, match="truncated.npz") as info:
         TrajectoryResult.load(bad)
     assert str(bad) in str(info.value)
 
 
-def test_corrupt_json_raises_result_file_error(projected, tmp_path):
-    path = projected.save(tmp_path / "corrupt")
-    meta = path.with_suffix(".json")
-    meta.write_text(meta.read_text()[:100])  # cut mid-document
-    with pytest.raises(ResultFileError) as info:
-        TrajectoryResult.load(path)
-    assert str(meta) in str(info.value)
-
-
-def test_missing_result_and_missing_summary(projected, tmp_path):
+def test_missing_result_and_a_summary_file_instead(projected, tmp_path):
     with pytest.raises(ResultFileError, match="no such result file"):
         TrajectoryResult.load(tmp_path / "nothing.npz")
-    path = projected.save(tmp_path / "lonely")
-    path.with_suffix(".json").unlink()
-    with pytest.raises(ResultFileError, match="summary file missing"):
-        TrajectoryResult.load(path)
+    with pytest.raises(ResultFileError, match="give .*lonely.npz"):
+        TrajectoryResult.load(tmp_path / "lonely.json")
 
 
 def test_warm_start_from_a_result_converges_at_once(example1, projected, tmp_path):
@@ -319,17 +305,6 @@ def test_energy_bookkeeping_rejects_a_free_brake(projected, fivebar):
     assert not check.accepted
     assert any(r.startswith("energy balance") for r in check.reasons)
     assert projected.verify(fivebar).accepted
-
-
-def test_mismatched_summary_is_refused(projected, tmp_path):
-    """A summary from another save (as an interrupted save would leave) is detected by the
-    SHA-256 of the arrays it records."""
-    first = projected.save(tmp_path / "a")
-    other = TrajectoryResult(dict(projected.arrays, t=projected.t + 1.0), projected.summary)
-    second = other.save(tmp_path / "b")
-    first.with_suffix(".json").write_bytes(second.with_suffix(".json").read_bytes())
-    with pytest.raises(ResultFileError, match="does not belong"):
-        TrajectoryResult.load(first)
 
 
 def test_coarse_to_fine_strategy_is_recorded(example1):

@@ -67,8 +67,9 @@ def test_without_guess_and_with_robustness_runs(mech, ex1_result, tmp_path):
     result = TrajectoryResult(arrays, dict(ex1_result.summary))
     runs = {"++": (np.linspace(0, 1.8, 50), np.linspace(0, 0.2, 50), 1.7),
             "--": (np.linspace(0, 1.6, 40), np.linspace(0, 0.3, 40))}
-    check_files(plots.plot_result(mech, result, out_dir=tmp_path, robustness=runs),
-                "example1", FIVEBAR_FIGURES)
+    # a result built in memory has no file: the stem is given
+    check_files(plots.plot_result(mech, result, out_dir=tmp_path, robustness=runs,
+                                  stem="example1"), "example1", FIVEBAR_FIGURES)
 
 
 def test_start_and_goal_lie_in_the_shaded_input_region(ex1_result):

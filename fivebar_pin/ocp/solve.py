@@ -5,20 +5,29 @@ per-element SX derivatives (:mod:`.transcription`), and MUMPS as linear solver (
 do not load here). Progress (iteration, objective, constraint violation) is printed to
 stderr while IPOPT runs. A failed solve is reported as failed, with IPOPT's status, and its
 last iterate is still returned for inspection.
+
+Interrupts: while IPOPT runs, SIGINT (Ctrl-C) and SIGTERM only set a flag (when called from
+the main thread); the iteration callback then stops IPOPT at the end of the iteration and
+:func:`solve_nlp` raises :class:`~fivebar_pin.errors.Interrupted` (a KeyboardInterrupt), so a
+caller never mistakes an interrupt for a failed solve and retries it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
 import os
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
+from ..errors import Interrupted
 from .transcription import CollocationNLP
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -43,6 +52,8 @@ class SolverOptions:
             has to regularise it in most iterations (docs/performance.md). A float sets the
             factor; None leaves IPOPT's default (1).
         progress: print one line per iteration to stderr.
+        max_wall_time: IPOPT's wall-clock limit [s] for one solve (None: no limit); a solve
+            that reaches it ends with status Maximum_WallTime_Exceeded (not solved).
         extra: further IPOPT options, passed through unchanged.
     """
 
@@ -53,9 +64,27 @@ class SolverOptions:
     linear_solver: str = "mumps"
     objective_scaling: str | float | None = "hessian"
     progress: bool = True
+    max_wall_time: float | None = None
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
+        for name in ("tol", "constr_viol_tol"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, (int, np.integer)) \
+                or self.max_iter < 0:
+            raise ValueError(f"max_iter must be an integer >= 0, got {self.max_iter!r}")
+        if self.max_wall_time is not None and not (
+                isinstance(self.max_wall_time, (int, float)) and np.isfinite(self.max_wall_time)
+                and self.max_wall_time > 0):
+            raise ValueError(f"max_wall_time must be a positive number of seconds, got "
+                             f"{self.max_wall_time!r}")
+        if self.hessian not in ("exact", "limited-memory"):
+            raise ValueError(f"hessian must be 'exact' or 'limited-memory', got {self.hessian!r}")
+        if self.linear_solver not in ("mumps", "spral"):
+            raise ValueError(f"linear_solver must be 'mumps' or 'spral' (HSL solvers do not load "
+                             f"here), got {self.linear_solver!r}")
         scaling = self.objective_scaling
         if not (scaling is None or scaling == "hessian" or (
                 isinstance(scaling, (int, float)) and np.isfinite(scaling) and scaling > 0)):
@@ -75,7 +104,8 @@ class SolveOutcome:
 
 
 class _Progress(ca.Callback):
-    """IPOPT iteration callback: prints iteration, objective and constraint violation."""
+    """IPOPT iteration callback: prints iteration, objective and constraint violation (when
+    ``stream`` is given) and stops IPOPT (returns 1) once a stop signal was received."""
 
     def __init__(self, nlp: CollocationNLP, stream=sys.stderr, label: str = ""):
         ca.Callback.__init__(self)
@@ -83,6 +113,7 @@ class _Progress(ca.Callback):
         self._lbg, self._ubg = nlp.lbg, nlp.ubg
         self._stream, self._label = stream, label
         self.iteration = 0
+        self.stop_signal: int | None = None  # set by the signal handler of solve_nlp
         self.construct("progress", {})
 
     def get_n_in(self):
@@ -108,13 +139,39 @@ class _Progress(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
-        g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
-        viol = np.max(np.maximum(self._lbg - g, g - self._ubg), initial=0.0)
-        f = float(arg[ca.nlpsol_out().index("f")])
-        print(f"{self._label}iter {self.iteration:4d}  objective {f:.6e} J  "
-              f"constraint violation {viol:.2e}", file=self._stream, flush=True)
+        if self.stop_signal is not None:
+            return [1]  # IPOPT ends with User_Requested_Stop
+        if self._stream is not None:
+            g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
+            viol = np.max(np.maximum(self._lbg - g, g - self._ubg), initial=0.0)
+            f = float(arg[ca.nlpsol_out().index("f")])
+            try:
+                print(f"{self._label}iter {self.iteration:4d}  objective {f:.6e} J  "
+                      f"constraint violation {viol:.2e}", file=self._stream, flush=True)
+            except (BrokenPipeError, ValueError):  # stderr closed: keep solving, silently
+                self._stream = None
         self.iteration += 1
         return [0]
+
+
+@contextlib.contextmanager
+def _stop_on_signals(callback: _Progress):
+    """While IPOPT runs, SIGINT / SIGTERM set ``callback.stop_signal`` instead of unwinding
+    through C++ (main thread only: elsewhere, signals cannot be caught)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    def handler(signum, frame):
+        callback.stop_signal = signum
+
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    for sig in previous:
+        signal.signal(sig, handler)
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 def objective_scale(nlp: CollocationNLP, how: str | float | None) -> float | None:
@@ -160,16 +217,20 @@ def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = Solv
         opts["ipopt.obj_scaling_factor"] = scale
     if options.hessian == "exact":
         opts["hess_lag"] = nlp.hess_lag
-    progress = _Progress(nlp, label=label) if options.progress else None
-    if progress is not None:
-        opts["iteration_callback"] = progress
+    if options.max_wall_time is not None:
+        opts["ipopt.max_wall_time"] = float(options.max_wall_time)
+    callback = _Progress(nlp, stream=sys.stderr if options.progress else None, label=label)
+    opts["iteration_callback"] = callback
     opts.update({f"ipopt.{k}": v for k, v in options.extra.items()})
     keep_freed_memory()
     solver = ca.nlpsol("ipopt", "ipopt", nlp.nlp, opts)
     w0 = np.clip(np.asarray(w0, float), nlp.lbw, nlp.ubw)
     start = time.perf_counter()
-    sol = solver(x0=w0, lbx=nlp.lbw, ubx=nlp.ubw, lbg=nlp.lbg, ubg=nlp.ubg)
+    with _stop_on_signals(callback):
+        sol = solver(x0=w0, lbx=nlp.lbw, ubx=nlp.ubw, lbg=nlp.lbg, ubg=nlp.ubg)
     elapsed = time.perf_counter() - start
+    if callback.stop_signal is not None:
+        raise Interrupted(callback.stop_signal)
     stats = solver.stats()
     status = str(stats.get("return_status", "unknown"))
     return SolveOutcome(

@@ -42,11 +42,15 @@ import numpy as np
 
 from ..dynamics import SymbolicDynamics
 from ..verify import ACCEPT_JUMP
+from .budget import ResourceEstimate, check_budget, estimate
 from .collocation import Collocation, CollocationScheme, collocation
 from .problem import SwitchProblem
 
 # element functions are evaluated on this many threads (FIVEBAR_PIN_THREADS overrides)
 _THREADS = int(os.environ.get("FIVEBAR_PIN_THREADS", max(1, min(os.cpu_count() or 1, 4))))
+
+
+MAX_NC = 10  # collocation points per element: beyond this the nodes' weights lose accuracy
 
 
 class Method(Enum):
@@ -89,8 +93,20 @@ class TranscriptionSettings:
     project_points: bool = False
 
     def __post_init__(self):
-        if self.N < 1 or self.Nc < 1:
-            raise ValueError(f"N and Nc must be >= 1, got N={self.N}, Nc={self.Nc}")
+        for name in ("N", "Nc"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise ValueError(f"{name} must be an integer, got {value!r}")
+        if self.N < 1 or not 1 <= self.Nc <= MAX_NC:
+            raise ValueError(f"N must be >= 1 and Nc within 1..{MAX_NC}, got N={self.N}, "
+                             f"Nc={self.Nc}")
+        if not isinstance(self.method, Method) or not isinstance(self.scheme, CollocationScheme):
+            raise ValueError(f"method must be a Method and scheme a CollocationScheme, got "
+                             f"{self.method!r}, {self.scheme!r}")
+        for name in ("jump_bound", "length_scale"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
         if self.project_points and self.method is not Method.PROJECTION:
             raise ValueError("project_points needs the projection method")
 
@@ -178,11 +194,15 @@ class CollocationNLP:
 
     After construction: ``nlp`` (Function (x, p) -> (f, g)), ``jac_g``, ``grad_f``,
     ``hess_lag`` (the nlpsol custom derivative functions), bounds ``lbw, ubw, lbg, ubg``,
-    ``layout``, and ``times`` of knots and collocation points.
+    ``layout``, ``times`` of knots and collocation points, and ``resources``, the memory and
+    time estimate of :mod:`.budget`. Before anything of size N is built, that estimate is
+    checked (:func:`.budget.check_budget`: ProblemError if the NLP would not fit in memory,
+    or ``time_limit_s`` [s] could not hold its first iterations).
     """
 
     def __init__(self, problem: SwitchProblem, settings: TranscriptionSettings,
-                 dynamics: SymbolicDynamics | None = None):
+                 dynamics: SymbolicDynamics | None = None, time_limit_s: float | None = None,
+                 check_resources: bool = True):
         self.problem = problem
         self.settings = settings
         mech = problem.mechanism
@@ -197,6 +217,10 @@ class CollocationNLP:
         self.times_knots = np.linspace(0.0, problem.horizon, settings.N + 1)
         self.times_points = self.times_knots[:-1, None] + self.h * self.colloc.tau[None, :]
         self._element_functions()
+        self.resources: ResourceEstimate = estimate(
+            settings.N, self._sp_jac.nnz() + self._sp_hess.nnz())
+        if check_resources:
+            check_budget(self.resources, time_limit_s)
         self._assemble()
         self._bounds()
 

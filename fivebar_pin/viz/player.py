@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import html as html_lib
 import io
+import re
 import subprocess
 import sys
 import tempfile
@@ -249,18 +251,41 @@ def stop(vis) -> None:
         proc.wait()
 
 
-def export_html(mechanism, t, q, path, **kw) -> Path:
+REJECTED_BACKGROUND = ([1.0, 0.80, 0.80], [0.85, 0.55, 0.55])  # top, bottom colours
+
+
+def mark_rejected(vis, banner: str | None) -> None:
+    """A rejected result is shown on a red background (the HTML page also gets a banner)."""
+    if banner:
+        top, bottom = REJECTED_BACKGROUND
+        vis["/Background"].set_property("top_color", top)
+        vis["/Background"].set_property("bottom_color", bottom)
+
+
+def _banner_html(banner: str) -> str:
+    text = html_lib.escape(banner)
+    return ('<div id="fivebar-pin-banner" style="position:fixed;top:0;left:0;right:0;'
+            'z-index:10;background:#b00020;color:#fff;font:bold 15px sans-serif;'
+            f'padding:6px 10px">{text}</div>')
+
+
+def export_html(mechanism, t, q, path, banner: str | None = None, **kw) -> Path:
     """Write a self-contained HTML player (replays with no server) to ``path``, atomically.
 
-    ``kw``: as :func:`animate` (ee_frame, markers, fps, play).
+    ``banner``: a text shown across the top of the page and a red background (a rejected
+    result). ``kw``: as :func:`animate` (ee_frame, markers, fps, play).
     """
     path = Path(path)
     vis = _visualizer()
     try:
         animate(vis, mechanism, t, q, **kw)
+        mark_rejected(vis, banner)
         html = vis.static_html()
     finally:
         stop(vis)
+    if banner:
+        html = re.sub(r"(<body[^>]*>)", lambda m: m.group(1) + _banner_html(banner), html,
+                      count=1)
     atomic_write(path, lambda f: f.write(html.encode("utf-8")))
     return path
 
@@ -290,17 +315,19 @@ def _visualizer_on_port(port: int):
     return vis
 
 
-def serve(mechanism, t, q, port=None, open_browser=True, **kw):
+def serve(mechanism, t, q, port=None, open_browser=True, banner: str | None = None, **kw):
     """Start a Meshcat server and animate in it; returns (visualizer, url).
 
     ``port``: the web port (default: the first free one from 7000); FivebarPinError if it is
     in use. The server lives until ``vis.window.server_proc`` is killed or Python exits.
     A browser tab is opened only if ``open_browser`` and ``webbrowser`` finds a browser.
+    ``banner``: a rejected result's label: the scene gets a red background.
     ``kw``: as :func:`animate`.
     """
     vis = _visualizer() if port is None else _visualizer_on_port(int(port))
     try:
         animate(vis, mechanism, t, q, **kw)
+        mark_rejected(vis, banner)
     except BaseException:
         stop(vis)
         raise

@@ -239,7 +239,7 @@ def _title(result) -> str:
     ex = result.summary.get("labels", {}).get("example")
     name = f"Example {ex}" if ex else str(result.summary.get("mechanism", "result"))
     n = result.summary.get("settings", {}).get("N", len(result.t) - 1)
-    return f"{name} (N = {n})"
+    return f"{name} (N = {n})" + ("" if result.accepted else " [REJECTED]")
 
 
 def _mark_crossings(axes, result):
@@ -343,14 +343,19 @@ def _thermal_figure(result, robustness) -> Figure:
     return fig
 
 
-def plot_result(mechanism, result, out_dir=None, robustness=None) -> list[Path]:
+def plot_result(mechanism, result, out_dir=None, robustness=None, stem: str | None = None,
+                ) -> list[Path]:
     """Write the figures of ``result`` as ``<stem>_<figure>.png`` and ``.svg``.
+
+    ``stem``: default the name of the file the result was loaded from or saved to
+    (``result.path``, without ``.npz``), so that figures are named after the file plotted.
+    A rejected result's titles say [REJECTED] and its figures get a red frame.
 
     Args:
         mechanism: the Mechanism of the result (the five-bar gets input_space, output_space
             and the det measures; any other mechanism torques and thermal only).
         result: a TrajectoryResult (``guess_q`` / ``guess_tau`` are drawn if present).
-        out_dir: directory; default the directory of ``summary["result_file"]``.
+        out_dir: directory; default the directory of ``result.path``.
         robustness: optional {name: TrackingRun or (t, E) or (t, E, T_ss)} runs for Fig. 6.
 
     Returns:
@@ -358,14 +363,16 @@ def plot_result(mechanism, result, out_dir=None, robustness=None) -> list[Path]:
     """
     from ..examples import is_paper_fivebar
 
-    src = result.summary.get("result_file")
+    src = result.path
     if out_dir is None:
-        if not src:
-            raise ProblemError("plot_result: the result names no result_file; pass out_dir")
+        if src is None:
+            raise ProblemError("plot_result: the result was not loaded from a file; pass out_dir")
         out_dir = Path(src).parent
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    stem = Path(src).stem if src else str(result.summary.get("mechanism", "result"))
+    if stem is None:
+        stem = (Path(src).name.removesuffix(".npz") if src is not None
+                else str(result.summary.get("mechanism", "result")))
     fivebar = is_paper_fivebar(mechanism)
     figures = []
     if fivebar:
@@ -376,6 +383,9 @@ def plot_result(mechanism, result, out_dir=None, robustness=None) -> list[Path]:
     paths = []
     for name, make in figures:
         fig = make()
+        if not result.accepted:  # a rejected result is marked on every figure
+            fig.patch.set_edgecolor("#b00020")
+            fig.patch.set_linewidth(6)
         for ext in ("png", "svg"):
             path = out_dir / f"{stem}_{name}.{ext}"
             fig.savefig(path, dpi=110)

@@ -1,0 +1,91 @@
+"""Will an NLP fit? Memory and time estimates made before the global NLP is assembled.
+
+The cost of a transcription grows with the number of nonzeros of its constraint Jacobian
+and Lagrangian Hessian, N times those of one element (known as soon as the element
+functions exist, before anything of size N is built). Measured on this project's 2-core
+machine (Example 1, Nc = 4: 715 element nonzeros; N = 100, 1000 and 4000): building the
+NLP and running IPOPT's first iterations took 260 to 370 bytes of resident memory per
+global nonzero, and one IPOPT iteration 1.2e-6 to 1.7e-6 s per global nonzero. The
+estimates below use the upper ends, rounded up (400 bytes, 1.7e-6 s), so they warn early
+rather than late; they are estimates, not guarantees (another machine, another MUMPS fill).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+from ..errors import ProblemError
+
+BYTES_PER_NONZERO = 400.0  # [B] resident memory per global Jacobian + Hessian nonzero
+SECONDS_PER_NONZERO_ITERATION = 1.7e-6  # [s] one IPOPT iteration, per global nonzero
+MIN_ITERATIONS = 10  # the fewest iterations a cold solve takes here (Example 1: 11)
+MEMORY_FRACTION = 0.8  # of the memory available now, the most one NLP may plan to use
+
+
+@dataclass(frozen=True)
+class ResourceEstimate:
+    """Estimated memory [B] and time per IPOPT iteration [s] of an N-element NLP."""
+
+    N: int
+    nonzeros: int  # global Jacobian + Hessian nonzeros (estimate: N times one element's)
+    memory_bytes: float
+    iteration_s: float
+
+    def largest_N(self, memory_bytes: float | None = None, seconds: float | None = None,
+                  ) -> int:
+        """The largest N whose estimate stays within ``memory_bytes`` and whose first
+        MIN_ITERATIONS iterations fit in ``seconds``."""
+        per_element = self.nonzeros / self.N
+        limits = []
+        if memory_bytes is not None:
+            limits.append(memory_bytes / (BYTES_PER_NONZERO * per_element))
+        if seconds is not None:
+            limits.append(seconds / (MIN_ITERATIONS * SECONDS_PER_NONZERO_ITERATION * per_element))
+        return max(1, int(min(limits))) if limits else self.N
+
+
+def estimate(N: int, element_nonzeros: int) -> ResourceEstimate:
+    """The estimate for N elements of ``element_nonzeros`` Jacobian + Hessian nonzeros."""
+    nnz = int(N) * int(element_nonzeros)
+    return ResourceEstimate(int(N), nnz, BYTES_PER_NONZERO * nnz,
+                            SECONDS_PER_NONZERO_ITERATION * nnz)
+
+
+def available_memory_bytes() -> float | None:
+    """MemAvailable of /proc/meminfo [B] (Linux), else physical memory, else None."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    try:
+        return float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_budget(est: ResourceEstimate, time_limit_s: float | None = None,
+                 memory_bytes: float | None = None) -> None:
+    """ProblemError, saying what would fit, if the NLP would not fit in memory or if its first
+    MIN_ITERATIONS IPOPT iterations would not fit in ``time_limit_s``.
+
+    ``memory_bytes``: the memory it may use (default MEMORY_FRACTION of what is available).
+    """
+    if memory_bytes is None:
+        available = available_memory_bytes()
+        memory_bytes = None if available is None else MEMORY_FRACTION * available
+    gib = 1024.0 ** 3
+    if memory_bytes is not None and est.memory_bytes > memory_bytes:
+        raise ProblemError(
+            f"N = {est.N} elements would need about {est.memory_bytes / gib:.1f} GiB "
+            f"({est.nonzeros:,} derivative nonzeros), more than the {memory_bytes / gib:.1f} GiB "
+            f"this machine can give it now: use N <= {est.largest_N(memory_bytes=memory_bytes)}")
+    if time_limit_s is not None and MIN_ITERATIONS * est.iteration_s > time_limit_s:
+        raise ProblemError(
+            f"N = {est.N} elements: one IPOPT iteration would take about {est.iteration_s:.3g} s, "
+            f"so even {MIN_ITERATIONS} iterations would exceed the time limit of "
+            f"{time_limit_s:g} s: use N <= {est.largest_N(seconds=time_limit_s)} or a larger "
+            "time limit (--time-limit)")
