@@ -8,7 +8,7 @@ Pinocchio's numeric ``rnea``, ``crba``, ``computeGeneralizedGravity`` and frame 
 
 Quantities (q, v, a in Pinocchio joint order; SI units; world frame for positions):
 - ``M(q)`` mass matrix (Eq. 7), ``C(q, v) v`` Coriolis/centrifugal term, ``G(q)`` gravity;
-- ``eta(q)`` closure residual [m] (Eq. 5), ``J(q) = d eta/dq``, ``Jdot(q, v) v``;
+- ``eta(q)`` closure residual [m, rad] (Eq. 5; loops and couplings), ``J(q) = d eta/dq``, ``Jdot(q, v) v``;
 - ``f(x, tau)`` constrained forward dynamics (Eq. 8), x = [q; v];
 - inverse dynamics on the manifold: tau and lambda from (q, v, a) solving
   M a + C v + G = B tau + J^T lambda (Eq. 7);
@@ -26,7 +26,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from .mechanism import Mechanism, joint_axis
+from .mechanism import Mechanism, joint_axis, loop_residual
 
 
 def _rotation(axis: np.ndarray, angle: ca.SX) -> ca.SX:
@@ -162,13 +162,19 @@ class SymbolicDynamics:
 
     # ------------------------------------------------------------------ expressions
     def closure_expr(self, q):
-        """eta(q) [m], world frame, stacked over loops (Eq. 5)."""
+        """eta(q) [m, rad], world frame: the loops' rows, then the couplings' (Eq. 5).
+
+        The rows are :func:`fivebar_pin.mechanism.loop_residual` of the loop frames' poses,
+        the same definition as the numeric side, evaluated on CasADi symbols; the couplings
+        are their linear rows ``c . q``.
+        """
         poses = self._world_poses(q)
         rows = []
         for lc in self.mechanism.loops:
-            p1 = (poses[lc.joint1] * _const_pose(lc.placement1)).p
-            p2 = (poses[lc.joint2] * _const_pose(lc.placement2)).p
-            rows.append(ca.DM(lc.directions).T @ (p1 - p2))
+            f1 = poses[lc.joint1] * _const_pose(lc.placement1)
+            f2 = poses[lc.joint2] * _const_pose(lc.placement2)
+            rows += loop_residual(lc.residual_rows, f1.R, f1.p, f2.R, f2.p, const=ca.DM)
+        rows += [ca.DM(cs.coefficients).T @ q for cs in self.mechanism.couplings]
         return ca.vertcat(*rows) if rows else ca.SX.zeros(0)
 
     def com_positions_expr(self, q) -> list:

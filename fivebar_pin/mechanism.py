@@ -1,4 +1,4 @@
-"""A closed-chain mechanism: Pinocchio's model of the open tree plus loop-closure constraints.
+"""A closed-chain mechanism: Pinocchio's model of the open tree plus closure constraints.
 
 Conventions (SI throughout):
 - ``q`` [rad or m] and ``v`` [rad/s or m/s] are in Pinocchio's joint order
@@ -6,10 +6,17 @@ Conventions (SI throughout):
   unbounded revolute), so ``nq == nv`` and ``q`` is a plain vector of joint coordinates.
 - Relative joint angles: Pinocchio measures each joint relative to its parent link. The
   paper's five-bar uses absolute link angles; that map lives in :mod:`fivebar_pin.fivebar`.
-- A loop constraint makes two points coincide, each fixed in a link. Its residual is
-  ``eta = E^T (p_parent - p_child)`` [m], world frame, where the columns of ``E`` are the
-  constrained directions: the two in-plane axes for a planar mechanism (all revolute axes
-  parallel to one normal n, prismatic axes normal to n), the three world axes otherwise.
+- A loop joint (:class:`LoopConstraint`) holds two frames together, frame 1 fixed in the
+  predecessor link, frame 2 in the successor (poses R1, p1 and R2, p2 in the world). Its
+  residual rows are those the loop joint removes (:func:`loop_rows`): translation rows
+  ``d . (p1 - p2)`` [m] along world directions d (or directions fixed in frame 1) and rotation
+  rows built from ``(R1 u) . (R2 w)`` [1]. Spatial: a point (ball) loop removes 3 motions, a
+  revolute or prismatic loop 5, a weld 6. In a planar mechanism (all revolute axes parallel to
+  one normal n, prismatic axes normal to n) only the in-plane rows are kept: point and
+  revolute 2, prismatic 2 (one translation normal to the axis, one rotation about n), weld 3.
+- A coupling (:class:`CouplingConstraint`, a gear) is a linear row ``c . q`` [rad]:
+  q_successor - ratio q_predecessor = 0, holding at q = 0.
+- The closure residual eta stacks the loops (file order), then the couplings.
 - Gravity [m/s^2] is a world-frame vector; the project's default is ``(0, -9.81, 0)``
   (mechanisms drawn in the vertical xy plane). Pinocchio's own default, -z, would make every
   gravity torque of a planar xy mechanism silently zero.
@@ -17,7 +24,8 @@ Conventions (SI throughout):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import warnings
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
@@ -25,11 +33,18 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import ModelError
+from .formats.specs import LoopSpec, LoopType
 from .urdfplus import UrdfPlus, read_urdfplus
 
 DEFAULT_GRAVITY = (0.0, -9.81, 0.0)  # [m/s^2], world frame
+DEFAULT_COINCIDENCE_TOL = 1e-6  # [m], the <loop_constraint> check at q = 0
 _REVOLUTE_AXES = {"JointModelRX": (1, 0, 0), "JointModelRY": (0, 1, 0), "JointModelRZ": (0, 0, 1)}
 _PRISMATIC_AXES = {"JointModelPX": (1, 0, 0), "JointModelPY": (0, 1, 0), "JointModelPZ": (0, 0, 1)}
+_PARALLEL_TOL = 1e-9
+
+
+class InertiaWarning(UserWarning):
+    """A link's inertia is not that of a rigid body (triangle inequality violated)."""
 
 
 @dataclass(frozen=True)
@@ -53,13 +68,104 @@ def joint_axis(joint: pin.JointModel) -> JointAxis:
     raise ModelError(f"joint type {name} is not supported (revolute or prismatic, 1 dof)")
 
 
+# ---------------------------------------------------------------------- closure rows
+RotationRow = tuple[tuple[float, np.ndarray, np.ndarray], ...]  # terms (c, u in 1, w in 2)
+
+
+@dataclass(frozen=True)
+class LoopRows:
+    """The residual rows of one loop joint (frame 1: predecessor, frame 2: successor).
+
+    ``translation_world`` (3, k): world directions d, rows ``d . (p1 - p2)`` [m].
+    ``translation_frame1`` (3, l): directions d fixed in frame 1, rows ``(R1 d) . (p1 - p2)``.
+    ``rotation``: rows ``sum_terms c (R1 u) . (R2 w)`` [1], u in frame 1, w in frame 2.
+    """
+
+    translation_world: np.ndarray
+    translation_frame1: np.ndarray = field(default_factory=lambda: np.zeros((3, 0)))
+    rotation: tuple[RotationRow, ...] = ()
+
+    @property
+    def dim(self) -> int:
+        return (self.translation_world.shape[1] + self.translation_frame1.shape[1]
+                + len(self.rotation))
+
+
+def _orthonormal_pair(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(s, t) orthonormal, normal to the unit c, with s x t = c."""
+    seed = np.eye(3)[int(np.argmin(np.abs(c)))]
+    s = seed - (seed @ c) * c
+    s /= np.linalg.norm(s)
+    return s, np.cross(c, s)
+
+
+def _rotation_about(c: np.ndarray) -> RotationRow:
+    """The row c . vee(skew(R1^T R2)): sin(angle) of a relative rotation about the unit c
+    (frame 1), = c . dtheta for a small one. 1/2 [(R1 t).(R2 s) - (R1 s).(R2 t)], s x t = c."""
+    s, t = _orthonormal_pair(np.asarray(c, float))
+    return ((0.5, t, s), (-0.5, s, t))
+
+
+def loop_rows(kind: LoopType, axis, normal: np.ndarray | None,
+              rotation1: np.ndarray) -> LoopRows:
+    """The rows a loop joint removes.
+
+    Args:
+        kind: the loop joint type.
+        axis: unit axis in frame 1 (REVOLUTE, PRISMATIC).
+        normal: the world plane normal of a planar mechanism, or None (spatial).
+        rotation1: frame 1's world rotation at the reference (its normal n1 = R1^T n is
+            constant in a planar mechanism).
+
+    Spatial revolute: 3 translations and the two rows (R1 b_k) . (R2 a), b_1, b_2 normal to
+    the axis a (the successor's axis stays the predecessor's); prismatic: the translations
+    normal to the axis (in frame 1) and the 3 rotations; weld: 3 + 3.
+    """
+    a = np.asarray(axis, float)
+    if normal is None:
+        b1, b2 = _orthonormal_pair(a)
+        full_rotation = tuple(_rotation_about(e) for e in np.eye(3))
+        return {
+            LoopType.POINT: LoopRows(np.eye(3)),
+            LoopType.REVOLUTE: LoopRows(np.eye(3), rotation=(((1.0, b1, a),), ((1.0, b2, a),))),
+            LoopType.PRISMATIC: LoopRows(np.zeros((3, 0)), np.column_stack([b1, b2]),
+                                         full_rotation),
+            LoopType.FIXED: LoopRows(np.eye(3), rotation=full_rotation),
+        }[kind]
+    plane = in_plane_basis(normal)
+    n1 = rotation1.T @ normal
+    return {
+        LoopType.POINT: LoopRows(plane),
+        LoopType.REVOLUTE: LoopRows(plane),
+        LoopType.PRISMATIC: LoopRows(np.zeros((3, 0)), np.cross(n1, a)[:, None],
+                                     (_rotation_about(n1),)),
+        LoopType.FIXED: LoopRows(plane, rotation=(_rotation_about(n1),)),
+    }[kind]
+
+
+def loop_residual(rows: LoopRows, r1, p1, r2, p2, const=np.asarray) -> list:
+    """The residual rows of one loop from the two frames' world poses.
+
+    Written once for both back ends: numpy arrays (``const=np.asarray``) or CasADi
+    expressions (``const=casadi.DM``); returns the rows as a list of scalars.
+    """
+    gap = p1 - p2
+    out = [const(d).T @ gap for d in rows.translation_world.T]
+    out += [(r1 @ const(d)).T @ gap for d in rows.translation_frame1.T]
+    for terms in rows.rotation:
+        out.append(sum(c * ((r1 @ const(u)).T @ (r2 @ const(w))) for c, u, w in terms))
+    return out
+
+
 @dataclass(frozen=True)
 class LoopConstraint:
-    """Two points, fixed in two joints' frames, that must coincide.
+    """A point loop: two points, fixed in two joints' frames, that must coincide.
 
-    ``placement1`` / ``placement2``: the point frames in the frames of ``joint1`` / ``joint2``
-    (Pinocchio joint ids). ``directions``: (3, r) orthonormal world-frame directions that the
-    residual keeps (r = 2 in-plane rows for a planar mechanism, 3 for a spatial one).
+    ``placement1`` / ``placement2``: the loop frames in the frames of ``joint1`` / ``joint2``
+    (Pinocchio joint ids; 1 is the predecessor). ``directions``: (3, r) orthonormal world
+    directions that the residual keeps (r = 2 in-plane rows for a planar mechanism, 3 for a
+    spatial one). The fields are the mechanism's identity (:mod:`fivebar_pin.fingerprint`);
+    where the file declares the loop is in ``Mechanism.source``.
     """
 
     name: str
@@ -70,8 +176,53 @@ class LoopConstraint:
     directions: np.ndarray
 
     @property
+    def loop_type(self) -> LoopType:
+        return LoopType.POINT
+
+    @property
+    def residual_rows(self) -> LoopRows:
+        return LoopRows(self.directions)
+
+    @property
     def dim(self) -> int:
-        return self.directions.shape[1]
+        return self.residual_rows.dim
+
+
+@dataclass(frozen=True)
+class JointLoopConstraint(LoopConstraint):
+    """A revolute, prismatic or fixed loop joint (:class:`~fivebar_pin.formats.LoopType`)
+    between frame 1 (``placement1`` in ``joint1``) and frame 2; ``rows`` are the motions it
+    removes (:func:`loop_rows`)."""
+
+    joint_type: LoopType = LoopType.FIXED
+    rows: LoopRows = field(default_factory=lambda: LoopRows(np.eye(3)))
+
+    @property
+    def loop_type(self) -> LoopType:
+        return self.joint_type
+
+    @property
+    def residual_rows(self) -> LoopRows:
+        return self.rows
+
+
+@dataclass(frozen=True)
+class CouplingConstraint:
+    """A gear: the row ``coefficients . q`` [rad] = q_succ - ratio q_pred (holds at q = 0).
+
+    ``predecessor_joints`` / ``successor_joints``: the joints on the tree paths from the two
+    links' nearest common ancestor down to each link (their coordinates are summed).
+    """
+
+    name: str
+    ratio: float
+    predecessor_joints: tuple[str, ...]
+    successor_joints: tuple[str, ...]
+    coefficients: np.ndarray
+
+    @property
+    def dim(self) -> int:
+        return 1
 
 
 def _plane_normal(model: pin.Model, data: pin.Data) -> np.ndarray | None:
@@ -88,14 +239,14 @@ def _plane_normal(model: pin.Model, data: pin.Data) -> np.ndarray | None:
             continue
         if normal is None:
             normal = world_axis
-        elif np.linalg.norm(np.cross(normal, world_axis)) > 1e-9:
+        elif np.linalg.norm(np.cross(normal, world_axis)) > _PARALLEL_TOL:
             return None
-    if normal is None or any(abs(normal @ a) > 1e-9 for a in prismatic):
+    if normal is None or any(abs(normal @ a) > _PARALLEL_TOL for a in prismatic):
         return None
     return normal / np.linalg.norm(normal)
 
 
-def _in_plane_basis(normal: np.ndarray) -> np.ndarray:
+def in_plane_basis(normal: np.ndarray) -> np.ndarray:
     """Two orthonormal world directions normal to ``normal``; x and y for a z normal."""
     seed = np.eye(3)[int(np.argmin(np.abs(normal)))]
     if abs(normal[2]) > 1 - 1e-12:
@@ -107,8 +258,125 @@ def _in_plane_basis(normal: np.ndarray) -> np.ndarray:
     return np.column_stack([e1, e2])
 
 
+_in_plane_basis = in_plane_basis  # the earlier private name
+
+
+# ---------------------------------------------------------------------- file -> closures
+def _spec_where(spec: UrdfPlus, name: str) -> str:
+    """``<file>, line <n>: <tag name="...">`` of the closure named ``name`` in the file."""
+    for c in spec.loops + spec.couplings:
+        if c.name == name:
+            tag = c.element if isinstance(c, LoopSpec) else "coupling"
+            return f"{spec.path}, line {c.line}: <{tag} name=\"{name}\">"
+    return f"{spec.path}: closure \"{name}\""
+
+
+def _link_frame(model: pin.Model, link: str) -> pin.Frame:
+    return model.frames[model.getFrameId(link, pin.FrameType.BODY)]
+
+
+def _loop_from_spec(model: pin.Model, data: pin.Data, spec: UrdfPlus, lc: LoopSpec,
+                    normal: np.ndarray | None) -> LoopConstraint:
+    """A LoopConstraint from its file record; ModelError for a loop inside one rigid body or
+    an axis that does not fit the plane of a planar mechanism."""
+    ends = []
+    for link, xyz, rpy in ((lc.predecessor_link, lc.predecessor_xyz, lc.predecessor_rpy),
+                           (lc.successor_link, lc.successor_xyz, lc.successor_rpy)):
+        frame = _link_frame(model, link)
+        local = pin.SE3(pin.rpy.rpyToMatrix(np.asarray(rpy, float)), np.asarray(xyz, float))
+        ends.append((frame.parentJoint, frame.placement * local))
+    (j1, p1), (j2, p2) = ends
+    where = _spec_where(spec, lc.name)
+    if j1 == j2:
+        raise ModelError(f"{where}: joins two frames of one rigid body")
+    pin.forwardKinematics(model, data, pin.neutral(model))
+    rotation1 = (data.oMi[j1] * p1).rotation
+    axis_world = rotation1 @ np.asarray(lc.axis)
+    if normal is not None and lc.type is LoopType.REVOLUTE and \
+            np.linalg.norm(np.cross(axis_world, normal)) > _PARALLEL_TOL:
+        raise ModelError(f"{where}: the revolute loop axis {np.round(axis_world, 6).tolist()} "
+                         f"(world) is not normal to the plane of this planar mechanism "
+                         f"(normal {np.round(normal, 6).tolist()})")
+    if normal is not None and lc.type is LoopType.PRISMATIC and \
+            abs(axis_world @ normal) > _PARALLEL_TOL:
+        raise ModelError(f"{where}: the prismatic loop axis {np.round(axis_world, 6).tolist()} "
+                         f"(world) is not in the plane of this planar mechanism")
+    directions = np.eye(3) if normal is None else in_plane_basis(normal)
+    if lc.type is LoopType.POINT:
+        return LoopConstraint(lc.name, j1, p1, j2, p2, directions)
+    return JointLoopConstraint(lc.name, j1, p1, j2, p2, directions, lc.type,
+                               loop_rows(lc.type, lc.axis, normal, rotation1))
+
+
+def _path_joints(model: pin.Model, joint: int, stop: set[int]) -> list[int]:
+    path = []
+    while joint not in stop and joint != 0:
+        path.append(joint)
+        joint = model.parents[joint]
+    return path
+
+
+def _coupling_from_spec(model: pin.Model, spec: UrdfPlus, cs) -> CouplingConstraint:
+    """The coupling's row: the joints below the links' nearest common ancestor, as the
+    URDF+ reference parser takes them (coefficient -ratio on the predecessor side, 1 on the
+    successor side)."""
+    jp = _link_frame(model, cs.predecessor_link).parentJoint
+    js = _link_frame(model, cs.successor_link).parentJoint
+    ancestors = set(model.supports[jp])
+    nca = next(j for j in reversed(list(model.supports[js])) if j in ancestors)
+    pred, succ = _path_joints(model, jp, {nca}), _path_joints(model, js, {nca})
+    if not pred and not succ:
+        raise ModelError(f"{_spec_where(spec, cs.name)}: \"{cs.predecessor_link}\" and "
+                         f"\"{cs.successor_link}\" are one rigid body; nothing to couple")
+    coefficients = np.zeros(model.nv)
+    for j in pred:
+        coefficients[model.joints[j].idx_v] -= cs.ratio
+    for j in succ:
+        coefficients[model.joints[j].idx_v] += 1.0
+    coefficients.setflags(write=False)
+    return CouplingConstraint(cs.name, cs.ratio, tuple(model.names[j] for j in reversed(pred)),
+                              tuple(model.names[j] for j in reversed(succ)), coefficients)
+
+
+def _build_model(spec: UrdfPlus, path, gravity) -> pin.Model:
+    try:
+        model = pin.buildModelFromXML(spec.tree_xml)
+    except (ValueError, RuntimeError) as exc:
+        raise ModelError(f"{path}: Pinocchio cannot build the tree: {exc}") from None
+    model.name = spec.robot_name
+    model.gravity.linear[:] = np.asarray(gravity, float)
+    for jid in range(1, model.njoints):
+        try:
+            joint_axis(model.joints[jid])
+        except ModelError as exc:
+            raise ModelError(f"{path}: <joint name=\"{model.names[jid]}\">: {exc}") from None
+    return model
+
+
+def _default_actuated(spec: UrdfPlus, actuated, path) -> list[str]:
+    """Named joints, else <transmission> joints, else the joints flagged independent."""
+    if actuated:
+        return list(actuated)
+    chosen = list(spec.transmission_joints) or list(spec.independent_joints)
+    if not chosen:
+        raise ModelError(f"{path}: no actuated joint: the file has no <transmission> and no "
+                         "joint flagged independent=\"true\"; name the actuated joints "
+                         "(actuated=[...], CLI --actuated NAME ...)")
+    return chosen
+
+
+def _warn_inertia(spec: UrdfPlus, planar: bool) -> None:
+    """Triangle-inequality violations matter only out of a plane: warn for spatial ones."""
+    if planar:
+        return
+    for issue in spec.inertia_issues:
+        warnings.warn(issue.describe(spec.path) + " (loaded as written; strict_inertia=True "
+                      "refuses it)", InertiaWarning, stacklevel=3)
+
+
 class Mechanism:
-    """A closed chain: the Pinocchio open tree, its loops, its actuated joints and gravity.
+    """A closed chain: the Pinocchio open tree, its loops and couplings, its actuated joints
+    and gravity.
 
     Numeric methods use a private ``pin.Data`` (not thread-safe). Build one with
     :meth:`from_urdf`. The model is owned by the mechanism: pass copies in, get copies out.
@@ -116,19 +384,23 @@ class Mechanism:
 
     def __init__(self, model: pin.Model, loops: Sequence[LoopConstraint],
                  actuated_joints: Sequence[str], name: str = "mechanism",
-                 source: UrdfPlus | None = None):
+                 source: UrdfPlus | None = None,
+                 couplings: Sequence[CouplingConstraint] = ()):
         self._model = model.copy() if hasattr(model, "copy") else pin.Model(model)
         self._data = self._model.createData()
         self._pin_constraints = None  # (models, datas, settings), built on first use
+        self._reference: tuple[np.ndarray, float] | None = None
         self.name = name
         self.source = source
         self.loops = tuple(loops)
+        self.couplings = tuple(couplings)
         self.joint_names = tuple(self._model.names[1:])
         for jid in range(1, self._model.njoints):
             joint_axis(self._model.joints[jid])  # raises for an unsupported joint
         if self._model.nq != self._model.nv:
             raise ModelError(f"{name}: nq={self._model.nq} != nv={self._model.nv}; only 1-dof "
                              "revolute/prismatic joints are supported")
+        self._plane_normal = _plane_normal(self._model, self._data)
         if not actuated_joints:
             raise ModelError(f"{name}: no actuated joint (no <transmission> in the file and none "
                              "given; name them with actuated=[...] or --actuated)")
@@ -147,65 +419,78 @@ class Mechanism:
     @classmethod
     def from_urdf(cls, path: str | Path, actuated: Sequence[str] | None = None,
                   gravity: Sequence[float] = DEFAULT_GRAVITY,
-                  q_check: np.ndarray | None = None, coincidence_tol: float = 1e-6,
+                  q_check: np.ndarray | None = None, coincidence_tol: float | None = None,
+                  ignore: Sequence[str] = (), strict_inertia: bool = False,
                   ) -> "Mechanism":
-        """Load a URDF+ file (``<loop_constraint>`` for loops, ``<transmission>`` for actuators).
+        """Load a URDF+ file: ``<loop>``, ``<loop_constraint>``, ``<coupling>`` and
+        ``<drake:ball_constraint>`` for closures, ``<transmission>`` or ``independent`` flags
+        for actuators (:mod:`fivebar_pin.formats`).
+
+        The loops need not be closed at q = 0: the reference configuration
+        (:meth:`reference_configuration`) is the nearest assembled one, found by min-norm
+        Newton from q = 0. One check of the earlier format is kept: a ``<loop_constraint>``
+        promised its two points coincide at q = 0 (a gap there is almost always a typo), so
+        its gap must be below ``coincidence_tol`` [m] (default 1e-6 m; ``math.inf`` accepts
+        any gap). Given ``q_check`` or ``coincidence_tol``, every closure is checked at
+        ``q_check`` (default q = 0): the point distance [m] of point loops, the residual norm
+        [m, rad] of the others.
 
         Args:
             path: the URDF+ file.
-            actuated: actuated joint names; default: the joints named by ``<transmission>``.
+            actuated: actuated joint names; default: the joints named by ``<transmission>``,
+                else the joints flagged independent.
             gravity: world-frame gravity [m/s^2].
-            q_check: configuration [rad, m] at which the loop points must coincide
-                (default: the reference configuration, all joint coordinates zero).
-            coincidence_tol: largest allowed distance [m] between loop points at ``q_check``.
+            q_check, coincidence_tol: the optional closure check above.
+            ignore: tags the reader drops knowingly (:func:`~fivebar_pin.formats.read_urdfplus`).
+            strict_inertia: refuse a link whose principal moments violate the triangle
+                inequality; otherwise a spatial mechanism's violation is an InertiaWarning
+                (a planar one's is harmless: only the moment about the normal acts).
 
         Raises:
-            ModelError: naming the file, the element and the value.
+            ModelError: naming the file, the line, the element and the value, also when the
+                loops cannot be closed from q = 0.
         """
-        spec = read_urdfplus(path)
-        try:
-            model = pin.buildModelFromXML(spec.tree_xml)
-        except (ValueError, RuntimeError) as exc:
-            raise ModelError(f"{path}: Pinocchio cannot build the tree: {exc}") from None
-        model.name = spec.robot_name
-        model.gravity.linear[:] = np.asarray(gravity, float)
+        spec = read_urdfplus(path, ignore=ignore, strict_inertia=strict_inertia)
+        model = _build_model(spec, path, gravity)
         data = model.createData()
-        for jid in range(1, model.njoints):
-            try:
-                joint_axis(model.joints[jid])
-            except ModelError as exc:
-                raise ModelError(f"{path}: <joint name=\"{model.names[jid]}\">: {exc}") from None
         normal = _plane_normal(model, data)
-        directions = np.eye(3) if normal is None else _in_plane_basis(normal)
-        loops = []
-        for lc in spec.loops:
-            placements = []
-            for link, origin in ((lc.parent_link, lc.parent_origin), (lc.child_link, lc.child_origin)):
-                frame = model.frames[model.getFrameId(link)]
-                placements.append((frame.parentJoint,
-                                   frame.placement * pin.SE3(np.eye(3), np.asarray(origin))))
-            (j1, p1), (j2, p2) = placements
-            if j1 == j2:
-                raise ModelError(f"{path}: <loop_constraint name=\"{lc.name}\"> joins two points "
-                                 "of one rigid body")
-            loops.append(LoopConstraint(lc.name, j1, p1, j2, p2, directions.copy()))
-        actuated = list(actuated) if actuated else list(spec.transmission_joints)
-        if not actuated:
-            raise ModelError(f"{path}: no actuated joint: the file has no <transmission>; name "
-                             "the actuated joints (actuated=[...], CLI --actuated NAME ...)")
+        loops = [_loop_from_spec(model, data, spec, lc, normal) for lc in spec.loops]
+        couplings = [_coupling_from_spec(model, spec, cs) for cs in spec.couplings]
+        actuated = _default_actuated(spec, actuated, path)
         try:
-            mech = cls(model, loops, actuated, name=spec.robot_name, source=spec)
+            mech = cls(model, loops, actuated, name=spec.robot_name, source=spec,
+                       couplings=couplings)
         except ModelError as exc:
             raise ModelError(f"{path}: {exc}") from None
-        q = mech.neutral() if q_check is None else np.asarray(q_check, float)
-        for lc in mech.loops:
-            gap = mech.loop_gap(q, lc)
-            if gap > coincidence_tol:
-                raise ModelError(
-                    f"{path}: <loop_constraint name=\"{lc.name}\">: its two points are "
-                    f"{gap:.6g} m apart at q = {np.array2string(q, precision=4)} "
-                    f"(tolerance {coincidence_tol:g} m)")
+        _warn_inertia(spec, mech.is_planar)
+        mech._check_closed(spec, q_check, coincidence_tol)
+        try:
+            mech.reference_configuration()
+        except ModelError as exc:
+            raise ModelError(f"{path}: {exc}") from None
         return mech
+
+    def _check_closed(self, spec: UrdfPlus, q_check, coincidence_tol) -> None:
+        every = q_check is not None or coincidence_tol is not None
+        tol = DEFAULT_COINCIDENCE_TOL if coincidence_tol is None else float(coincidence_tol)
+        q = self.neutral() if q_check is None else np.asarray(q_check, float)
+        at = f"at q = {np.array2string(q, precision=4)} (tolerance {tol:g} m)"
+        old_syntax = {lc.name for lc in spec.loops if lc.element == "loop_constraint"}
+        for lc in self.loops:
+            if not (every or lc.name in old_syntax):
+                continue
+            if lc.loop_type is LoopType.POINT:
+                gap = self.loop_gap(q, lc)
+                if gap > tol:
+                    raise ModelError(f"{_spec_where(spec, lc.name)}: its two points are "
+                                     f"{gap:.6g} m apart {at}")
+            elif (gap := float(np.linalg.norm(self.loop_residual(q, lc)))) > tol:
+                raise ModelError(f"{_spec_where(spec, lc.name)}: its closure residual is "
+                                 f"{gap:.6g} (m, rad) {at}")
+        for cs in self.couplings if every else ():
+            if (gap := abs(float(cs.coefficients @ q))) > tol:
+                raise ModelError(f"{_spec_where(spec, cs.name)}: its residual is {gap:.6g} rad "
+                                 f"{at}")
 
     # ------------------------------------------------------------------ properties
     @property
@@ -223,8 +508,8 @@ class Mechanism:
 
     @property
     def n_constraints(self) -> int:
-        """Rows of the closure residual eta (2 per planar loop, 3 per spatial loop)."""
-        return sum(lc.dim for lc in self.loops)
+        """Rows of the closure residual eta (loops, then one per coupling)."""
+        return sum(c.dim for c in self.loops + self.couplings)
 
     @property
     def n_actuated(self) -> int:
@@ -240,12 +525,50 @@ class Mechanism:
         return np.array(self._model.gravity.linear)
 
     @property
+    def plane_normal(self) -> np.ndarray | None:
+        """World normal of a planar mechanism (all revolute axes along it), else None."""
+        return None if self._plane_normal is None else self._plane_normal.copy()
+
+    @property
     def is_planar(self) -> bool:
-        return all(lc.dim == 2 for lc in self.loops)
+        return self._plane_normal is not None
 
     def neutral(self) -> np.ndarray:
-        """The reference configuration of the file: all joint coordinates zero."""
+        """All joint coordinates zero (the file's zero, not necessarily assembled)."""
         return pin.neutral(self._model)
+
+    def reference_configuration(self) -> np.ndarray:
+        """The assembled configuration nearest q = 0 [rad, m]: min-norm Newton
+        (:meth:`project_to_closure`) from q = 0; q = 0 itself when the file is closed there.
+
+        Raises:
+            ModelError: Newton does not converge (the loops cannot be closed from q = 0).
+        """
+        if self._reference is None:
+            q0 = self.neutral()
+            tol = 1e-12 * self._length_scale()
+            q, ok = self.project_to_closure(q0, tol=tol, max_iter=100)
+            if not ok:
+                eta = self.closure_residual(q)
+                raise ModelError(
+                    f"{self.name}: the closures cannot be assembled from q = 0: min-norm Newton "
+                    f"did not converge in 100 steps (|eta| = {np.linalg.norm(eta):.3g} m or rad "
+                    f"at the last iterate)")
+            self._reference = (q, float(np.linalg.norm(q - q0)))
+        return self._reference[0].copy()
+
+    @property
+    def reference_distance(self) -> float:
+        """|q_ref - 0| [rad and m mixed]: how far the reference configuration is from q = 0."""
+        self.reference_configuration()
+        return self._reference[1]  # type: ignore[index]
+
+    def _length_scale(self) -> float:
+        """A length [m] of the mechanism (>= 1 m), for absolute tolerances."""
+        lengths = [np.linalg.norm(p.translation) for p in self._model.jointPlacements]
+        lengths += [np.linalg.norm(pl.translation) for lc in self.loops
+                    for pl in (lc.placement1, lc.placement2)]
+        return max([1.0] + lengths)
 
     def actuated_indices(self) -> np.ndarray:
         """Indices into q / v of the actuated joints, in actuated order."""
@@ -253,74 +576,167 @@ class Mechanism:
                          for j in self.actuated_joints])
 
     # ------------------------------------------------------------------ numeric kinematics
+    def _frame_pose(self, jid: int, placement: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
+        """(R, p) of a frame fixed in joint jid, world; after forwardKinematics."""
+        pose = self._data.oMi[jid] * placement
+        return pose.rotation, pose.translation
+
     def _points(self, q: np.ndarray, lc: LoopConstraint) -> tuple[np.ndarray, np.ndarray]:
         pin.forwardKinematics(self._model, self._data, q)
-        p1 = (self._data.oMi[lc.joint1] * lc.placement1).translation
-        p2 = (self._data.oMi[lc.joint2] * lc.placement2).translation
-        return p1, p2
+        return (self._frame_pose(lc.joint1, lc.placement1)[1],
+                self._frame_pose(lc.joint2, lc.placement2)[1])
 
     def loop_gap(self, q: np.ndarray, lc: LoopConstraint) -> float:
-        """Distance [m] between the two points of one loop at q."""
+        """Distance [m] between the origins of one loop's two frames at q."""
         p1, p2 = self._points(np.asarray(q, float), lc)
         return float(np.linalg.norm(p1 - p2))
 
-    def closure_residual(self, q: np.ndarray) -> np.ndarray:
-        """eta(q) [m]: stacked E^T (p_parent - p_child), world frame (paper Eq. 5)."""
-        q = np.asarray(q, float)
-        return np.concatenate([lc.directions.T @ np.subtract(*self._points(q, lc))
-                               for lc in self.loops]) if self.loops else np.zeros(0)
+    def loop_residual(self, q: np.ndarray, lc: LoopConstraint) -> np.ndarray:
+        """One loop's residual rows at q [m, rad]."""
+        pin.forwardKinematics(self._model, self._data, np.asarray(q, float))
+        return self._loop_rows_now(lc)
 
-    def _point_jacobian(self, jid: int, placement: pin.SE3) -> np.ndarray:
+    def _loop_rows_now(self, lc: LoopConstraint) -> np.ndarray:
+        r1, p1 = self._frame_pose(lc.joint1, lc.placement1)
+        r2, p2 = self._frame_pose(lc.joint2, lc.placement2)
+        return np.array(loop_residual(lc.residual_rows, r1, p1, r2, p2), float)
+
+    def closure_residual(self, q: np.ndarray) -> np.ndarray:
+        """eta(q) [m, rad]: the loops' rows, then the couplings' (paper Eq. 5)."""
+        q = np.asarray(q, float)
+        pin.forwardKinematics(self._model, self._data, q)
+        rows = [self._loop_rows_now(lc) for lc in self.loops]
+        rows += [np.array([cs.coefficients @ q]) for cs in self.couplings]
+        return np.concatenate(rows) if rows else np.zeros(0)
+
+    def _frame_jacobians(self, jid: int, placement: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
+        """(J_point, J_omega), world: v_origin = J_point v, omega = J_omega v."""
         j6 = pin.getJointJacobian(self._model, self._data, jid, pin.LOCAL_WORLD_ALIGNED)
         offset = self._data.oMi[jid].rotation @ placement.translation
-        return j6[:3] - pin.skew(offset) @ j6[3:]  # v_point = v_origin + w x r
+        return j6[:3] - pin.skew(offset) @ j6[3:], j6[3:]  # v_point = v_origin + w x r
+
+    def _point_jacobian(self, jid: int, placement: pin.SE3) -> np.ndarray:
+        return self._frame_jacobians(jid, placement)[0]
+
+    def _loop_jacobian(self, lc: LoopConstraint) -> np.ndarray:
+        rows = lc.residual_rows
+        r1, p1 = self._frame_pose(lc.joint1, lc.placement1)
+        r2, _ = self._frame_pose(lc.joint2, lc.placement2)
+        jp1, jw1 = self._frame_jacobians(lc.joint1, lc.placement1)
+        jp2, jw2 = self._frame_jacobians(lc.joint2, lc.placement2)
+        gap = p1 - self._frame_pose(lc.joint2, lc.placement2)[1]
+        out = [rows.translation_world.T @ (jp1 - jp2)]
+        for d in rows.translation_frame1.T:  # d/dt (R1 d).gap = w1.(D x gap) + D.(v1 - v2)
+            dw = r1 @ d
+            out.append((np.cross(dw, gap) @ jw1 + dw @ (jp1 - jp2))[None])
+        for terms in rows.rotation:  # d/dt (R1 u).(R2 w) = (U x W).(w1 - w2)
+            out.append(sum(c * np.cross(r1 @ u, r2 @ w) for c, u, w in terms)[None]
+                       @ (jw1 - jw2))
+        return np.vstack(out)
 
     def closure_jacobian(self, q: np.ndarray) -> np.ndarray:
         """J(q) = d eta / dq, shape (n_constraints, nv) [m/rad or 1]."""
         q = np.asarray(q, float)
         pin.computeJointJacobians(self._model, self._data, q)
-        rows = [lc.directions.T @ (self._point_jacobian(lc.joint1, lc.placement1)
-                                   - self._point_jacobian(lc.joint2, lc.placement2))
-                for lc in self.loops]
+        rows = [self._loop_jacobian(lc) for lc in self.loops]
+        rows += [cs.coefficients[None].copy() for cs in self.couplings]
         return np.vstack(rows) if rows else np.zeros((0, self.nv))
 
+    def _frame_motion(self, jid: int, placement: pin.SE3) -> dict[str, np.ndarray]:
+        """World angular velocity w, origin velocity v, classical origin acceleration acc and
+        angular acceleration alpha of a frame fixed in joint jid, at zero joint acceleration
+        (after forwardKinematics(q, v, 0))."""
+        rot = self._data.oMi[jid].rotation
+        vel, a = self._data.v[jid], self._data.a[jid]
+        r = placement.translation
+        w = vel.angular
+        lin = vel.linear + np.cross(w, r)
+        acc = a.linear + np.cross(a.angular, r) + np.cross(w, lin)
+        return {"w": rot @ w, "v": rot @ lin, "acc": rot @ acc, "alpha": rot @ a.angular}
+
+    def _loop_drift(self, lc: LoopConstraint) -> np.ndarray:
+        rows = lc.residual_rows
+        r1, p1 = self._frame_pose(lc.joint1, lc.placement1)
+        r2, p2 = self._frame_pose(lc.joint2, lc.placement2)
+        m1 = self._frame_motion(lc.joint1, lc.placement1)
+        m2 = self._frame_motion(lc.joint2, lc.placement2)
+        gap, dv, da = p1 - p2, m1["v"] - m2["v"], m1["acc"] - m2["acc"]
+        w1, w2 = m1["w"], m2["w"]
+        out = list(rows.translation_world.T @ da)
+        for d in rows.translation_frame1.T:
+            dw = r1 @ d
+            ddot = np.cross(w1, dw)
+            dddot = np.cross(m1["alpha"], dw) + np.cross(w1, ddot)
+            out.append(dddot @ gap + 2 * ddot @ dv + dw @ da)
+        for terms in rows.rotation:
+            total = 0.0
+            for c, u, w in terms:
+                uu, ww = r1 @ u, r2 @ w
+                udot, wdot = np.cross(w1, uu), np.cross(w2, ww)
+                uddot = np.cross(m1["alpha"], uu) + np.cross(w1, udot)
+                wddot = np.cross(m2["alpha"], ww) + np.cross(w2, wdot)
+                total += c * (uddot @ ww + 2 * udot @ wdot + uu @ wddot)
+            out.append(total)
+        return np.array(out, float)
+
     def closure_drift(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """Jdot(q, v) v [m/s^2]: the closure's velocity-product acceleration."""
+        """Jdot(q, v) v [m/s^2, rad/s^2]: the closure's velocity-product acceleration."""
         q, v = np.asarray(q, float), np.asarray(v, float)
         pin.forwardKinematics(self._model, self._data, q, v, np.zeros(self.nv))
-        out = []
-        for lc in self.loops:
-            acc = []
-            for jid, pl in ((lc.joint1, lc.placement1), (lc.joint2, lc.placement2)):
-                vel = self._data.v[jid]
-                a = self._data.a[jid]
-                r = pl.translation
-                w, lin = vel.angular, vel.linear + np.cross(vel.angular, r)
-                # classical acceleration of the point, in the joint frame, then to world
-                acc_local = (a.linear + np.cross(a.angular, r) + np.cross(w, lin))
-                acc.append(self._data.oMi[jid].rotation @ acc_local)
-            out.append(lc.directions.T @ (acc[0] - acc[1]))
+        out = [self._loop_drift(lc) for lc in self.loops]
+        out += [np.zeros(1) for _ in self.couplings]  # linear rows
         return np.concatenate(out) if out else np.zeros(0)
 
     def project_to_closure(self, q: np.ndarray, tol: float = 1e-13, max_iter: int = 50,
                            ) -> tuple[np.ndarray, bool]:
         """Minimum-norm Newton steps q <- q - J(q)^+ eta(q) towards eta = 0.
 
-        Returns (q, converged): converged when max |eta| < ``tol`` [m] within ``max_iter``.
+        Returns (q, converged): converged when max |eta| < ``tol`` [m or rad] within
+        ``max_iter``; not converged (and the last finite iterate) on NaN or inf.
         """
         q = np.array(q, float)
         for _ in range(max_iter):
             eta = self.closure_residual(q)
+            if not np.all(np.isfinite(eta)):
+                return q, False
             if np.max(np.abs(eta), initial=0.0) < tol:
                 return q, True
-            q = q - np.linalg.lstsq(self.closure_jacobian(q), eta, rcond=None)[0]
-        return q, bool(np.max(np.abs(self.closure_residual(q)), initial=0.0) < tol)
+            try:
+                step = np.linalg.lstsq(self.closure_jacobian(q), eta, rcond=None)[0]
+            except np.linalg.LinAlgError:
+                return q, False
+            if not np.all(np.isfinite(step)):
+                return q, False
+            q = q - step
+        eta = self.closure_residual(q)
+        return q, bool(np.all(np.isfinite(eta)) and np.max(np.abs(eta), initial=0.0) < tol)
 
     # ------------------------------------------------------------------ numeric dynamics
+    def _pinocchio_unsupported(self) -> list[str]:
+        out = [f"loop \"{lc.name}\" ({lc.loop_type.value}, {lc.dim} rows)"
+               for lc in self.loops if lc.loop_type in (LoopType.REVOLUTE, LoopType.PRISMATIC)
+               and not (lc.loop_type is LoopType.REVOLUTE and self.is_planar)]
+        return out + [f"<coupling name=\"{cs.name}\">" for cs in self.couplings]
+
     def constraint_models(self) -> list:
-        """The loops as Pinocchio ``RigidConstraintModel`` (CONTACT_3D, LOCAL)."""
-        return [pin.RigidConstraintModel(pin.ContactType.CONTACT_3D, self._model, lc.joint1,
-                                         lc.placement1, lc.joint2, lc.placement2, pin.LOCAL)
+        """The loops as Pinocchio ``RigidConstraintModel`` (LOCAL): point loops and planar
+        revolute loops as CONTACT_3D, welds as CONTACT_6D.
+
+        Raises:
+            ModelError: a closure Pinocchio cannot express (a spatial revolute or any
+                prismatic loop joint, a coupling): use the CasADi dynamics instead.
+        """
+        unsupported = self._pinocchio_unsupported()
+        if unsupported:
+            raise ModelError(
+                f"{self.name}: Pinocchio's rigid constraints (a point, CONTACT_3D, or a whole "
+                f"frame, CONTACT_6D) cannot express {', '.join(unsupported)}; use the CasADi "
+                "dynamics (SymbolicDynamics.forward_dynamics_fun, simulate dynamics=\"casadi\")")
+        kinds = {LoopType.POINT: pin.ContactType.CONTACT_3D,
+                 LoopType.REVOLUTE: pin.ContactType.CONTACT_3D,
+                 LoopType.FIXED: pin.ContactType.CONTACT_6D}
+        return [pin.RigidConstraintModel(kinds[lc.loop_type], self._model, lc.joint1, lc.placement1,
+                                         lc.joint2, lc.placement2, pin.LOCAL)
                 for lc in self.loops]
 
     def forward_dynamics_pinocchio(self, q: np.ndarray, v: np.ndarray,
@@ -332,9 +748,13 @@ class Mechanism:
             tau: actuator torques (actuated order), mapped by B; or
             generalized_force: (nv,) force on every joint (e.g. B tau minus damping).
 
-        A planar loop's 3D contact is rank-deficient (its normal row is zero); the proximal
-        regularisation mu = 1e-8 handles it (mu = 0 returns NaN). Constraint models and
-        their data are built once and reused.
+        A planar loop's 3D (or 6D) contact is rank-deficient (its out-of-plane rows are
+        zero); the proximal regularisation mu = 1e-8 handles it (mu = 0 returns NaN).
+        Constraint models and their data are built once and reused.
+
+        Raises:
+            ModelError: the mechanism has a closure Pinocchio cannot express
+                (:meth:`constraint_models`).
         """
         if self._pin_constraints is None:
             models = self.constraint_models()
