@@ -3,11 +3,12 @@
 Given the actuated (independent) joint coordinates, Newton's method on eta(q) = 0 in the
 passive coordinates, started from a configuration the caller names, converges to the
 assembly branch continuous with it. Input singularities are where the passive block
-J_p = d eta / d q_passive of the closure Jacobian is singular; the sign of det(J_p)
-labels the branch ("input mode" / assembly mode), the generic form of the five-bar's
+J_p = d eta / d q_passive of the closure Jacobian is singular (:func:`is_singular`: the
+reciprocal condition number of J_p with rows and columns scaled to unit norm); the sign of
+det(J_p) labels the branch ("input mode" / assembly mode), the generic form of the five-bar's
 det(dg/dP) test.
 
-Units: q [rad or m] in Pinocchio joint order, eta [m].
+Units: q [rad or m] in Pinocchio joint order, eta [m] (loops) and [rad] (couplings).
 """
 
 from __future__ import annotations
@@ -20,7 +21,9 @@ import numpy as np
 from .dynamics import SymbolicDynamics
 from .errors import AssemblyError
 
-SINGULAR_RDET = 1e-10  # |det J_p| / prod(column norms) below this is treated as singular
+SINGULAR_RCOND = 1e-10  # reciprocal condition number of the equilibrated J_p: singular below
+SINGULAR_RDET = SINGULAR_RCOND  # the earlier name of the threshold
+_EQUILIBRATION_STEPS = 100
 
 
 @dataclass(frozen=True)
@@ -32,12 +35,48 @@ class AssemblyReport:
     jacobian: np.ndarray  # closure Jacobian J(q) at the assembled q (for the lifts)
 
 
-def is_singular(matrix: np.ndarray, rtol: float = SINGULAR_RDET) -> bool:
-    """|det A| / prod(column norms of A) < rtol (a scale-free test; False for an empty A)."""
-    if matrix.size == 0:
-        return False
-    scale = np.prod(np.linalg.norm(matrix, axis=0)) or 1.0
-    return bool(abs(np.linalg.det(matrix)) / scale < rtol)
+def equilibrate(matrix: np.ndarray, steps: int = _EQUILIBRATION_STEPS,
+                tol: float = 1e-12) -> np.ndarray:
+    """D_r A D_c with positive diagonal D_r, D_c making every row and column of unit 2-norm.
+
+    Alternating row and column scaling (Sinkhorn-Knopp on the squared entries), at most
+    ``steps`` sweeps or until every norm is within ``tol`` of 1. A zero row or column stays
+    zero. The result does not depend on the units of the rows (m, mm, rad) or columns.
+    """
+    a = np.array(matrix, float)
+    for _ in range(steps):
+        rows = np.linalg.norm(a, axis=1)
+        a /= np.where(rows > 0, rows, 1.0)[:, None]
+        cols = np.linalg.norm(a, axis=0)
+        a /= np.where(cols > 0, cols, 1.0)[None, :]
+        rows = np.linalg.norm(a, axis=1)
+        if np.all(np.abs(rows[rows > 0] - 1.0) < tol):
+            break
+    return a
+
+
+def singularity_measure(matrix: np.ndarray) -> float:
+    """sigma_min / sigma_max of the equilibrated matrix (:func:`equilibrate`), in [0, 1].
+
+    The reciprocal 2-norm condition number after scaling every row and column to unit norm:
+    invariant to the units of rows and columns (each loop's length scale, rad vs m joints),
+    and, unlike |det A| / prod(column norms), independent of the number of loops (for a
+    block-diagonal matrix it is the smallest block's, not the product of all blocks'). A
+    nested 20-loop parallelogram with cond(J_p) = 8 had a relative determinant of ~1e-11.
+    1.0 for an empty matrix, 0.0 with a zero row or column or a non-finite entry.
+    """
+    a = np.asarray(matrix, float)
+    if a.size == 0:
+        return 1.0
+    if not np.all(np.isfinite(a)):
+        return 0.0
+    s = np.linalg.svd(equilibrate(a), compute_uv=False)
+    return float(s[-1] / s[0]) if s[0] > 0 else 0.0
+
+
+def is_singular(matrix: np.ndarray, rtol: float = SINGULAR_RCOND) -> bool:
+    """singularity_measure(A) < rtol (False for an empty A): a scale-free test."""
+    return np.asarray(matrix).size > 0 and singularity_measure(matrix) < rtol
 
 
 class Assembler:

@@ -16,7 +16,8 @@ from .dynamics import SymbolicDynamics
 from .errors import AssemblyError, ModelError
 from .mechanism import Mechanism
 
-SINGULAR_DET_RTOL = 1e-8  # |det J_p| / (product of column norms) below this: singular
+SINGULAR_RCOND = 1e-8  # assembly.singularity_measure (equilibrated 1 / cond) below: singular
+SINGULAR_DET_RTOL = SINGULAR_RCOND  # the earlier name
 
 
 def _holding(dyn: SymbolicDynamics, q: np.ndarray) -> dict:
@@ -77,7 +78,7 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
                             f"{', '.join(mechanism.actuated_joints)}), got {q_actuated.size}")
     jac = mechanism.closure_jacobian(q0)
     jp = jac[:, asm.passive]
-    singular_here = is_singular(jp, SINGULAR_DET_RTOL)
+    singular_here = is_singular(jp, SINGULAR_RCOND)
     try:
         rep = asm.assemble(q_actuated, q0)
     except AssemblyError as exc:
@@ -89,7 +90,7 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
                                 f"{q_actuated.tolist()}: {exc}") from None
     q = q0 if rep is None else rep.q
     jp = mechanism.closure_jacobian(q)[:, asm.passive]
-    singular = is_singular(jp, SINGULAR_DET_RTOL)
+    singular = is_singular(jp, SINGULAR_RCOND)
     report = {
         "mechanism": mechanism.name, "joint_names": list(mechanism.joint_names),
         "actuated_joints": list(mechanism.actuated_joints), "q": q.tolist(),
@@ -132,7 +133,7 @@ def _output_singularity(mechanism: Mechanism, q, asm: Assembler, frame: str) -> 
         return {"output_singular": None,
                 "output_note": f"{len(a)} actuators but {jp_out.shape[0]} output coordinates"}
     j_out = jp_out[:, a] - jp_out[:, p] @ np.linalg.solve(jac[:, p], jac[:, a])
-    singular = is_singular(j_out, SINGULAR_DET_RTOL)
+    singular = is_singular(j_out, SINGULAR_RCOND)
     det = float(np.linalg.det(j_out))
     return {"end_effector": frame, "det_output_jacobian": det, "output_singular": singular,
             "output_mode": None if singular else int(np.sign(det))}
