@@ -10,15 +10,26 @@ configuration, so the arc stays on the start's assembly branch; torques come fro
 constrained inverse dynamics. Arcs that do not assemble everywhere, or cross an input
 singularity, are rejected. Among the rest the least Eq. (14) objective wins.
 Case II: linear interpolation of q, zero velocity, acceleration and torque.
+
+Speed: the scan assembles every arc of the family at once (:class:`BatchAssembler`: one
+CasADi call per Newton iteration for all arcs, stacked LAPACK solves), with the same
+per-arc decisions as :meth:`fivebar_pin.assembly.Assembler.newton` (tolerance, step limit,
+singularity test, messages); the winner's full transcription grid is assembled in one batch
+from the scan's samples and checked against a second batch from the next sample (the same
+branch), falling back to the sequential continuation of :func:`actuator_path_states` when
+the two disagree. Example 1: 0.9-1.4 s -> about 0.07 s, the same family and the same arc
+(tests/test_guess.py).
 """
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
-from ..assembly import Assembler
+from ..assembly import _EQUILIBRATION_STEPS, SINGULAR_RCOND, Assembler
 from ..errors import AssemblyError
 from ..result import TrajectoryResult
 from .transcription import CollocationNLP
@@ -145,6 +156,370 @@ def _arc_states(nlp, assembler, theta_i, theta_f, gamma, times, continuation_ste
                                 continuation_steps)
 
 
+def singularity_measures(matrices: np.ndarray, steps: int = _EQUILIBRATION_STEPS,
+                         tol: float = 1e-12) -> np.ndarray:
+    """:func:`fivebar_pin.assembly.singularity_measure` of a stack of matrices (B, r, c).
+
+    The same alternating row/column equilibration, sweep by sweep and with the same stop
+    test per matrix (a matrix whose rows are within ``tol`` of unit norm stops sweeping),
+    then sigma_min / sigma_max of each; 0 for a matrix with a non-finite entry.
+    """
+    a = np.array(matrices, float)
+    out = np.zeros(len(a))
+    finite = np.all(np.isfinite(a), axis=(1, 2))
+    a = a[finite]
+    active = np.arange(len(a))
+    for _ in range(steps):
+        if active.size == 0:
+            break
+        x = a[active]
+        rows = np.linalg.norm(x, axis=2)
+        x /= np.where(rows > 0, rows, 1.0)[:, :, None]
+        cols = np.linalg.norm(x, axis=1)
+        x /= np.where(cols > 0, cols, 1.0)[:, None, :]
+        a[active] = x
+        rows = np.linalg.norm(x, axis=2)
+        done = np.all((np.abs(rows - 1.0) < tol) | (rows <= 0), axis=1)
+        active = active[~done]
+    sv = np.linalg.svd(a, compute_uv=False) if len(a) else np.zeros((0, 1))
+    top = sv[:, 0] if len(a) else np.zeros(0)
+    out[finite] = np.where(top > 0, sv[:, -1] / np.where(top > 0, top, 1.0), 0.0)
+    return out
+
+
+SCREEN_RCOND = 1e-4  # one-sweep estimate above which J_p is taken as regular (1e6 x margin)
+
+
+def _is_singular(matrices: np.ndarray) -> np.ndarray:
+    """:func:`fivebar_pin.assembly.is_singular` of a stack (B, r, c), screened.
+
+    The exact test equilibrates every matrix (up to 100 sweeps) before an SVD; in Newton
+    nearly every passive Jacobian is far from singular, so a one-sweep estimate (rows, then
+    columns scaled to unit norm; sigma_min / sigma_max) first clears those above
+    SCREEN_RCOND, a million times the threshold SINGULAR_RCOND, and only the rest get the
+    exact :func:`singularity_measures`.
+    """
+    a = np.array(matrices, float)
+    out = np.zeros(len(a), bool)
+    finite = np.all(np.isfinite(a), axis=(1, 2))
+    out[~finite] = True
+    x = a[finite]
+    if len(x):
+        rows = np.linalg.norm(x, axis=2)
+        x = x / np.where(rows > 0, rows, 1.0)[:, :, None]
+        cols = np.linalg.norm(x, axis=1)
+        x = x / np.where(cols > 0, cols, 1.0)[:, None, :]
+        sv = np.linalg.svd(x, compute_uv=False)
+        estimate = np.where(sv[:, 0] > 0, sv[:, -1] / np.where(sv[:, 0] > 0, sv[:, 0], 1.0), 0.0)
+        close = np.flatnonzero(finite)[estimate < SCREEN_RCOND]
+        if close.size:
+            out[close] = singularity_measures(a[close]) < SINGULAR_RCOND
+    return out
+
+
+class BatchAssembler:
+    """Newton assembly of many configurations at once, with vectorised lifts.
+
+    Each row is solved exactly as :meth:`fivebar_pin.assembly.Assembler.newton` solves it
+    (from its own start, tolerance on max |eta|, the equilibrated reciprocal-condition
+    singularity test, the Newton step limit), so a batch reaches the same configurations and the same
+    failures (with the same messages) as a loop over rows; only the CasADi and LAPACK
+    calls are shared: eta and J for every live row in one mapped call per iteration.
+
+    Args:
+        dynamics: the mechanism's symbolic functions.
+        independent: indices of the given coordinates in q (default: the actuated joints).
+    """
+
+    def __init__(self, dynamics, independent=None):
+        mech = dynamics.mechanism
+        self.dynamics = dynamics
+        self.nv, self.nc = mech.nv, mech.n_constraints
+        self.independent = (np.asarray(independent, int) if independent is not None
+                            else mech.actuated_indices())
+        self.passive = np.setdiff1d(np.arange(mech.nv), self.independent)
+        q = ca.SX.sym("q", mech.nv)
+        eta = dynamics.closure_expr(q)
+        self._eta_jac = ca.Function("eta_J", [q], [eta, ca.densify(ca.jacobian(eta, q))],
+                                    {"cse": True})
+        self._maps: dict = {}
+        self._actuation: np.ndarray | None = None  # B (nv, m), found on first use
+
+    def _mapped(self, fun, size: int):
+        key = (fun.name(), size)
+        if key not in self._maps:
+            self._maps[key] = fun.map(size)
+        return self._maps[key]
+
+    def eta_jacobian(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """eta (B, nc) [m] and J (B, nc, nv) at configurations Q (B, nv)."""
+        B = len(Q)
+        size = -(-B // 8) * 8  # maps of 8, 16, 24, ... rows: few to build, little padding
+        Qp = np.asarray(Q, float)
+        if size > B:
+            Qp = np.vstack([Qp, np.repeat(Qp[:1], size - B, axis=0)])
+        eta, jac = self._mapped(self._eta_jac, size)(Qp.T)
+        eta = np.array(eta).reshape(self.nc, size).T[:B]
+        jac = np.array(jac).reshape(self.nc, size, self.nv).transpose(1, 0, 2)[:B]
+        return eta, jac
+
+    def input_mode_measure(self, Q: np.ndarray) -> np.ndarray:
+        """det J_p (B,) at configurations Q (B, nv)."""
+        _, jac = self.eta_jacobian(np.atleast_2d(Q))
+        return np.linalg.det(jac[:, :, self.passive])
+
+    def newton(self, q_independent: np.ndarray, Q_start: np.ndarray, tol: float = 1e-12,
+               max_iter: int = 30, max_step: float = 0.5):
+        """Rows of ``q_independent`` (B, m) from rows of ``Q_start`` (B, nv).
+
+        Returns (Q (B, nv), det J_p (B,), J (B, nc, nv), reasons): ``reasons[b]`` is None
+        where row b converged, else the message Assembler.newton would raise.
+        """
+        Q, det, jac, reasons, _ = self.follow(np.asarray(q_independent, float)[:, None],
+                                              Q_start, tol=tol, max_iter=max_iter,
+                                              max_step=max_step)
+        return Q[:, 0], det[:, 0], jac[:, 0], reasons
+
+    def follow(self, q_independent: np.ndarray, Q_start: np.ndarray, sign=None,
+               tol: float = 1e-12, max_iter: int = 30, max_step: float = 0.5):
+        """Assemble B paths of K samples each, every sample from the one before it.
+
+        ``q_independent`` (B, K, m); path b starts Newton at sample 0 from ``Q_start[b]``
+        and each later sample from the previous sample's solution (plain Newton, as
+        :func:`actuator_path_states` with ``continuation_steps=0``). The paths advance
+        independently: one mapped CasADi call per Newton iteration evaluates every path's
+        current iterate, whatever its sample. ``sign``: the input mode (sign of det J_p)
+        every sample must keep, or None.
+
+        Returns (Q (B, K, nv), det J_p (B, K), J (B, K, nc, nv), reasons, failed_at):
+        ``reasons[b]`` is None for a path assembled everywhere, else the message
+        Assembler.newton would raise (or the input singularity it crosses), and
+        ``failed_at[b]`` the sample where it stopped (-1 if none).
+        """
+        th = np.asarray(q_independent, float)
+        B, K = th.shape[:2]
+        ind, pas = self.independent, self.passive
+        Q = np.zeros((B, K, self.nv))
+        det = np.full((B, K), np.nan)
+        jac_out = np.zeros((B, K, self.nc, self.nv))
+        reasons: list[str | None] = [None] * B
+        failed_at = np.full(B, -1)
+        cur = np.array(Q_start, float)  # each path's current Newton iterate
+        cur[:, ind] = th[:, 0]
+        sample = np.zeros(B, int)
+        it = np.zeros(B, int)
+        eta_last = np.zeros((B, self.nc))
+        live = np.arange(B)
+
+        def fail(rows, messages):
+            for b, msg in zip(rows, messages):
+                reasons[b] = msg
+                failed_at[b] = sample[b]
+
+        while live.size:
+            eta_l, jac_l = self.eta_jacobian(cur[live])
+            eta_last[live] = eta_l
+            jp = jac_l[:, :, pas]
+            d = np.linalg.det(jp) if jp.size else np.ones(len(live))
+            conv = np.max(np.abs(eta_l), axis=1, initial=0.0) < tol
+            rows = live[conv]
+            ks = sample[rows]
+            Q[rows, ks], det[rows, ks], jac_out[rows, ks] = cur[rows], d[conv], jac_l[conv]
+            if sign is not None:
+                flip = np.sign(d[conv]) != sign
+                fail(rows[flip], [f"crosses an input singularity at sample {k}" for k in ks[flip]])
+            sing = np.zeros_like(conv)
+            if jp.size:
+                sing[~conv] = _is_singular(jp[~conv])
+            fail(live[sing], [f"singular passive Jacobian at q = "
+                              f"{np.array2string(cur[b], precision=4)} (input singularity); "
+                              "cannot assemble there" for b in live[sing]])
+            go = ~conv & ~sing
+            rows_go = live[go]
+            if rows_go.size:
+                step = np.linalg.solve(jp[go], eta_l[go][..., None])[..., 0]
+                big = np.max(np.abs(step), axis=1) > max_step
+                fail(rows_go[big], [
+                    f"Newton step of {np.max(np.abs(st)):.3g} rad from q = "
+                    f"{np.array2string(cur[b], precision=4)}: the independent coordinates "
+                    f"{np.array2string(th[b, sample[b]], precision=4)} are not reachable on "
+                    f"this branch (|eta| = {np.linalg.norm(eta_last[b]):.3g} m)"
+                    for b, st in zip(rows_go[big], step[big])])
+                moved = rows_go[~big]
+                cur[np.ix_(moved, pas)] -= step[~big]
+                it[moved] += 1
+                slow = moved[it[moved] > max_iter]
+                fail(slow, [f"no convergence in {max_iter} Newton steps (|eta| = "
+                            f"{np.linalg.norm(eta_last[b]):.3g} m) for independent coordinates "
+                            f"{np.array2string(th[b, sample[b]], precision=4)}" for b in slow])
+            # converged paths move on to their next sample, from the solution just found
+            adv = rows[failed_at[rows] < 0]
+            sample[adv] += 1
+            it[adv] = 0
+            more = adv[sample[adv] < K]
+            cur[np.ix_(more, ind)] = th[more, sample[more]]
+            done = (failed_at >= 0) | (sample >= K)
+            live = live[~done[live]]
+        return Q, det, jac_out, reasons, failed_at
+
+    def _implicit(self, Q, V, A, tau=None):
+        """Eq. (7)'s residual (B, nv) and the acceleration-level closure (B, nc), mapped."""
+        B = len(Q)
+        dyn = self.dynamics
+        tau = np.zeros((B, dyn.mechanism.n_actuated)) if tau is None else tau
+        r_dyn, r_acc = self._mapped(dyn.implicit_dynamics_fun(), B)(
+            Q.T, V.T, A.T, tau.T, np.zeros((self.nc, B)))
+        return np.array(r_dyn).reshape(self.nv, B).T, np.array(r_acc).reshape(self.nc, B).T
+
+    def lift(self, Q, jac, v_independent, a_independent):
+        """Full velocities and accelerations (B, nv) with J v = 0 and J a + Jdot v = 0.
+
+        Jdot v is the acceleration-level closure residual at a = 0 (the implicit dynamics
+        function the transcription has built already, so nothing new is compiled here).
+        """
+        ind, pas = self.independent, self.passive
+        B = len(Q)
+        jp, ja = jac[:, :, pas], jac[:, :, ind]
+        V = np.zeros((B, self.nv))
+        V[:, ind] = v_independent
+        V[:, pas] = -np.linalg.solve(jp, np.einsum("bij,bj->bi", ja, v_independent)[..., None])[..., 0]
+        _, drift = self._implicit(Q, V, np.zeros_like(V))
+        A = np.zeros((B, self.nv))
+        A[:, ind] = a_independent
+        A[:, pas] = -np.linalg.solve(
+            jp, (np.einsum("bij,bj->bi", ja, a_independent) + drift)[..., None])[..., 0]
+        return V, A
+
+    def torques(self, Q, V, A, jac=None):
+        """Constrained inverse dynamics (tau (B, m), lam (B, nc)) at (Q, V, A): the
+        solution of B tau + J^T lam = M a + C v + G, as
+        :meth:`~fivebar_pin.dynamics.SymbolicDynamics.constrained_inverse_dynamics_fun`
+        (square: exact; otherwise least squares), with stacked LAPACK solves."""
+        m = self.dynamics.mechanism.n_actuated
+        if jac is None:
+            _, jac = self.eta_jacobian(Q)
+        rnea, _ = self._implicit(Q, V, A)
+        if self._actuation is None:  # B: the residual's response to unit torques
+            q0 = np.zeros((m, self.nv))
+            r0, _ = self._implicit(q0, q0, q0)
+            r1, _ = self._implicit(q0, q0, q0, np.eye(m))
+            self._actuation = (r0 - r1).T  # (nv, m)
+        basis = np.concatenate([np.broadcast_to(self._actuation, (len(Q), self.nv, m)),
+                                jac.transpose(0, 2, 1)], axis=2)
+        if m + self.nc == self.nv:
+            sol = np.linalg.solve(basis, rnea[..., None])[..., 0]
+        else:
+            bt = basis.transpose(0, 2, 1)
+            sol = np.linalg.solve(bt @ basis, (bt @ rnea[..., None]))[..., 0]
+        return sol[:, :m], sol[:, m:]
+
+
+_BATCH_ASSEMBLERS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def batch_assembler(dynamics) -> BatchAssembler:
+    """The :class:`BatchAssembler` of ``dynamics`` (built once per dynamics object: its
+    CasADi functions are pure, so sharing them between guesses changes no result)."""
+    if dynamics not in _BATCH_ASSEMBLERS:
+        _BATCH_ASSEMBLERS[dynamics] = BatchAssembler(dynamics)
+    return _BATCH_ASSEMBLERS[dynamics]
+
+
+def _arc_family(nlp, theta_i, theta_f, gammas, times):
+    """theta, theta_d, theta_dd (B, K, 2) of the arcs ``gammas`` with the trapezoid profile."""
+    s, sd, sdd = trapezoid_profile(times, nlp.problem.horizon, _accel_fraction(nlp))
+    out = [[], [], []]
+    for gamma in gammas:
+        pts, d1, d2 = arc_path(theta_i, theta_f, gamma, s)
+        out[0].append(pts)
+        out[1].append(d1 * sd[:, None])
+        out[2].append(d2 * sd[:, None] ** 2 + d1 * sdd[:, None])
+    return tuple(np.array(o) for o in out)
+
+
+def scan_arcs(nlp: CollocationNLP, batch: BatchAssembler, gammas, times):
+    """Assemble every arc of central angles ``gammas`` at ``times`` (sorted) at once.
+
+    Per arc the same decisions as assembling it alone with :func:`actuator_path_states`
+    (plain Newton from the previous sample): the first sample that does not assemble, or
+    that leaves the start's input mode, rejects the arc, as does an end on another branch.
+    Objectives [J] by the trapezoid rule over ``times``.
+
+    Returns (family, configurations): one :class:`ArcCandidate` per arc, and for each
+    assembled arc's gamma [rad] its configurations (K, nv) at ``times``.
+    """
+    prob = nlp.problem
+    n = nlp.layout.n
+    act = batch.independent
+    theta, theta_d, theta_dd = _arc_family(nlp, prob.x_start[:n][act], prob.x_goal[:n][act],
+                                           gammas, times)
+    B, K = theta.shape[:2]
+    q0 = np.array(prob.x_start[:n])
+    sign0 = np.sign(batch.input_mode_measure(q0)[0])
+    Q, _, jac, why, failed_at = batch.follow(theta, np.tile(q0, (B, 1)), sign=sign0)
+    reason: list[str | None] = []
+    for b in range(B):
+        if why[b] is not None and why[b].startswith("crosses an input singularity"):
+            reason.append(f"crosses an input singularity at t = {times[failed_at[b]]:.3f} s")
+        else:
+            reason.append(None if why[b] is None else why[b].split(";")[0])
+    family = []
+    ok = [b for b in range(B) if why[b] is None
+          and np.allclose(Q[b, -1], prob.x_goal[:n], atol=1e-6)]
+    for b in range(B):
+        if why[b] is None and b not in ok:
+            reason[b] = "ends on another branch"
+    objective = {}
+    if ok:
+        ok_a = np.array(ok, int)
+        flat = (lambda a: a[ok_a].reshape(len(ok_a) * K, *a.shape[2:]))
+        Qf, Jf = flat(Q), flat(jac)
+        V, A = batch.lift(Qf, Jf, flat(theta_d), flat(theta_dd))
+        tau, _ = batch.torques(Qf, V, A, Jf)
+        tau = tau.reshape(len(ok_a), K, -1)
+        for b, tb in zip(ok, tau):
+            objective[b] = float(prob.joule_coefficient
+                                 * np.trapezoid(np.sum(tb**2, axis=1), times))
+    for b, gamma in enumerate(gammas):
+        if b in objective:
+            family.append(ArcCandidate(float(gamma), True, objective[b]))
+        else:
+            family.append(ArcCandidate(float(gamma), False, None, reason[b]))
+    return family, {float(gammas[b]): Q[b] for b in ok}
+
+
+def _arc_on_grid(nlp, batch: BatchAssembler, gamma: float, coarse_times, q_coarse, times):
+    """(x, a, tau, lam) of one arc at ``times`` (any order), assembled in one batch.
+
+    Every sample starts Newton from the arc's scan configuration ``q_coarse`` (K, nv) at
+    the coarse sample before it, and again from the one after it; the two must agree
+    (1e-9) and stay on the start's input mode, which puts every sample on the branch the
+    scan followed. Returns None when they do not (the caller then continues sample by
+    sample).
+    """
+    prob = nlp.problem
+    n = nlp.layout.n
+    act = batch.independent
+    theta, theta_d, theta_dd = (a[0] for a in _arc_family(
+        nlp, prob.x_start[:n][act], prob.x_goal[:n][act], [gamma], times))
+    last = len(coarse_times) - 1
+    left = np.clip(np.searchsorted(coarse_times, times, side="right") - 1, 0, last)
+    right = np.minimum(left + 1, last)
+    sign0 = np.sign(batch.input_mode_measure(np.array(prob.x_start[:n]))[0])
+    results = []
+    for start in (left, right):
+        Q, det, J, why = batch.newton(theta, q_coarse[start])
+        if any(w is not None for w in why) or np.any(np.sign(det) != sign0):
+            return None
+        results.append((Q, J))
+    (Q, J), (Q2, _) = results
+    if np.max(np.abs(Q - Q2)) > 1e-9:
+        return None
+    V, A = batch.lift(Q, J, theta_d, theta_dd)
+    tau, lam = batch.torques(Q, V, A, J)
+    return np.hstack([Q, V]), A, tau, lam
+
+
 def case_one_guess(nlp: CollocationNLP, arc_angles=DEFAULT_ARC_ANGLES, scan_samples: int = 61,
                    prefer_objective: float | None = None) -> Guess:
     """Scan the arc family; the arc of least Eq. (14) objective becomes the guess.
@@ -156,35 +531,29 @@ def case_one_guess(nlp: CollocationNLP, arc_angles=DEFAULT_ARC_ANGLES, scan_samp
     Raises AssemblyError if no arc assembles.
     """
     prob = nlp.problem
-    assembler = Assembler(nlp.dynamics)
-    act = assembler.independent
+    batch = batch_assembler(nlp.dynamics)
+    act = batch.independent
     n = nlp.layout.n
     if len(act) != 2:
         raise AssemblyError("Case I arcs need exactly two actuated joints")
     theta_i, theta_f = prob.x_start[:n][act], prob.x_goal[:n][act]
     coarse = np.linspace(0.0, prob.horizon, scan_samples)
-    family = []
-    for gamma in arc_angles:
-        try:
-            x, _, tau, _ = _arc_states(nlp, assembler, theta_i, theta_f, gamma, coarse,
-                                       continuation_steps=0)
-        except AssemblyError as exc:
-            family.append(ArcCandidate(float(gamma), False, None, str(exc).split(";")[0]))
-            continue
-        if not np.allclose(x[-1, :n], prob.x_goal[:n], atol=1e-6):
-            family.append(ArcCandidate(float(gamma), False, None, "ends on another branch"))
-            continue
-        obj = prob.joule_coefficient * np.trapezoid(np.sum(tau**2, axis=1), coarse)
-        family.append(ArcCandidate(float(gamma), True, float(obj)))
+    family, configurations = scan_arcs(nlp, batch, arc_angles, coarse)
     ok = [c for c in family if c.assembled]
     key = ((lambda c: c.objective_J) if prefer_objective is None
            else (lambda c: abs(c.objective_J - prefer_objective)))
     times = _all_times(nlp)
+    assembler = None
     for cand in sorted(ok, key=key):
-        try:
-            x, a, tau, lam = _arc_states(nlp, assembler, theta_i, theta_f, cand.gamma_rad, times)
-        except AssemblyError:
-            continue
+        states = _arc_on_grid(nlp, batch, cand.gamma_rad, coarse,
+                              configurations[cand.gamma_rad], times)
+        if states is None:  # sample by sample, with continuation (the reference method)
+            assembler = assembler or Assembler(nlp.dynamics)
+            try:
+                states = _arc_states(nlp, assembler, theta_i, theta_f, cand.gamma_rad, times)
+            except AssemblyError:
+                continue
+        x, a, tau, lam = states
         nk = nlp.layout.N + 1
         return Guess(_pack(nlp, x, a, tau, lam), "I", _objective(nlp, tau[nk:]),
                      cand.gamma_rad, tuple(family))
@@ -217,10 +586,10 @@ def warm_start_guess(nlp: CollocationNLP, result: TrajectoryResult) -> Guess:
 
 def same_input_mode(nlp: CollocationNLP) -> bool:
     """True when start and goal lie on the same assembly branch (sign of det J_p)."""
-    asm = Assembler(nlp.dynamics)
     n = nlp.layout.n
-    return bool(np.sign(asm.input_mode_measure(nlp.problem.x_start[:n]))
-                == np.sign(asm.input_mode_measure(nlp.problem.x_goal[:n])))
+    det = batch_assembler(nlp.dynamics).input_mode_measure(
+        np.vstack([nlp.problem.x_start[:n], nlp.problem.x_goal[:n]]))
+    return bool(np.sign(det[0]) == np.sign(det[1]))
 
 
 def automatic_guess(nlp: CollocationNLP) -> Guess:
