@@ -4,7 +4,8 @@ Given the actuated (independent) joint coordinates, Newton's method on eta(q) = 
 passive coordinates, started from a configuration the caller names, converges to the
 assembly branch continuous with it. Input singularities are where the passive block
 J_p = d eta / d q_passive of the closure Jacobian is singular (:func:`is_singular`: the
-reciprocal condition number of J_p with rows and columns scaled to unit norm); the sign of
+reciprocal condition number of J_p made dimensionless by the mechanism's length scales); the
+sign of
 det(J_p) labels the branch ("input mode" / assembly mode), the generic form of the five-bar's
 det(dg/dP) test.
 
@@ -21,8 +22,10 @@ import numpy as np
 from .dynamics import SymbolicDynamics
 from .errors import AssemblyError
 
-SINGULAR_RCOND = 1e-10  # reciprocal condition number of the equilibrated J_p: singular below
+SINGULAR_RCOND = 1e-10  # singularity_measure (scaled 1 / cond(J_p)) below this: singular
 SINGULAR_RDET = SINGULAR_RCOND  # the earlier name of the threshold
+# Not used here any more (the measure no longer equilibrates A by its own entries, which hid
+# near-singular J_p whose small row is the singularity); fivebar_pin.ocp.guess imports it.
 _EQUILIBRATION_STEPS = 100
 
 
@@ -35,48 +38,38 @@ class AssemblyReport:
     jacobian: np.ndarray  # closure Jacobian J(q) at the assembled q (for the lifts)
 
 
-def equilibrate(matrix: np.ndarray, steps: int = _EQUILIBRATION_STEPS,
-                tol: float = 1e-12) -> np.ndarray:
-    """D_r A D_c with positive diagonal D_r, D_c making every row and column of unit 2-norm.
+def singularity_measure(matrix: np.ndarray, row_scale=None, col_scale=None) -> float:
+    """sigma_min / sigma_max of diag(row_scale) A diag(col_scale): a reciprocal condition
+    number, in [0, 1].
 
-    Alternating row and column scaling (Sinkhorn-Knopp on the squared entries), at most
-    ``steps`` sweeps or until every norm is within ``tol`` of 1. A zero row or column stays
-    zero. The result does not depend on the units of the rows (m, mm, rad) or columns.
-    """
-    a = np.array(matrix, float)
-    for _ in range(steps):
-        rows = np.linalg.norm(a, axis=1)
-        a /= np.where(rows > 0, rows, 1.0)[:, None]
-        cols = np.linalg.norm(a, axis=0)
-        a /= np.where(cols > 0, cols, 1.0)[None, :]
-        rows = np.linalg.norm(a, axis=1)
-        if np.all(np.abs(rows[rows > 0] - 1.0) < tol):
-            break
-    return a
-
-
-def singularity_measure(matrix: np.ndarray) -> float:
-    """sigma_min / sigma_max of the equilibrated matrix (:func:`equilibrate`), in [0, 1].
-
-    The reciprocal 2-norm condition number after scaling every row and column to unit norm:
-    invariant to the units of rows and columns (each loop's length scale, rad vs m joints),
-    and, unlike |det A| / prod(column norms), independent of the number of loops (for a
-    block-diagonal matrix it is the smallest block's, not the product of all blocks'). A
-    nested 20-loop parallelogram with cond(J_p) = 8 had a relative determinant of ~1e-11.
-    1.0 for an empty matrix, 0.0 with a zero row or column or a non-finite entry.
+    The scales make A dimensionless (:meth:`Mechanism.closure_scales`: a loop's translation
+    rows [m] divided by the loop's length, prismatic columns [m] multiplied by the mechanism's
+    length), so the measure does not change with the units. It does not change with the number
+    of loops either: for a block-diagonal A it is bounded by the worst block's, not a product
+    over blocks as |det A| / prod(column norms) was (a nested 20-loop parallelogram with
+    cond(J_p) = 6.7 had a relative determinant of 9e-11). The scales come from the mechanism,
+    not from A's entries: normalising A's rows by their own norms would hide a loop whose
+    residual hardly moves with the passive joints, which is the input singularity itself.
+    1.0 for an empty matrix, 0.0 for a non-finite one.
     """
     a = np.asarray(matrix, float)
     if a.size == 0:
         return 1.0
+    if row_scale is not None:
+        a = np.asarray(row_scale, float)[:, None] * a
+    if col_scale is not None:
+        a = a * np.asarray(col_scale, float)[None, :]
     if not np.all(np.isfinite(a)):
         return 0.0
-    s = np.linalg.svd(equilibrate(a), compute_uv=False)
+    s = np.linalg.svd(a, compute_uv=False)
     return float(s[-1] / s[0]) if s[0] > 0 else 0.0
 
 
-def is_singular(matrix: np.ndarray, rtol: float = SINGULAR_RCOND) -> bool:
-    """singularity_measure(A) < rtol (False for an empty A): a scale-free test."""
-    return np.asarray(matrix).size > 0 and singularity_measure(matrix) < rtol
+def is_singular(matrix: np.ndarray, rtol: float = SINGULAR_RCOND, row_scale=None,
+                col_scale=None) -> bool:
+    """singularity_measure(A, row_scale, col_scale) < rtol (False for an empty A)."""
+    return np.asarray(matrix).size > 0 and singularity_measure(matrix, row_scale,
+                                                               col_scale) < rtol
 
 
 class Assembler:
@@ -103,6 +96,13 @@ class Assembler:
         jac = ca.jacobian(eta, q)
         self._eta_jac = ca.Function("eta_J", [q], [eta, jac])
         self._drift = dynamics.closure_drift_fun()
+        rows, cols = mech.closure_scales()
+        self._scales = (rows, cols[self.passive])
+
+    def is_input_singular(self, q: np.ndarray, rtol: float = SINGULAR_RCOND) -> bool:
+        """Is J_p(q) singular (:func:`is_singular` with the mechanism's scales)?"""
+        _, jac = self._eta_jac(q)
+        return is_singular(np.array(jac)[:, self.passive], rtol, *self._scales)
 
     def input_mode_measure(self, q: np.ndarray) -> float:
         """det(J_p(q)): zero at input singularities, its sign is the assembly branch."""
@@ -152,7 +152,7 @@ class Assembler:
             det = float(np.linalg.det(jp)) if jp.size else 1.0
             if np.max(np.abs(eta), initial=0.0) < tol:
                 return AssemblyReport(q, it, float(np.linalg.norm(eta)), det, np.array(jac))
-            if is_singular(jp):
+            if is_singular(jp, SINGULAR_RCOND, *self._scales):
                 raise AssemblyError(
                     f"singular passive Jacobian at q = {np.array2string(q, precision=4)} "
                     f"(input singularity); cannot assemble there")

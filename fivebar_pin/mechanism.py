@@ -554,8 +554,22 @@ class Mechanism:
                     f"{self.name}: the closures cannot be assembled from q = 0: min-norm Newton "
                     f"did not converge in 100 steps (|eta| = {np.linalg.norm(eta):.3g} m or rad "
                     f"at the last iterate)")
+            q = self._wrapped_if_closed(self.project_to_closure(q, tol=0.1 * tol, max_iter=2)[0],
+                                        tol)
             self._reference = (q, float(np.linalg.norm(q - q0)))
         return self._reference[0].copy()
+
+    def _wrapped_if_closed(self, q: np.ndarray, tol: float) -> np.ndarray:
+        """q with continuous-joint angles wrapped to (-pi, pi] (the same pose), if that keeps
+        eta below ``tol`` (a coupling's row is linear in the unwrapped angles)."""
+        unbounded = np.zeros(self.nq, bool)
+        for jid in range(1, self._model.njoints):
+            idx = self._model.joints[jid].idx_q
+            unbounded[idx] = (joint_axis(self._model.joints[jid]).revolute
+                              and self._model.upperPositionLimit[idx] >= 1e9)
+        wrapped = np.where(unbounded, np.angle(np.exp(1j * q)), q)
+        eta = self.closure_residual(wrapped)
+        return wrapped if np.max(np.abs(eta), initial=0.0) < tol else q
 
     @property
     def reference_distance(self) -> float:
@@ -569,6 +583,38 @@ class Mechanism:
         lengths += [np.linalg.norm(pl.translation) for lc in self.loops
                     for pl in (lc.placement1, lc.placement2)]
         return max([1.0] + lengths)
+
+    def loop_length(self, lc: LoopConstraint) -> float:
+        """A loop's length scale [m]: at q = 0, the largest distance from a loop frame to the
+        origin of a joint on the tree path between the two frames (the lever arms of the
+        loop's translation rows); 1 m if all are zero."""
+        model = self._model
+        pin.forwardKinematics(model, self._data, self.neutral())
+        common = set(model.supports[lc.joint1]) & set(model.supports[lc.joint2])
+        lengths = [0.0]
+        for jid, pl in ((lc.joint1, lc.placement1), (lc.joint2, lc.placement2)):
+            point = self._frame_pose(jid, pl)[1]
+            lengths += [np.linalg.norm(point - self._data.oMi[j].translation)
+                        for j in model.supports[jid] if j not in common]
+        return max(lengths) or 1.0
+
+    def closure_scales(self) -> tuple[np.ndarray, np.ndarray]:
+        """(row_scale (n_constraints,), col_scale (nv,)) making J dimensionless and
+        independent of the units: a loop's translation rows [m] times 1 / its
+        :meth:`loop_length`, rotation and coupling rows [rad] times 1; revolute columns
+        times 1, prismatic columns [m] times the mean loop length (1 m without loops)."""
+        rows = []
+        for lc in self.loops:
+            r = lc.residual_rows
+            n_trans = r.translation_world.shape[1] + r.translation_frame1.shape[1]
+            rows += [1.0 / self.loop_length(lc)] * n_trans + [1.0] * len(r.rotation)
+        rows += [1.0] * len(self.couplings)
+        length = float(np.mean([self.loop_length(lc) for lc in self.loops])) if self.loops else 1.0
+        cols = np.ones(self.nv)
+        for jid in range(1, self._model.njoints):
+            if not joint_axis(self._model.joints[jid]).revolute:
+                cols[self._model.joints[jid].idx_v] = length
+        return np.array(rows), cols
 
     def actuated_indices(self) -> np.ndarray:
         """Indices into q / v of the actuated joints, in actuated order."""

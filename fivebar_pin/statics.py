@@ -16,7 +16,7 @@ from .dynamics import SymbolicDynamics
 from .errors import AssemblyError, ModelError
 from .mechanism import Mechanism
 
-SINGULAR_RCOND = 1e-8  # assembly.singularity_measure (equilibrated 1 / cond) below: singular
+SINGULAR_RCOND = 1e-8  # assembly.singularity_measure (scaled 1 / cond) below this: singular
 SINGULAR_DET_RTOL = SINGULAR_RCOND  # the earlier name
 
 
@@ -78,7 +78,8 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
                             f"{', '.join(mechanism.actuated_joints)}), got {q_actuated.size}")
     jac = mechanism.closure_jacobian(q0)
     jp = jac[:, asm.passive]
-    singular_here = is_singular(jp, SINGULAR_RCOND)
+    row_scale, col_scale = mechanism.closure_scales()
+    singular_here = is_singular(jp, SINGULAR_RCOND, row_scale, col_scale[asm.passive])
     try:
         rep = asm.assemble(q_actuated, q0)
     except AssemblyError as exc:
@@ -90,7 +91,7 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
                                 f"{q_actuated.tolist()}: {exc}") from None
     q = q0 if rep is None else rep.q
     jp = mechanism.closure_jacobian(q)[:, asm.passive]
-    singular = is_singular(jp, SINGULAR_RCOND)
+    singular = is_singular(jp, SINGULAR_RCOND, row_scale, col_scale[asm.passive])
     report = {
         "mechanism": mechanism.name, "joint_names": list(mechanism.joint_names),
         "actuated_joints": list(mechanism.actuated_joints), "q": q.tolist(),
@@ -133,7 +134,7 @@ def _output_singularity(mechanism: Mechanism, q, asm: Assembler, frame: str) -> 
         return {"output_singular": None,
                 "output_note": f"{len(a)} actuators but {jp_out.shape[0]} output coordinates"}
     j_out = jp_out[:, a] - jp_out[:, p] @ np.linalg.solve(jac[:, p], jac[:, a])
-    singular = is_singular(j_out, SINGULAR_RCOND)
+    singular = is_singular(j_out, SINGULAR_RCOND, None, mechanism.closure_scales()[1][a])
     det = float(np.linalg.det(j_out))
     return {"end_effector": frame, "det_output_jacobian": det, "output_singular": singular,
             "output_mode": None if singular else int(np.sign(det))}
