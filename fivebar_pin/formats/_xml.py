@@ -134,7 +134,11 @@ def parse_vector3(text: str | None, where: str, attr: str,
     parts = text.split()
     if len(parts) != 3:
         raise ModelError(f"{where}: {attr}={text!r} is not three numbers")
-    return tuple(parse_float(p, where, attr) for p in parts)  # type: ignore[return-value]
+    try:
+        return tuple(parse_float(p, where, attr) for p in parts)  # type: ignore[return-value]
+    except ModelError:
+        raise ModelError(f"{where}: {attr}={text!r} is not three finite numbers of magnitude "
+                         f"<= {MAGNITUDE_BOUND:g}") from None
 
 
 def single_child(elem: ET.Element, tag: str, where: str) -> ET.Element | None:
