@@ -210,7 +210,8 @@ def cmd_switch(args) -> int:
         guess.check_mechanism(mech)
     start, goal, labels = resolve_targets(mech, args)
     problem = SwitchProblem(mech, start, goal, args.T, labels=labels,
-                            torque_bound=args.torque_bound, velocity_bound=args.velocity_bound)
+                            torque_bound=args.torque_bound, velocity_bound=args.velocity_bound,
+                            use_model_limits=not args.ignore_limits)
     result = plan_switch(problem, settings, guess=guess, options=options, quiet=args.quiet,
                          time_limit_s=args.time_limit)
     wanted = result_path(out_dir / name)
@@ -247,11 +248,20 @@ def _format_switch(s: dict, path: Path) -> str:
         f"re-simulation error {s['resim_max_error_q']:.2e} rad",
         "crossings   " + ", ".join(f"{k}: {[round(t, 3) for t in v]} s"
                                    for k, v in s["crossings_s"].items()),
+        *_format_limits(s.get("limits")),
         *[f"warning     {w}" for w in s.get("warnings", [])],
         f"result      {path}" + ("" if s["accepted"] else "  (REJECTED: marked so in the file)"),
         f"watch it    fivebar-pin play {path}   (or --html FILE for a page to share)",
     ]
     return "\n".join(lines)
+
+
+def _format_limits(limits: dict | None) -> list[str]:
+    if not limits:
+        return []
+    parts = [f"{kind} {u['use']:.3f} ({u['joint']})" for kind, u in limits["use"].items() if u]
+    return [f"limit use   {', '.join(parts) or 'no limits'} (1 = at the bound"
+            + ("" if limits["enforced"] else "; not enforced: --ignore-limits") + ")"]
 
 
 # ---------------------------------------------------------------------- play / plot / robustness
@@ -448,6 +458,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--guess", default="auto", help="auto | linear | a saved result (.npz)")
     p.add_argument("--torque-bound", type=POSITIVE, help="|tau| bound [N m]")
     p.add_argument("--velocity-bound", type=POSITIVE, help="|v| bound [rad/s]")
+    p.add_argument("--ignore-limits", action="store_true",
+                   help="do not bound q, v, tau by the model's <limit>s (their use is still "
+                        "reported)")
     p.add_argument("--max-iter", type=_integer(0), default=3000,
                    help="IPOPT iterations per solve (default 3000)")
     p.add_argument("--time-limit", type=POSITIVE, default=DEFAULT_TIME_LIMIT_S, metavar="S",

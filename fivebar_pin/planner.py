@@ -45,6 +45,7 @@ from .assembly import Assembler
 
 
 GUESS_NAMES = ("auto", "linear")
+WARM_MU_INIT = 1e-6  # IPOPT's initial barrier parameter for an exact warm start
 
 
 def _log(msg: str, quiet: bool) -> None:
@@ -105,6 +106,8 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
             f"the projection jump reaches its bound ({check.max_projection_jump:.3g}): the "
             f"optimiser uses the projection to leave the dynamics; refine the mesh (N = {s.N}) "
             f"and compare (re-simulation error {check.resim_max_error_q:.3g} rad)")
+    own = nlp.solution_report(outcome.w)  # limits (and their rejections), objective terms
+    warnings += own.pop("warnings")
     summary = {
         "mechanism": mech.name,
         "mechanism_sha256": mechanism_fingerprint(mech),
@@ -140,6 +143,7 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
                      "torque_bound": prob.torque_bound, "velocity_bound": prob.velocity_bound},
         "x_start": prob.x_start.tolist(), "x_goal": prob.x_goal.tolist(),
         "labels": dict(prob.labels),
+        **own,
     }
     return TrajectoryResult(arrays, summary)
 
@@ -257,6 +261,10 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
          + (f", objective {g.objective_J:.4f} J" if g.objective_J else "")
          + f" ({time_guess:.2f} s)", quiet)
     opts = replace(options, progress=options.progress and not quiet)
+    if g.case == "warm" and g.objective_J is not None and "mu_init" not in opts.extra:
+        # a result's own decision vector on this grid: start IPOPT's barrier near its end
+        # (joint-limit bounds would otherwise cost ~10 iterations to shrink mu from 0.1)
+        opts = replace(opts, extra={**opts.extra, "mu_init": WARM_MU_INIT})
     if coarse_to_fine == "auto":
         n_coarse = max(settings.N // 10, 5) if g.case == "II" and settings.N >= 40 else None
     else:

@@ -1,9 +1,12 @@
-"""What to solve: a minimum-Joule-heat transfer of a closed chain between two rest states.
+"""What to solve: a transfer of a closed chain between two states on its closure manifold.
 
 Paper Eqs. (12)-(13): minimise (R/Kt^2) * integral of tau^T tau dt over [0, T] subject to
-the constrained dynamics x_dot = f(x, tau), from x(0) = x_start to x(T) = x_goal.
+the constrained dynamics x_dot = f(x, tau), from x(0) = x_start to x(T) = x_goal; other
+objectives (smooth, minimum time, weighted sums) are in :mod:`fivebar_pin.ocp.objectives`.
 States x = [q; v] in Pinocchio joint order [rad, rad/s]; torques tau in actuated-joint order.
-How the problem is discretised is chosen separately (:mod:`fivebar_pin.ocp.transcription`).
+The model's joint limits (:mod:`fivebar_pin.ocp.limits`) bound q, v and tau unless
+``use_model_limits=False``. How the problem is discretised is chosen separately
+(:mod:`fivebar_pin.ocp.transcription`).
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import numpy as np
 
 from ..errors import ProblemError
 from ..mechanism import Mechanism
+from .limits import JointLimits
 
 MANIFOLD_TOL = 1e-9  # [m], [m/s]: boundary states must satisfy Eq. (10) this well
 
@@ -35,6 +39,11 @@ class SwitchProblem:
         joule_coefficient: R / Kt^2 [W / (N m)^2] of Eq. (11).
         torque_bound: optional |tau_i| <= bound [N m] at every collocation point.
         velocity_bound: optional |v_i| <= bound [rad/s] at every collocation point.
+        use_model_limits: the model's position, velocity and effort limits bound the NLP
+            (default); False drops them (``--ignore-limits``). Either way torque_bound and
+            velocity_bound apply, and the result reports the largest use of each limit.
+        horizon_bounds: (T_min, T_max) [s] when the objective leaves T free (minimum time);
+            None: (0.1 T, 1.5 T), the bounds Bordalba et al. put on each free step h.
     """
 
     mechanism: Mechanism
@@ -44,6 +53,8 @@ class SwitchProblem:
     joule_coefficient: float = 1.0
     torque_bound: float | None = None
     velocity_bound: float | None = None
+    use_model_limits: bool = True
+    horizon_bounds: tuple[float, float] | None = None
     labels: dict = field(default_factory=dict)  # free-form provenance (example, paper q)
 
     def __post_init__(self):
@@ -68,6 +79,36 @@ class SwitchProblem:
             b = getattr(self, name)
             if b is not None and not (np.isfinite(b) and b > 0):
                 raise ProblemError(f"{name} must be positive, got {b}")
+        if self.horizon_bounds is not None:
+            lo, hi = (float(b) for b in self.horizon_bounds)
+            if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= self.horizon <= hi):
+                raise ProblemError(f"horizon_bounds must satisfy 0 < T_min <= T <= T_max [s], "
+                                   f"got ({lo}, {hi}) with T = {self.horizon}")
+            object.__setattr__(self, "horizon_bounds", (lo, hi))
+        try:
+            limits = (JointLimits.from_mechanism(self.mechanism) if self.use_model_limits
+                      else JointLimits.none(self.mechanism))
+        except ValueError as exc:
+            raise ProblemError(f"{self.mechanism.name}: {exc}") from None
+        object.__setattr__(self, "_limits", limits.tightened(self.velocity_bound,
+                                                              self.torque_bound))
+        if self.use_model_limits:
+            why = (self._limits.state_violations(self.x_start, "x_start")
+                   + self._limits.state_violations(self.x_goal, "x_goal"))
+            if why:
+                raise ProblemError("; ".join(why) + " (the model's <limit>s; --ignore-limits "
+                                   "drops them)")
+
+    @property
+    def limits(self) -> JointLimits:
+        """The bounds of the NLP: the model's limits (unless use_model_limits is False)
+        tightened by torque_bound and velocity_bound."""
+        return self._limits
+
+    @property
+    def horizon_range(self) -> tuple[float, float]:
+        """(T_min, T_max) [s] for a free horizon (horizon_bounds, else 0.1 T and 1.5 T)."""
+        return self.horizon_bounds or (0.1 * self.horizon, 1.5 * self.horizon)
 
     def closure_gap(self, x: np.ndarray) -> float:
         """max(|eta(q)|, |J(q) v|) of a state."""

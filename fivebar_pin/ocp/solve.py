@@ -211,6 +211,11 @@ def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = Solv
         "ipopt.tol": options.tol, "ipopt.constr_viol_tol": options.constr_viol_tol,
         "ipopt.max_iter": options.max_iter, "ipopt.linear_solver": options.linear_solver,
         "ipopt.hessian_approximation": options.hessian,
+        # Bound multipliers start at mu / slack, not 1: with IPOPT's default a far bound (a
+        # joint limit of 1000 rad, 10 N m) starts with a complementarity of 1 * slack that
+        # takes iterations to remove (Example 1, N = 20: 21 iterations instead of 14 without
+        # bounds; mu-based: 17; N = 100: 10, as without bounds 11). docs/performance.md
+        "ipopt.bound_mult_init_method": "mu-based",
     }
     scale = objective_scale(nlp, options.objective_scaling)
     if scale is not None:

@@ -44,6 +44,7 @@ from ..dynamics import SymbolicDynamics
 from ..verify import ACCEPT_JUMP
 from .budget import ResourceEstimate, check_budget, estimate
 from .collocation import Collocation, CollocationScheme, collocation
+from .limits import limits_report
 from .problem import SwitchProblem
 
 # element functions are evaluated on this many threads (FIVEBAR_PIN_THREADS overrides)
@@ -394,15 +395,16 @@ class CollocationNLP:
         lbw[lay.knot(0)] = ubw[lay.knot(0)] = prob.x_start
         lbw[lay.knot(s.N)] = ubw[lay.knot(s.N)] = prob.x_goal
         n = lay.n
+        lim = prob.limits  # model limits (unless ignored) and the scalar bounds, +-inf if none
+        x_lo, x_hi = np.r_[lim.q_lower, -lim.v_max], np.r_[lim.q_upper, lim.v_max]
         for k in range(s.N):
+            if k > 0:  # interior knots; x_0 and x_N are fixed
+                lbw[lay.knot(k)], ubw[lay.knot(k)] = x_lo, x_hi
             for j in range(s.Nc):
                 o = lay.point(k, j)
-                if prob.torque_bound is not None:
-                    lbw[o + 3 * n: o + 3 * n + lay.m] = -prob.torque_bound
-                    ubw[o + 3 * n: o + 3 * n + lay.m] = prob.torque_bound
-                if prob.velocity_bound is not None:
-                    lbw[o + n: o + 2 * n] = -prob.velocity_bound
-                    ubw[o + n: o + 2 * n] = prob.velocity_bound
+                lbw[o: o + 2 * n], ubw[o: o + 2 * n] = x_lo, x_hi
+                lbw[o + 3 * n: o + 3 * n + lay.m] = -lim.tau_max
+                ubw[o + 3 * n: o + 3 * n + lay.m] = lim.tau_max
         lbg, ubg = np.zeros((s.N, self.ng_element)), np.zeros((s.N, self.ng_element))
         for group in ("jump", "point_jump"):
             if group in self._groups:
@@ -412,6 +414,20 @@ class CollocationNLP:
         self.lbg, self.ubg = lbg.ravel()[self._keep.ravel()], ubg.ravel()[self._keep.ravel()]
 
     # ------------------------------------------------------------------ helpers
+    def solution_report(self, w: np.ndarray) -> dict:
+        """Summary entries of a solution that this module owns: ``limits`` (the largest use
+        of each joint limit at the knots and collocation points, :mod:`.limits`),
+        ``extra_rejections`` (limits the NLP had to keep and the solution breaks) and
+        ``warnings`` (model limits broken while ignored), for :func:`result.acceptance`."""
+        parts = self.layout.unpack(w)
+        n = self.layout.n
+        times = np.concatenate([self.times_knots, self.times_points.ravel()])
+        states = np.vstack([parts["x"], parts["X"].reshape(-1, 2 * n)])
+        tau = parts["tau"].reshape(-1, self.layout.m)
+        entry, rejections, warnings = limits_report(
+            self.problem, times, states[:, :n], states[:, n:], tau, self.times_points.ravel())
+        return {"limits": entry, "extra_rejections": rejections, "warnings": warnings}
+
     def x_tilde(self, w: np.ndarray) -> np.ndarray:
         """(N, 2n): the unprojected quadrature end states x~_{k+1} of Eq. (18)."""
         return np.array(self._Z_fun(w)).T
