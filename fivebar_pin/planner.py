@@ -78,6 +78,7 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
         "t_points": nlp.times_points, "X_points": parts["X"], "a_points": parts["a"],
         "tau_points": parts["tau"], "lam_points": parts["lam"], "mu": parts["mu"],
         "x_tilde": x_tilde, "w": outcome.w, "lam_g": outcome.lam_g,
+        **({} if outcome.lam_x is None else {"lam_x": outcome.lam_x}),  # replan's warm start
         "guess_q": guess_parts["x"][:, :n], "guess_tau": knot_torques(nlp, guess_parts["tau"]),
     }
     if "Xp" in parts:  # projected collocation states: the dynamics hold there

@@ -101,6 +101,7 @@ class SolveOutcome:
     objective: float
     time_solve_s: float
     lam_g: np.ndarray
+    lam_x: np.ndarray | None = None  # IPOPT's bound multipliers (for a warm start)
 
 
 class _Progress(ca.Callback):
@@ -203,8 +204,13 @@ def keep_freed_memory() -> bool:
 
 
 def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = SolverOptions(),
-              label: str = "") -> SolveOutcome:
-    """Run IPOPT from ``w0``; never raises for a failed solve (see ``success``/``status``)."""
+              label: str = "", lam_g0: np.ndarray | None = None,
+              lam_x0: np.ndarray | None = None) -> SolveOutcome:
+    """Run IPOPT from ``w0``; never raises for a failed solve (see ``success``/``status``).
+
+    ``lam_g0`` (ng,) and ``lam_x0`` (nw,): initial constraint and bound multipliers (a warm
+    start, used by IPOPT with ``warm_start_init_point yes`` in ``options.extra``).
+    """
     opts = {
         "jac_g": nlp.jac_g, "grad_f": nlp.grad_f, "print_time": False,
         "ipopt.print_level": 0, "ipopt.sb": "yes",
@@ -232,7 +238,9 @@ def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = Solv
     w0 = np.clip(np.asarray(w0, float), nlp.lbw, nlp.ubw)
     start = time.perf_counter()
     with _stop_on_signals(callback):
-        sol = solver(x0=w0, lbx=nlp.lbw, ubx=nlp.ubw, lbg=nlp.lbg, ubg=nlp.ubg)
+        duals = {k: np.asarray(v, float) for k, v in (("lam_g0", lam_g0), ("lam_x0", lam_x0))
+                 if v is not None}
+        sol = solver(x0=w0, lbx=nlp.lbw, ubx=nlp.ubw, lbg=nlp.lbg, ubg=nlp.ubg, **duals)
     elapsed = time.perf_counter() - start
     if callback.stop_signal is not None:
         raise Interrupted(callback.stop_signal)
@@ -241,4 +249,5 @@ def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = Solv
     return SolveOutcome(
         w=np.array(sol["x"]).ravel(), success=status in SUCCESS_STATUSES, status=status,
         iterations=int(stats.get("iter_count", 0)), objective=float(sol["f"]),
-        time_solve_s=elapsed, lam_g=np.array(sol["lam_g"]).ravel())
+        time_solve_s=elapsed, lam_g=np.array(sol["lam_g"]).ravel(),
+        lam_x=np.array(sol["lam_x"]).ravel())
