@@ -24,6 +24,9 @@ Conventions (SI throughout):
 
 from __future__ import annotations
 
+import os
+import sys
+import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -338,11 +341,41 @@ def _coupling_from_spec(model: pin.Model, spec: UrdfPlus, cs) -> CouplingConstra
                               tuple(model.names[j] for j in reversed(succ)), coefficients)
 
 
-def _build_model(spec: UrdfPlus, path, gravity) -> pin.Model:
+def _with_stderr_captured(fn):
+    """(fn's result or the exception it raised, what its C++ code printed on the process's
+    stderr): urdfdom explains on fd 2 why it refuses a file; the ModelError should say it."""
     try:
-        model = pin.buildModelFromXML(spec.tree_xml)
-    except (ValueError, RuntimeError) as exc:
-        raise ModelError(f"{path}: Pinocchio cannot build the tree: {exc}") from None
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no usable fd 2: nothing to capture
+        try:
+            return fn(), ""
+        except Exception as exc:  # noqa: BLE001 (handed back to the caller)
+            return exc, ""
+    with tempfile.TemporaryFile(mode="w+b") as sink:
+        os.dup2(sink.fileno(), 2)
+        try:
+            result = fn()
+        except Exception as exc:  # noqa: BLE001 (handed back to the caller)
+            result = exc
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        sink.seek(0)
+        lines = sink.read().decode("utf-8", "replace").splitlines()
+    return result, "; ".join(" ".join(line.split()) for line in lines
+                             if line.strip() and not line.strip().startswith("at line "))
+
+
+def _build_model(spec: UrdfPlus, path, gravity) -> pin.Model:
+    model, printed = _with_stderr_captured(lambda: pin.buildModelFromXML(spec.tree_xml))
+    if isinstance(model, (ValueError, RuntimeError)):
+        raise ModelError(f"{path}: Pinocchio cannot build the tree: {model}"
+                         + (f" (urdfdom: {printed})" if printed else ""))
+    if isinstance(model, Exception):
+        raise model
+    if printed:  # accepted with a complaint: say it rather than drop it
+        warnings.warn(f"{path}: urdfdom: {printed}", UserWarning, stacklevel=3)
     model.name = spec.robot_name
     model.gravity.linear[:] = np.asarray(gravity, float)
     for jid in range(1, model.njoints):
@@ -479,7 +512,8 @@ class Mechanism:
         for lc in self.loops:
             if not (every or lc.name in old_syntax):
                 continue
-            if lc.loop_type is LoopType.POINT:
+            rows = lc.residual_rows
+            if not rows.rotation and rows.translation_frame1.shape[1] == 0:  # a point
                 gap = self.loop_gap(q, lc)
                 if gap > tol:
                     raise ModelError(f"{_spec_where(spec, lc.name)}: its two points are "

@@ -9,12 +9,12 @@ Convergence strategy (documented in docs/results.md): IPOPT with the exact Hessi
 requested guess. If that fails, a coarse-to-fine continuation: the same problem on a mesh
 of N/5 elements (cheaper, wider basin), its solution resampled as the guess on the full
 mesh. A solve that still fails is returned with ``status`` and ``accepted = False`` and its
-last iterate, never silently as a success; :class:`~fivebar_pin.errors.SolveError` is raised
+last iterate, never silently as a success; ``errors.SolveError`` is raised
 only by callers that ask for it (``raise_on_failure``). ``accepted`` is decided in one place,
-:func:`fivebar_pin.result.acceptance` (solver success AND every check), never here.
+``result.acceptance`` (solver success AND every check), never here.
 
 An interrupt (Ctrl-C, SIGTERM) is never a failure to retry: it raises
-:class:`~fivebar_pin.errors.Interrupted` out of :func:`plan_switch` at once. A time limit
+``errors.Interrupted`` out of :func:`plan_switch` at once. A time limit
 (``time_limit_s``) bounds the whole call: each IPOPT run gets what is left of it, and no
 retry starts once it is spent.
 """
@@ -28,23 +28,23 @@ from typing import Callable
 
 import numpy as np
 
-from . import fivebar as fb
 from .dynamics import SymbolicDynamics
 from .errors import FivebarPinError, ProblemError, SolveError
 from .fingerprint import mechanism_fingerprint
 from .evaluate import crossings, joule_energy, torque_metrics, work_between
-from .examples import fivebar_measures, is_paper_fivebar
 from .ocp.collocation import lagrange_basis
+from .modes import mode_kinematics
 from .ocp.guess import Guess, automatic_guess, case_two_guess, warm_start_guess
+from .ocp.guess_taskspace import taskspace_guess
 from .ocp.problem import SwitchProblem
 from .ocp.solve import SolveOutcome, SolverOptions, objective_scale, solve_nlp
 from .ocp.transcription import CollocationNLP, Method, TranscriptionSettings
 from .result import TrajectoryResult
 from .verify import Verifier
-from .assembly import Assembler
+from .errors import AssemblyError
 
 
-GUESS_NAMES = ("auto", "linear")
+GUESS_NAMES = ("auto", "linear", "taskspace")
 WARM_MU_INIT = 1e-6  # IPOPT's initial barrier parameter for an exact warm start
 
 
@@ -83,9 +83,8 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
     }
     if "Xp" in parts:  # projected collocation states: the dynamics hold there
         arrays.update(X_points=parts["Xp"], X_points_unprojected=parts["X"], nu=parts["nu"])
-    paper = is_paper_fivebar(mech)
-    if paper:
-        arrays["q_paper"] = fb.q_pinocchio_to_paper(arrays["q"].T, mech.joint_names).T
+    modes = mode_kinematics(mech)
+    arrays.update(modes.result_arrays(arrays["q"]))
     verifier = verifier or Verifier(nlp.dynamics, nlp.colloc.tau, nlp.colloc.w)
     w_if = work_between(nlp.dynamics, prob.x_start, prob.x_goal)
     joule = joule_energy(parts["tau"], nlp.h, nlp.colloc.w, prob.joule_coefficient)
@@ -94,10 +93,8 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
     guess_joule = joule_energy(guess_parts["tau"], nlp.h, nlp.colloc.w, prob.joule_coefficient)
     times = np.concatenate([nlp.times_knots, nlp.times_points.ravel()])
     qs = np.vstack([parts["x"][:, :n], parts["X"][:, :, :n].reshape(-1, n)])
-    if paper:
-        measures = fivebar_measures(mech)
-    elif mech.n_actuated == mech.nv - mech.n_constraints:  # det J_p of the generic assembly
-        measures = {"input_det_Jp": Assembler(nlp.dynamics).input_mode_measure}
+    if mech.n_actuated == mech.nv - mech.n_constraints:  # J_p square: modes are defined
+        measures = modes.crossing_measures()
     else:
         measures = {}
     solved = outcome.success
@@ -134,9 +131,7 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
         "crossings_s": crossings(times, qs, measures),
         "guess": {"case": guess.case, "arc_gamma_deg": (None if guess.arc_gamma_rad is None
                                                          else float(np.rad2deg(guess.arc_gamma_rad))),
-                  "arc_family": [{"gamma_deg": float(np.rad2deg(c.gamma_rad)),
-                                  "assembled": c.assembled, "objective_J": c.objective_J,
-                                  "reason": c.reason} for c in guess.family]},
+                  "arc_family": [_family_entry(c) for c in guess.family]},
         "settings": {"method": s.method.value, "N": s.N, "Nc": s.Nc, "scheme": s.scheme.value,
                      "jump_bound": s.jump_bound, "length_scale": s.length_scale,
                      "project_points": s.project_points,
@@ -147,6 +142,28 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
         **own,
     }
     return TrajectoryResult(arrays, summary)
+
+
+def _family_entry(candidate) -> dict:
+    """One member of a guess family (a Case I arc or a task-space path) for the summary."""
+    entry = {"assembled": candidate.assembled, "objective_J": candidate.objective_J,
+             "reason": candidate.reason}
+    if hasattr(candidate, "gamma_rad"):
+        return {"gamma_deg": float(np.rad2deg(candidate.gamma_rad)), **entry}
+    return {"path": candidate.label, **entry}
+
+
+def _default_guess(nlp: CollocationNLP, quiet: bool) -> Guess:
+    """The "auto" guess: the mode kinematics say which family fits (task-space paths for a
+    mechanism with legs, else the paper's Case I / II); a task-space family that cannot
+    serve (e.g. an assembly-mode change) falls back to Case I / II."""
+    modes = mode_kinematics(nlp.problem.mechanism)
+    if modes.default_guess == "taskspace":
+        try:
+            return taskspace_guess(nlp, modes)
+        except AssemblyError as exc:
+            _log(f"task-space guess: {exc}; Case I / II instead", quiet)
+    return automatic_guess(nlp)
 
 
 class _Deadline:
@@ -206,9 +223,12 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
         problem: what to solve.
         settings: mesh and method (default: TranscriptionSettings(), the paper's N = 100,
             Nc = 4, Radau, projection).
-        guess: "auto" (Case I arcs if start and goal share an input mode, else Case II),
-            "linear" (Case II), a :class:`Guess` on this grid, a callable nlp -> Guess, or a
-            saved result (warm start).
+        guess: "auto" (the mode kinematics choose: task-space paths through the legs'
+            singular configurations for a mechanism with legs, see
+            :mod:`.ocp.guess_taskspace`; otherwise, and for the paper's five-bar, Case I arcs
+            if start and goal share an input mode, else Case II), "taskspace", "linear"
+            (Case II), a :class:`Guess` on this grid, a callable nlp -> Guess, or a saved
+            result (warm start).
         options: IPOPT settings (default: SolverOptions()).
         continuation: on failure, retry from a solution on a 5x coarser mesh.
         quiet: no progress on stderr.
@@ -254,10 +274,12 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
         g = guess(nlp)
     elif guess == "linear":
         g = case_two_guess(nlp)
+    elif guess == "taskspace":
+        g = taskspace_guess(nlp)
     else:
-        g = automatic_guess(nlp)
+        g = _default_guess(nlp, quiet)
     time_guess = time.perf_counter() - t0
-    _log(f"guess: Case {g.case}" + (f", arc of {np.rad2deg(g.arc_gamma_rad):.0f} deg"
+    _log(("guess: task-space path" if g.case == "task" else f"guess: Case {g.case}") + (f", arc of {np.rad2deg(g.arc_gamma_rad):.0f} deg"
                                    if g.arc_gamma_rad is not None else "")
          + (f", objective {g.objective_J:.4f} J" if g.objective_J else "")
          + f" ({time_guess:.2f} s)", quiet)

@@ -107,19 +107,29 @@ SPATIAL_B = [Joint("b1", "base", "lb1", (0.5, 0.1, 0), (0, 0, 0.4), (0, 0, 1)),
 SPATIAL_AXIS = (0.36, 0.48, 0.8)  # the spatial loop joints' axis, in the predecessor's loop frame
 
 
+def scaled(joints: list[Joint], scale: float) -> list[Joint]:
+    """The joints with every origin scaled by ``scale`` (a change of length unit)."""
+    return [Joint(j.name, j.parent, j.child, tuple(scale * x for x in j.xyz), j.rpy, j.axis,
+                  j.type) for j in joints]
+
+
 def spatial_loop(tmp_path: Path, kind: str, extra_joint: bool = False,
-                 open_by=(0.0, 0.0, 0.0)) -> Path:
+                 open_by=(0.0, 0.0, 0.0), scale: float = 1.0) -> Path:
     """Two 3R branches from the base joined by a spatial ``kind`` loop joint between la3 and
-    lb3 (a weld gets a fourth joint on branch A so that one degree of freedom remains)."""
+    lb3 (a weld gets a fourth joint on branch A so that one degree of freedom remains);
+    lengths times ``scale``."""
     joints = SPATIAL_A + SPATIAL_B
     if extra_joint:
         joints = joints + [Joint("a4", "la3", "la4", (0.1, 0.0, 0.02), (0, 0, 0.5), (0, 0, 1))]
+    joints = scaled(joints, scale)
     tip = "la4" if extra_joint else "la3"
-    meet = link_pose_at_zero(joints, tip) * _frame((0.3, -0.2, 0.1), (0.12, 0.03, -0.02))
+    meet = link_pose_at_zero(joints, tip) * _frame((0.3, -0.2, 0.1),
+                                                   scale * np.array([0.12, 0.03, -0.02]))
     extra = loop_xml(joints, f"{kind}_loop", kind, tip, "lb3", meet,
                      axis=SPATIAL_AXIS, open_by=open_by)
     extra += '<transmission name="t"><joint name="a1"/></transmission>'
-    return write(tmp_path, f"spatial_{kind}", tree_urdf(f"spatial_{kind}", joints, extra))
+    return write(tmp_path, f"spatial_{kind}_{scale:g}",
+                 tree_urdf(f"spatial_{kind}", joints, extra))
 
 
 PLANAR_WELD = [Joint("p1", "base", "l1"), Joint("p2", "l1", "l2", (0.3, 0.0, 0.0), (0, 0, 0.9)),
@@ -153,6 +163,41 @@ def slider_crank(tmp_path: Path) -> Path:
 GEARED_FOURBAR = [Joint("j1", "base", "link1"), Joint("j2", "link1", "link2", (0.1, 0, 0)),
                   Joint("j3", "base", "link3", (0.3, 0, 0)),
                   Joint("j_rotor", "base", "rotor", (0, 0, 0.05))]
+
+
+SLIDER_IN_TREE = [Joint("slide", "base", "block", (0, 0, 0), (0, 0, 0), (1, 0, 0), "prismatic"),
+                  Joint("rod", "block", "l_rod", (0, 0, 0), (0, 0, 2.2)),
+                  Joint("crank", "base", "l_crank", (0.25, 0, 0), (0, 0, 1.9))]
+
+
+def slider_in_tree(tmp_path: Path, scale: float = 1.0) -> Path:
+    """A slider-crank with the slide as a prismatic tree joint (a prismatic column in J):
+    block on x, rod pinned to it, crank from the base, revolute loop at the rod and crank
+    tips (3 - 2 = 1 DOF), lengths times ``scale``."""
+    joints = scaled(SLIDER_IN_TREE, scale)
+    # the loop frame on the crank is placed at the rod's tip: that fixes the crank's length
+    tip = link_pose_at_zero(joints, "l_rod") * _frame((0, 0, 0), (0.3 * scale, 0, 0))
+    extra = loop_xml(joints, "tip", "revolute", "l_rod", "l_crank", tip)
+    extra += '<transmission name="t"><joint name="crank"/></transmission>'
+    return write(tmp_path, f"slider_in_tree_{scale:g}", tree_urdf("slider_in_tree", joints, extra))
+
+
+def nested_parallelograms(tmp_path: Path, n: int, d: float = 0.3, length: float = 0.2) -> Path:
+    """n parallelograms, each standing on the previous one's coupler (the ground of level 1
+    is the base): crank k and rocker k (length ``length``) hinged ``d`` apart on ground k,
+    coupler k on crank k's tip, a revolute loop between coupler k and rocker k's tip. One
+    actuated crank per level; J_p is block-diagonal with one 2x2 block per level."""
+    joints, loops, ground = [], [], "base"
+    for k in range(1, n + 1):
+        joints += [Joint(f"crank{k}", ground, f"crank_l{k}"),
+                   Joint(f"coupler{k}", f"crank_l{k}", f"coupler_l{k}", (0, length, 0)),
+                   Joint(f"rocker{k}", ground, f"rocker_l{k}", (d, 0, 0))]
+        loops.append(f'<loop name="loop{k}" type="revolute"><predecessor link="coupler_l{k}">'
+                     f'<origin xyz="{d!r} 0 0"/></predecessor><successor link="rocker_l{k}">'
+                     f'<origin xyz="0 {length!r} 0"/></successor><axis xyz="0 0 1"/></loop>')
+        loops.append(f'<transmission name="t{k}"><joint name="crank{k}"/></transmission>')
+        ground = f"coupler_l{k}"
+    return write(tmp_path, f"nested_{n}_{d:g}", tree_urdf(f"nested_{n}", joints, "".join(loops)))
 
 
 def geared_fourbar(tmp_path: Path, ratio: float = -3.0) -> Path:
