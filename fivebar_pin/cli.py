@@ -158,11 +158,11 @@ def _mechanism(args):
 
 # ---------------------------------------------------------------------- statics
 def cmd_statics(args) -> int:
-    from .examples import is_paper_fivebar
-    from .statics import fivebar_statics_report, format_statics, generic_statics_report
+    from .statics import examples_statics_report, format_statics, generic_statics_report
+    from .statics import has_examples
 
     mech = _mechanism(args)
-    if args.actuated_q is not None or not is_paper_fivebar(mech):
+    if args.actuated_q is not None or not has_examples(mech):
         q_act = None if args.actuated_q is None else _finite_floats(args.actuated_q, "--actuated-q")
         if q_act is not None and q_act.shape != (mech.n_actuated,):
             raise ProblemError(f"--actuated-q needs {mech.n_actuated} values (joints "
@@ -174,7 +174,7 @@ def cmd_statics(args) -> int:
         report = generic_statics_report(mech, q_act, q_start=q_start,
                                         end_effector=args.end_effector)
     else:
-        report = fivebar_statics_report(mech)
+        report = examples_statics_report(mech)
     if args.json:
         _print_json(report)
     else:
@@ -197,7 +197,9 @@ def cmd_switch(args) -> int:
     try:
         settings = TranscriptionSettings(method=Method(args.transcription), N=args.N, Nc=args.Nc,
                                          scheme=CollocationScheme(args.scheme),
-                                         project_points=args.project_points)
+                                         project_points=args.project_points,
+                                         baumgarte_alpha=args.baumgarte_gains[0],
+                                         baumgarte_beta=args.baumgarte_gains[1])
         options = SolverOptions(max_iter=args.max_iter, progress=not args.quiet,
                                 objective_scaling=args.objective_scaling)
     except ValueError as exc:
@@ -211,7 +213,8 @@ def cmd_switch(args) -> int:
     start, goal, labels = resolve_targets(mech, args)
     problem = SwitchProblem(mech, start, goal, args.T, labels=labels,
                             torque_bound=args.torque_bound, velocity_bound=args.velocity_bound,
-                            use_model_limits=not args.ignore_limits)
+                            use_model_limits=not args.ignore_limits, objective=args.objective,
+                            horizon_bounds=args.T_bounds)
     result = plan_switch(problem, settings, guess=guess, options=options, quiet=args.quiet,
                          time_limit_s=args.time_limit)
     wanted = result_path(out_dir / name)
@@ -410,6 +413,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .ocp.objectives import objective_names
+    from .ocp.transcriptions import transcription_names
+
     parser = _Parser(
         prog="fivebar-pin",
         description="Dynamic output-mode switching of closed-chain mechanisms "
@@ -443,15 +449,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--branch", nargs="+", type=FINITE, metavar="Q",
                    help="configuration (Pinocchio order) on the assembly branch to use for "
                         "--from-actuated/--to-actuated (default: reference, then start)")
-    p.add_argument("--to-point", nargs=2, type=FINITE, metavar=("X", "Y"),
-                   help="five-bar: goal end-effector point P [m] ...")
+    p.add_argument("--to-point", nargs="+", type=FINITE, metavar="X",
+                   help="goal output point X Y (planar) or X Y Z (spatial) [m], joints by leg "
+                        "inverse kinematics on the asked modes (see --working-mode)")
+    p.add_argument("--to-pose", nargs=3, type=FINITE, metavar=("X", "Y", "PHI"),
+                   help="planar platform goal: centre [m] and rotation from q = 0 [rad]")
+    p.add_argument("--working-mode", nargs="+", type=int, choices=(-1, 1), metavar="S",
+                   help="goal working mode per leg, +1/-1 (default: the start's)")
+    p.add_argument("--assembly-mode", type=int, choices=(-1, 1), metavar="S",
+                   help="goal assembly mode, +1/-1 (default: what the legs give)")
     p.add_argument("--output-mode", nargs=2, type=int, choices=(-1, 1), metavar=("SA", "SB"),
-                   help="... and the wanted output mode (signs of dyads A0CP, B0DF: +1/-1)")
+                   help="five-bar: the goal's output mode (signs of dyads A0CP, B0DF: +1/-1), "
+                        "its name for --working-mode")
     p.add_argument("--N", type=_integer(1), default=100, help="elements (default 100)")
     p.add_argument("--Nc", type=_integer(1, 10), default=4,
                    help="collocation points per element, 1..10 (default 4)")
     p.add_argument("--T", type=POSITIVE, default=1.5, help="horizon [s] (default 1.5)")
-    p.add_argument("--transcription", choices=("projection", "plain"), default="projection")
+    p.add_argument("--transcription", choices=transcription_names(), default="projection",
+                   help="how the closure is transcribed (plain = basic; default projection)")
+    p.add_argument("--baumgarte-gains", nargs=2, type=NONNEGATIVE, default=(2.0, 0.5),
+                   metavar=("ALPHA", "BETA"),
+                   help="Baumgarte's alpha [1/s], beta [1/s^2] (default 2 0.5, Bordalba's)")
+    p.add_argument("--objective", default="joule", metavar="|".join(objective_names()),
+                   help="what to minimise, or a weighted sum such as joule+0.1*time "
+                        "(default joule, the paper's Eq. 14)")
+    p.add_argument("--T-bounds", dest="T_bounds", nargs=2, type=POSITIVE, metavar=("MIN", "MAX"),
+                   help="bounds [s] on a free horizon (objective time; default 0.1 T, 1.5 T)")
     p.add_argument("--scheme", choices=("radau", "legendre"), default="radau")
     p.add_argument("--project-points", action="store_true",
                    help="also project the collocation states onto the closure manifold")

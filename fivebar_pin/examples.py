@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from . import fivebar as fb
+from .dynamics import SymbolicDynamics
 from .mechanism import Mechanism
 
 def _models_dir() -> Path:
@@ -110,3 +111,40 @@ def is_paper_fivebar(mechanism: Mechanism) -> bool:
     """True when the mechanism has the five-bar's joints (A0, C, B0, D), actuated A0, B0."""
     return (sorted(mechanism.joint_names) == sorted(fb.PINOCCHIO_JOINT_NAMES)
             and tuple(mechanism.actuated_joints) == ("A0", "B0"))
+
+
+def _holding(dyn: SymbolicDynamics, q: np.ndarray) -> dict:
+    tau, lam = dyn.static_torques(q)
+    energy = float(dyn.energy_fun()(q, np.zeros(dyn.nv)))
+    return {"tau_Nm": tau.tolist(), "joule_power_W": float(tau @ tau),
+            "lambda_N": lam.tolist(), "energy_J": energy}
+
+
+def fivebar_statics_report(mechanism: Mechanism) -> dict:
+    """q_I, example1_q_F, example2_q_F: torques, Joule power, energy, modes; W_IF (paper
+    Eq. 8 with x_dot = 0 and Eq. 11; ``fivebar-pin statics`` prints it)."""
+    dyn = SymbolicDynamics(mechanism)
+    report: dict = {"mechanism": mechanism.name, "joint_names": list(mechanism.joint_names),
+                    "gravity_mps2": mechanism.gravity.tolist(), "joule_coefficient": 1.0}
+    for key, cfg in example_configurations(mechanism).items():
+        m = fb.modes(cfg.q_paper)
+        report[key] = {
+            "q_paper_given": cfg.q_paper_given.tolist(), "q_paper": cfg.q_paper.tolist(),
+            "q": cfg.q.tolist(), "projection_distance_rad": cfg.projection_distance_rad,
+            **_holding(dyn, cfg.q),
+            "end_effector_m": fb.end_effector(cfg.q_paper).tolist(),
+            "input_mode": m.input_mode, "output_mode": list(m.output_mode),
+            "output_singularity_measure": fb.output_singularity_measure(cfg.q_paper),
+            "input_singularity_measure": fb.input_singularity_measure(cfg.q_paper),
+        }
+    e_i = report["q_I"]["energy_J"]
+    report["W_IF_J"] = {"example1": report["example1_q_F"]["energy_J"] - e_i,
+                        "example2": report["example2_q_F"]["energy_J"] - e_i}
+    p_i = report["q_I"]["joule_power_W"]
+    report["holding_power_drop_percent"] = {
+        k: 100 * (1 - report[f"{k}_q_F"]["joule_power_W"] / p_i) for k in ("example1", "example2")}
+    report["paper_reported"] = {"tau_I_Nm": PAPER_REPORTED["tau_I_Nm"],
+                                "tau_F_example1_Nm": PAPER_REPORTED["tau_F_Nm"][1],
+                                "W_IF_J": {"example1": 0.062, "example2": 1.24},
+                                "holding_power_drop_percent": {"example1": 80.0}}
+    return report

@@ -1,7 +1,9 @@
 """Static holding torques, energies and modes (paper Eq. 8 with x_dot = 0, Eq. 11).
 
-Two reports: the paper's five-bar at q_I and the q_F of Examples 1 and 2, and a generic one
-for any mechanism assembled from given actuated coordinates. Units: torques [N m] (or [N]
+Two reports: a mechanism's examples (the paper's five-bar at q_I and the q_F of Examples 1
+and 2, from its mode kinematics), and a generic one for any mechanism assembled from given
+actuated coordinates, with the working modes of its legs and the assembly mode
+(modes/generic.py). Units: torques [N m] (or [N]
 for prismatic joints), energies [J], Joule power (R/Kt^2) tau^T tau [W] with R/Kt^2 = 1.
 """
 
@@ -9,51 +11,45 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import examples as ex
-from . import fivebar as fb
 from .assembly import Assembler, is_singular
 from .dynamics import SymbolicDynamics
-from .errors import AssemblyError, ModelError
+from .errors import AssemblyError, ModelError, ProblemError
 from .mechanism import Mechanism
+from .modes import GenericModes, mode_kinematics
 
 SINGULAR_RCOND = 1e-8  # assembly.singularity_measure (scaled 1 / cond) below this: singular
 SINGULAR_DET_RTOL = SINGULAR_RCOND  # the earlier name
 
 
-def _holding(dyn: SymbolicDynamics, q: np.ndarray) -> dict:
-    tau, lam = dyn.static_torques(q)
-    energy = float(dyn.energy_fun()(q, np.zeros(dyn.nv)))
-    return {"tau_Nm": tau.tolist(), "joule_power_W": float(tau @ tau),
-            "lambda_N": lam.tolist(), "energy_J": energy}
+def has_examples(mechanism: Mechanism) -> bool:
+    """True when the mechanism's mode kinematics carry examples (the paper's five-bar)."""
+    return mode_kinematics(mechanism).examples_statics_report is not None
 
 
-def fivebar_statics_report(mechanism: Mechanism) -> dict:
-    """q_I, example1_q_F, example2_q_F: torques, Joule power, energy, modes; W_IF."""
-    dyn = SymbolicDynamics(mechanism)
-    report: dict = {"mechanism": mechanism.name, "joint_names": list(mechanism.joint_names),
-                    "gravity_mps2": mechanism.gravity.tolist(), "joule_coefficient": 1.0}
-    for key, cfg in ex.example_configurations(mechanism).items():
-        m = fb.modes(cfg.q_paper)
-        report[key] = {
-            "q_paper_given": cfg.q_paper_given.tolist(), "q_paper": cfg.q_paper.tolist(),
-            "q": cfg.q.tolist(), "projection_distance_rad": cfg.projection_distance_rad,
-            **_holding(dyn, cfg.q),
-            "end_effector_m": fb.end_effector(cfg.q_paper).tolist(),
-            "input_mode": m.input_mode, "output_mode": list(m.output_mode),
-            "output_singularity_measure": fb.output_singularity_measure(cfg.q_paper),
-            "input_singularity_measure": fb.input_singularity_measure(cfg.q_paper),
-        }
-    e_i = report["q_I"]["energy_J"]
-    report["W_IF_J"] = {"example1": report["example1_q_F"]["energy_J"] - e_i,
-                        "example2": report["example2_q_F"]["energy_J"] - e_i}
-    p_i = report["q_I"]["joule_power_W"]
-    report["holding_power_drop_percent"] = {
-        k: 100 * (1 - report[f"{k}_q_F"]["joule_power_W"] / p_i) for k in ("example1", "example2")}
-    report["paper_reported"] = {"tau_I_Nm": ex.PAPER_REPORTED["tau_I_Nm"],
-                                "tau_F_example1_Nm": ex.PAPER_REPORTED["tau_F_Nm"][1],
-                                "W_IF_J": {"example1": 0.062, "example2": 1.24},
-                                "holding_power_drop_percent": {"example1": 80.0}}
-    return report
+def examples_statics_report(mechanism: Mechanism) -> dict:
+    """The statics of the mechanism's examples (the paper's five-bar: q_I and the q_F of
+    Examples 1 and 2, torques, Joule power, energy, modes; W_IF); ProblemError if it has
+    none."""
+    report = mode_kinematics(mechanism).examples_statics_report
+    if report is None:
+        raise ProblemError(f"{mechanism.name} has no examples: give --actuated-q")
+    return report()
+
+
+def _mode_report(mechanism: Mechanism, q: np.ndarray, end_effector: str | None) -> dict:
+    """Working modes per leg and the scale-invariant measures of the generic mode kinematics
+    (empty when the mechanism has no legs)."""
+    mk = GenericModes(mechanism, end_effector)
+    if not mk.legs:
+        return {}
+    lab = mk.labels(q)
+    return {"legs": [{"name": leg.name, "joints": [mechanism.joint_names[i] for i in leg.joints],
+                      "end": leg.end} for leg in mk.legs],
+            "output_frame": mk.end_effector,
+            "task_coordinates": mk.task_coordinates(q).tolist(),
+            "task_labels": list(mk.task_labels),
+            "leg_measures": mk.leg_measures(q).tolist(), "working_modes": list(lab.working),
+            "input_measure": mk.input_measure(q), "assembly_mode": lab.assembly}
 
 
 def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
@@ -111,6 +107,7 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
         report["joule_power_W"] = float(tau @ tau)
     if end_effector is not None:
         report.update(_output_singularity(mechanism, q, asm, end_effector))
+    report.update(_mode_report(mechanism, q, end_effector))
     return report
 
 
@@ -153,6 +150,14 @@ def format_statics(report: dict) -> str:
                          f"({', '.join(report['actuated_joints'])})")
         if "output_singular" in report:
             lines.append(f"output singular: {report['output_singular']}")
+        if "working_modes" in report:
+            lines.append("working modes " + ", ".join(
+                f"{leg['name']} {s:+d} ({m:+.3f})" for leg, s, m in
+                zip(report["legs"], report["working_modes"], report["leg_measures"],
+                    strict=True))
+                + f"; assembly mode {report['assembly_mode']:+d} "
+                  f"({report['input_measure']:+.3f}); {report['output_frame']} at "
+                  f"{np.round(report['task_coordinates'], 5).tolist()}")
         return "\n".join(lines)
     lines = [f"{'configuration':14s} {'q_paper [rad]':34s} {'moved [rad]':>11s} "
              f"{'tau [Nm]':>18s} {'P_J [W]':>8s} {'E [J]':>8s}  modes (input, output)"]

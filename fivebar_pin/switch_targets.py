@@ -1,38 +1,112 @@
 """Start and goal states of a switch, from the command line's ways of naming them.
 
-- ``--example K``: the paper's q_I and the q_F of Example K (paper angles, projected).
-- ``--from Q --to Q``: configurations; for the paper's five-bar in its absolute angles
-  [phi, psi, rho, theta] (rad), otherwise in Pinocchio joint order. Each is projected onto
-  the closure manifold (refused if it is more than 0.05 away); both at rest.
-- ``--from-actuated V.. / --to-actuated V..`` (any mechanism): actuated coordinates; the
-  passive ones by Newton assembly from ``--branch Q`` (a configuration on the wanted
-  branch, Pinocchio order; default the reference configuration for the start and the start
-  for the goal).
-- ``--to-point X Y --output-mode SA SB`` (five-bar): the inverse-kinematics solution at P in
-  that output mode, on the start's input mode if there is one there.
+Every way goes through the mechanism's mode kinematics (:func:`fivebar_pin.modes.mode_kinematics`),
+so the paper's five-bar and any other mechanism are named the same way:
+
+- ``--example K``: the mechanism's example K (the paper's five-bar: q_I and the q_F of
+  Example K, paper angles, projected).
+- ``--from Q --to Q``: configurations in the mechanism's user coordinates (the five-bar: the
+  paper's absolute angles [phi, psi, rho, theta] [rad]; otherwise Pinocchio joint order),
+  projected onto the closure manifold (refused if more than 0.05 away); both at rest.
+- ``--from-actuated V.. / --to-actuated V..``: actuated coordinates; the passive ones by
+  Newton assembly from ``--branch Q`` (Pinocchio order; default the reference configuration
+  for the start and the start for the goal).
+- ``--to-point X Y [Z]`` (output point [m], world frame; planar: the in-plane coordinates)
+  or ``--to-pose X Y PHI`` (planar platform: centre [m] and rotation PHI [rad] from its
+  orientation at q = 0, unwrapped): the goal by inverse kinematics of each leg on the asked
+  branch, ``--working-mode S1 S2 ..`` (one +1/-1 per leg; default the start's; the
+  five-bar's ``--output-mode SA SB`` is the same) and ``--assembly-mode S`` (default: what
+  the legs give). Refused with the reason when no such configuration exists.
+
+The returned labels record the start's and the goal's modes (``start_modes``,
+``goal_modes``) and, for a task-space goal, what was asked (``asked_modes``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import examples as ex
-from . import fivebar as fb
-from .assembly import Assembler, project_configuration
+from .assembly import Assembler
 from .dynamics import SymbolicDynamics
-from .errors import ProblemError
+from .errors import AssemblyError, ProblemError
+from .modes import mode_kinematics
 
 
 def _at_rest(q: np.ndarray) -> np.ndarray:
     return np.concatenate([q, np.zeros_like(q)])
 
 
+def _mode_labels(mk, q) -> dict:
+    lab = mk.labels(q)
+    return {"working": list(lab.working), "assembly": lab.assembly,
+            "legs": [leg.name for leg in mk.legs]}
+
+
+def _task_goal(mechanism, mk, args, q_start, labels) -> np.ndarray | None:
+    """The goal of ``--to-point`` / ``--to-pose`` (None if neither is given)."""
+    point, pose = getattr(args, "to_point", None), getattr(args, "to_pose", None)
+    if point is None and pose is None:
+        return None
+    if point is not None and pose is not None:
+        raise ProblemError("give the goal once: --to-point or --to-pose, not both")
+    if not mk.legs:
+        raise ProblemError(f"--to-point/--to-pose need a mechanism with an output frame and "
+                           f"legs; {mechanism.name}: {getattr(mk, 'no_legs_reason', 'none')}")
+    x = np.asarray(point if point is not None else pose, float)
+    flag = "--to-point" if point is not None else "--to-pose"
+    n_task = len(mk.task_labels)
+    want_pose = any(lab.startswith("phi") for lab in mk.task_labels)
+    if flag == "--to-pose" and not want_pose:
+        raise ProblemError(f"--to-pose needs a planar platform with 3 degrees of freedom; "
+                           f"{mechanism.name}'s output is a point: use --to-point "
+                           f"{' '.join(lab.split()[0].upper() for lab in mk.task_labels)}")
+    if flag == "--to-point" and want_pose:
+        raise ProblemError(f"{mechanism.name}'s platform has a pose (x, y, phi): use --to-pose "
+                           "X Y PHI")
+    if x.shape != (n_task,):
+        raise ProblemError(f"{flag} needs {n_task} values ({', '.join(mk.task_labels)}), "
+                           f"got {x.size}")
+    if not np.all(np.isfinite(x)):
+        raise ProblemError(f"{flag} contains NaN or inf: {x.tolist()}")
+    working = getattr(args, "working_mode", None)
+    output_mode = getattr(args, "output_mode", None)
+    if working is not None and output_mode is not None:
+        raise ProblemError("give the working modes once: --working-mode or --output-mode")
+    working = working if working is not None else output_mode
+    if working is None:
+        working = mk.working_modes(q_start)
+        if 0 in working:
+            raise ProblemError("the start is at a leg's serial singularity: give "
+                               "--working-mode explicitly")
+    working = tuple(int(np.sign(s)) for s in working)
+    if len(working) != len(mk.legs) or 0 in working:
+        raise ProblemError(f"--working-mode needs one +1 or -1 per leg "
+                           f"({', '.join(leg.name for leg in mk.legs)}), got {list(working)}")
+    assembly = getattr(args, "assembly_mode", None)
+    try:
+        q_goal = mk.inverse_kinematics(x, working, assembly, q_ref=q_start)
+    except AssemblyError as exc:
+        raise ProblemError(f"{flag} {' '.join(f'{v:g}' for v in x)}: unreachable goal: "
+                           f"{exc}") from None
+    labels["asked_modes"] = {"working": list(working), "assembly": assembly}
+    labels["to_point" if point is not None else "to_pose"] = x.tolist()
+    if output_mode is not None:
+        labels["output_mode"] = list(working)
+    return q_goal
+
+
 def resolve_targets(mechanism, args) -> tuple[np.ndarray, np.ndarray, dict]:
     """(x_start, x_goal, labels) from parsed CLI arguments."""
-    paper = ex.is_paper_fivebar(mechanism)
+    mk = mode_kinematics(mechanism, getattr(args, "end_effector", None))
     names = mechanism.joint_names
     dyn = SymbolicDynamics(mechanism)
     labels: dict = {}
+
+    def finish(q_start, q_goal):
+        if mk.legs or mechanism.n_actuated == mechanism.nv - mechanism.n_constraints:
+            labels["start_modes"] = _mode_labels(mk, q_start)
+            labels["goal_modes"] = _mode_labels(mk, q_goal)
+        return _at_rest(q_start), _at_rest(q_goal), labels
 
     def configuration(values, what):
         q = np.asarray(values, float)
@@ -40,32 +114,17 @@ def resolve_targets(mechanism, args) -> tuple[np.ndarray, np.ndarray, dict]:
             raise ProblemError(f"{what} needs {mechanism.nv} values, got {q.size}")
         if not np.all(np.isfinite(q)):
             raise ProblemError(f"{what} contains NaN or inf: {values}")
-        if paper:
-            # min-norm Newton first: converges from far away and says how far q is
-            _, rough = fb.project_to_manifold(q, max_iter=200, nearest=False)
-            if rough > 0.05:
-                raise ProblemError(f"{what} = {q.tolist()} is about {rough:.3g} rad from the "
-                                   "closure manifold: not an assembled configuration")
-            q_paper, dist = fb.project_to_manifold(q)
-            if dist > 0.05:
-                raise ProblemError(f"{what} = {q.tolist()} is {dist:.3g} rad from the closure "
-                                   "manifold: not an assembled configuration")
-            labels[what] = {"q_paper_given": q.tolist(), "q_paper": q_paper.tolist(),
-                            "projection_distance_rad": dist}
-            return fb.q_paper_to_pinocchio(q_paper, names)
-        q_proj, dist = project_configuration(dyn, q)
-        labels[what] = {"q_given": q.tolist(), "projection_distance": dist}
-        return q_proj
+        try:
+            q_pin, lab = mk.user_configuration(q)
+        except ProblemError as exc:
+            raise ProblemError(f"{what} = {exc}") from None
+        labels[what] = lab
+        return q_pin
 
     if getattr(args, "example", None):
-        if not paper:
-            raise ProblemError("--example needs the paper's five-bar (models/fivebar.urdf)")
-        cfg = ex.example_configurations(mechanism)
-        goal = cfg[f"example{args.example}_q_F"]
-        labels.update(example=args.example, q_F_paper_given=goal.q_paper_given.tolist(),
-                      q_F_paper=goal.q_paper.tolist(),
-                      q_F_projection_distance_rad=goal.projection_distance_rad)
-        return _at_rest(cfg["q_I"].q), _at_rest(goal.q), labels
+        q_start, q_goal, lab = mk.example(args.example)
+        labels.update(lab)
+        return finish(q_start, q_goal)
     branch = getattr(args, "branch", None)
     if branch is not None:
         branch = np.asarray(branch, float)
@@ -86,36 +145,28 @@ def resolve_targets(mechanism, args) -> tuple[np.ndarray, np.ndarray, dict]:
 
     if getattr(args, "from_actuated", None) is not None and args.q_from:
         raise ProblemError("give the start once: --from or --from-actuated, not both")
-    if getattr(args, "to_actuated", None) is not None and args.q_to is not None:
-        raise ProblemError("give the goal once: --to or --to-actuated, not both")
+    task_given = (getattr(args, "to_point", None) is not None
+                  or getattr(args, "to_pose", None) is not None)
+    goals = [getattr(args, "to_actuated", None) is not None, args.q_to is not None, task_given]
+    if sum(goals) > 1:
+        raise ProblemError("give the goal once: --to, --to-actuated, --to-point or --to-pose")
     if getattr(args, "from_actuated", None) is not None:
         q_start = assembled(args.from_actuated, "--from-actuated",
                             mechanism.neutral() if branch is None else branch)
     elif args.q_from:
         q_start = configuration(args.q_from, "--from")
     else:
-        q_start = ex.example_configurations(mechanism)["q_I"].q if paper else mechanism.neutral()
+        q_start = mk.default_start()
     if getattr(args, "to_actuated", None) is not None:
         q_goal = assembled(args.to_actuated, "--to-actuated", q_start if branch is None else branch)
-        return _at_rest(q_start), _at_rest(q_goal), labels
+        return finish(q_start, q_goal)
     if args.q_to is not None:
-        return _at_rest(q_start), _at_rest(configuration(args.q_to, "--to")), labels
-    if args.to_point is not None:
-        if not paper:
-            raise ProblemError("--to-point needs the paper's five-bar")
-        if args.output_mode is None:
-            raise ProblemError("--to-point needs --output-mode SA SB (each +1 or -1)")
-        want = tuple(int(np.sign(s)) for s in args.output_mode)
-        q_start_paper = fb.q_pinocchio_to_paper(q_start, names)
-        sols = [s for s in fb.inverse_kinematics(np.asarray(args.to_point), q_ref=q_start_paper)
-                if fb.output_mode(s) == want]
-        if not sols:
-            raise ProblemError(f"no assembly reaches P = {list(args.to_point)} m in output mode "
-                               f"{want}: unreachable goal")
-        same = [s for s in sols if fb.input_mode(s) == fb.input_mode(q_start_paper)]
-        q_goal = (same or sols)[0]
-        labels.update(to_point=list(args.to_point), output_mode=list(want),
-                      q_F_paper=q_goal.tolist())
-        return _at_rest(q_start), _at_rest(fb.q_paper_to_pinocchio(q_goal, names)), labels
-    raise ProblemError("say where to go: --example K, --to Q, --to-actuated V.., or "
-                       "--to-point X Y --output-mode SA SB")
+        return finish(q_start, configuration(args.q_to, "--to"))
+    q_goal = _task_goal(mechanism, mk, args, q_start, labels)
+    if q_goal is not None:
+        if mk.result_arrays(q_goal[None]).get("q_paper") is not None:
+            labels["q_F_paper"] = mk.result_arrays(q_goal[None])["q_paper"][0].tolist()
+        return finish(q_start, q_goal)
+    raise ProblemError("say where to go: --example K, --to Q, --to-actuated V.., "
+                       "--to-point X Y [Z] or --to-pose X Y PHI (with --working-mode S.. "
+                       "per leg; the five-bar: --output-mode SA SB)")

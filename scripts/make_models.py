@@ -1,5 +1,5 @@
-"""Write the additional mechanism models: models/fourbar.urdf, models/fivebar_wide.urdf and
-models/rssr.urdf (URDF+ open trees cut at one joint, closed by a ``<loop_constraint>``).
+"""Write the additional mechanism models: models/fourbar.urdf, models/fivebar_wide.urdf,
+models/rssr.urdf and models/three_rrr.urdf (URDF+ open trees cut at one joint, closed by a ``<loop_constraint>``).
 
 Conventions (those of scripts/make_fivebar_urdf.py and models/fivebar.urdf): SI units (m, kg,
 kg m^2); planar mechanisms in the vertical xy plane with z joint axes, gravity (0, -9.81, 0);
@@ -40,6 +40,21 @@ rssr (spatial revolute-spherical-spherical-revolute):
     Actuated: "crank". Reference: rocker angle solved for |AB| = 0.10 m (the branch with B
     below the rocker axis, z_B < 0.06).
 
+three_rrr (a planar 3-RRR parallel manipulator in the HORIZONTAL xz plane, as 3-RRRs are
+    built: joint axes along -y, so the default gravity (0, -9.81, 0) is normal to the plane and
+    loads no actuator; in-plane coordinates (x, z), rotations about -y, counter-clockwise
+    seen from -y with x right and z up):
+    base pivots A_i on a circle of radius 0.15 m at 240, 0 and 120 deg; proximal links
+    A_iB_i 0.09 m, distal links B_iC_i 0.08 m; platform an equilateral triangle with its
+    vertices C_i on a circle of radius 0.03 m at the same angles (platform centre at the
+    origin, rotation 0, at the reference); platform plate 1.0 kg with its centre of mass at
+    the centre. Each elbow B_i lies left of A_i -> C_i (in the (x, z) plane), which is working
+    mode -1 of the generic leg measure for every leg. Actuated: A1, A2, A3. Tree: leg 1 (A1,
+    B1, C1) carries the platform; legs 2 and 3 are cut at C2 and C3 (two point loops). The
+    output frame "end_effector" (massless, on a fixed joint) is at the platform centre. A leg
+    is stretched when |C_i - A_i| = 0.17 m (5 cm beyond the reference 0.12 m), folded at
+    0.01 m.
+
 Usage: python scripts/make_models.py [--out-dir models]
 """
 
@@ -69,6 +84,12 @@ FIVEBAR_WIDE = {
     "proximal": 0.08, "distal": 0.10,
     "theta_a_ref_deg": 120.0, "theta_b_ref_deg": 60.0,
     "payload": 0.1,
+}
+THREE_RRR = {
+    "base_radius": 0.15, "platform_radius": 0.03,
+    "angles_deg": (240.0, 0.0, 120.0),
+    "proximal": 0.09, "distal": 0.08,
+    "platform_mass": 1.0,  # [kg]
 }
 RSSR = {
     "O2": (0.0, 0.0, 0.0), "O4": (0.04, 0.0, 0.06),
@@ -139,6 +160,18 @@ def rssr_geometry(p=RSSR) -> dict:
     points = [o4 + r4 * np.array([0.0, math.cos(f), math.sin(f)]) for f in candidates]
     phi, b = min(zip(candidates, points, strict=True), key=lambda fp: fp[1][2])  # B below the rocker axis
     return {"O2": o2, "O4": o4, "A": a, "B": b, "phi": phi}
+
+
+def three_rrr_geometry(p=THREE_RRR) -> dict:
+    """A_i, B_i, C_i (in-plane (x, z), m) at the reference: platform centre at the origin,
+    rotation 0."""
+    out = {}
+    for i, ang in enumerate(p["angles_deg"], start=1):
+        u = np.array([math.cos(math.radians(ang)), math.sin(math.radians(ang))])
+        a, c = p["base_radius"] * u, p["platform_radius"] * u
+        out[f"A{i}"], out[f"C{i}"] = a, c
+        out[f"B{i}"] = circle_intersection(a, p["proximal"], c, p["distal"], left=True)
+    return out
 
 
 def frame_along(d) -> np.ndarray:
@@ -345,8 +378,78 @@ def rssr_urdf(p=RSSR) -> str:
         + "</robot>\n")
 
 
+def _xz(p) -> np.ndarray:
+    """An in-plane point (x, z) as a 3D point (x, 0, z)."""
+    return np.array([p[0], 0.0, p[1]], float)
+
+
+def _axle_visual(at) -> str:
+    """A short dark cylinder along y (a pin joint of a mechanism in the xz plane)."""
+    return (f'    <visual>\n      <origin xyz="{_v(at)}" rpy="{_f(math.pi / 2)} 0 0"/>\n'
+            f'      <geometry><cylinder radius="0.006" length="0.01"/></geometry>\n'
+            f'      <material name="joint"/>\n    </visual>\n')
+
+
+def _xz_bar_link(name: str, vec) -> str:
+    v3 = np.asarray(vec, float)
+    length = float(np.linalg.norm(v3))
+    return (f'  <link name="{name}">\n'
+            + _inertial(bar_mass(length), v3 / 2, bar_inertia(length, v3))
+            + _cylinder_visual((0, 0, 0), v3, "bar") + _axle_visual((0, 0, 0)) + "  </link>\n")
+
+
+def _plate_link(name: str, corners, mass: float) -> str:
+    """A triangular plate in the xz plane (link frame at corners[0], 3D points) of uniform
+    density: centre of mass at the centroid, inertia about the plane normal
+    m (a^2 + b^2 + c^2) / 36 (sides a, b, c), half of it about each in-plane axis."""
+    pts = [np.asarray(c, float) for c in corners]
+    com = sum(pts) / 3
+    sides = [np.linalg.norm(pts[i] - pts[(i + 1) % 3]) for i in range(3)]
+    i_n = mass * sum(x * x for x in sides) / 36.0
+    inertia = np.diag([i_n / 2, i_n, i_n / 2])  # normal along y
+    vis = "".join(_cylinder_visual(pts[i], pts[(i + 1) % 3], "plate", 0.004) for i in range(3))
+    return (f'  <link name="{name}">\n' + _inertial(mass, com, inertia) + vis
+            + "".join(_axle_visual(c) for c in pts) + "  </link>\n")
+
+
+def three_rrr_urdf(p=THREE_RRR) -> str:
+    g = {k: _xz(v) for k, v in three_rrr_geometry(p).items()}
+    axis = (0.0, -1.0, 0.0)
+    c1 = g["C1"]
+    base = '  <link name="base_link">\n' + "".join(
+        _axle_visual(g[f"A{i}"]) for i in (1, 2, 3)) + "".join(
+        _cylinder_visual(g[f"A{i}"], g[f"A{i % 3 + 1}"], "joint", 0.002) for i in (1, 2, 3)
+    ) + "  </link>\n"
+    legs = ""
+    for i in (1, 2, 3):
+        a, b, c = g[f"A{i}"], g[f"B{i}"], g[f"C{i}"]
+        legs += (_joint(f"A{i}", "base_link", f"link_A{i}B{i}", a, axis=axis)
+                 + _xz_bar_link(f"link_A{i}B{i}", b - a)
+                 + _joint(f"B{i}", f"link_A{i}B{i}", f"link_B{i}C{i}", b - a, axis=axis)
+                 + _xz_bar_link(f"link_B{i}C{i}", c - b))
+        if i == 1:
+            legs += (_joint("C1", "link_B1C1", "link_platform", c - b, axis=axis)
+                     + _plate_link("link_platform", [np.zeros(3), g["C2"] - c1, g["C3"] - c1],
+                                   p["platform_mass"])
+                     + _joint("platform_centre", "link_platform", "end_effector", -c1,
+                              kind="fixed")
+                     + '  <link name="end_effector"/>\n')
+    loops = "".join(_loop(f"loop_C{i}", "link_platform", g[f"C{i}"] - c1,
+                          f"link_B{i}C{i}", g[f"C{i}"] - g[f"B{i}"]) for i in (2, 3))
+    return (
+        _header("three_rrr", "planar 3-RRR parallel manipulator in the horizontal xz plane\n"
+                "     (joint axes -y; gravity -y is normal to the plane): base circle 0.15 m,\n"
+                "     proximal 0.09 m, distal 0.08 m, platform circle 0.03 m, plate 1.0 kg;\n"
+                "     actuated A1, A2, A3; legs 2 and 3 cut at C2, C3. Reference (q = 0):\n"
+                "     platform centre at the origin, rotation 0, every elbow B_i left of\n"
+                "     A_i -> C_i.")
+        + base + legs + loops
+        + "".join(_transmission(f"A{i}") for i in (1, 2, 3))
+        + "</robot>\n")
+
+
 MODELS = {"fourbar.urdf": fourbar_urdf, "fivebar_wide.urdf": fivebar_wide_urdf,
-          "rssr.urdf": rssr_urdf}
+          "rssr.urdf": rssr_urdf, "three_rrr.urdf": three_rrr_urdf}
 
 
 def main() -> None:

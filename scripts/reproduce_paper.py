@@ -30,7 +30,7 @@ from fivebar_pin.ocp.problem import SwitchProblem  # noqa: E402
 from fivebar_pin.ocp.transcription import TranscriptionSettings  # noqa: E402
 from fivebar_pin.planner import plan_switch  # noqa: E402
 from fivebar_pin.result import TrajectoryResult  # noqa: E402
-from fivebar_pin.statics import fivebar_statics_report  # noqa: E402
+from fivebar_pin.examples import fivebar_statics_report  # noqa: E402
 
 P = ex.PAPER_REPORTED
 # coarse meshes tried for Example 2's coarse-to-fine start (those below N)

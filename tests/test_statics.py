@@ -10,8 +10,8 @@ import pytest
 
 from fivebar_pin import cli
 from fivebar_pin import fivebar as fb
-from fivebar_pin.examples import example_configurations, load_fivebar
-from fivebar_pin.statics import fivebar_statics_report, generic_statics_report
+from fivebar_pin.examples import example_configurations, fivebar_statics_report, load_fivebar
+from fivebar_pin.statics import generic_statics_report
 
 
 @pytest.fixture(scope="module")

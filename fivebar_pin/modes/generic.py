@@ -1,0 +1,407 @@
+"""Mode kinematics of any closed chain with an output frame, from Pinocchio's Jacobians.
+
+Legs. The *platform* is the body carrying the output frame (``end_effector``, by default the
+first of :data:`OUTPUT_FRAME_NAMES` the model has). The tree path from the base to the
+platform is the first leg (``end = "platform"``); every loop that ends on the platform closes
+one more leg, whose joints are those on the tree path to the loop's other body that the
+platform's path does not share. A mechanism with a loop that does not end on the platform is
+not a parallel manipulator in this sense and gets no legs (only the assembly measure).
+
+Task coordinates (world frame, SI): a planar mechanism (plane normal n, in-plane basis
+e1, e2 = n x e1; x, y for n = +z) with 2 degrees of freedom: the output point (x, y) [m];
+with 3: the platform pose (x, y, phi), phi [rad] the platform's rotation about n from its
+orientation at q = 0, unwrapped (the sum of the revolute coordinates on the platform's path).
+A spatial one with 3 degrees of freedom: the output point (x, y, z) [m].
+
+Measures. Each leg's serial Jacobian maps its own joint rates to the motion of its end with
+the platform held still: the output frame's task rows for the first leg, the loop's rows for
+a closing leg. Its measure is det(J) / prod(column norms of J), with the rotation row scaled
+by the mechanism's length L (so every column is in metres): a sine-like number in [-1, 1],
+unchanged when all lengths are scaled, zero exactly at the leg's serial singularity (for a
+planar RR dyad it is cross(B - A, P - B) / (|P - A| |P - B|)). The input measure is the same
+ratio for the passive block J_p of the closure Jacobian; its sign is the assembly mode.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import AssemblyError, ModelError
+from ..mechanism import Mechanism, in_plane_basis, joint_axis
+from .base import Leg, ModeKinematics, sign_of
+
+#: output frames looked for, in this order, when none is named
+OUTPUT_FRAME_NAMES = ("end_effector", "link_end_effector", "platform", "link_platform",
+                      "link_payload")
+_TWO_PI = 2.0 * np.pi
+
+
+def default_output_frame(mechanism: Mechanism) -> str | None:
+    """The first of :data:`OUTPUT_FRAME_NAMES` that the model has, else None."""
+    model = mechanism.model
+    return next((n for n in OUTPUT_FRAME_NAMES if model.existFrame(n)), None)
+
+
+def hadamard_ratio(matrix: np.ndarray) -> float:
+    """det(A) / prod(column norms of A), in [-1, 1] (1.0 for an empty A, 0.0 if a column is
+    zero)."""
+    if matrix.size == 0:
+        return 1.0
+    norms = np.linalg.norm(matrix, axis=0)
+    if np.any(norms == 0.0):
+        return 0.0
+    return float(np.linalg.det(matrix / norms))
+
+
+class GenericModes(ModeKinematics):
+    """Legs, measures, modes and leg inverse kinematics of ``mechanism``.
+
+    Args:
+        mechanism: the closed chain.
+        end_effector: the output frame (default: :func:`default_output_frame`); None and no
+            default: no legs, no task coordinates, only the assembly measure.
+
+    Raises:
+        ModelError: ``end_effector`` names no frame of the model.
+    """
+
+    def __init__(self, mechanism: Mechanism, end_effector: str | None = None):
+        self.mechanism = mechanism
+        model = mechanism.model
+        self._model, self._data = model, model.createData()
+        if end_effector is not None and not model.existFrame(end_effector):
+            raise ModelError(f"{mechanism.name}: no frame named \"{end_effector}\" (frames: "
+                             f"{', '.join(f.name for f in model.frames)})")
+        self.end_effector = end_effector or default_output_frame(mechanism)
+        self._act = mechanism.actuated_indices()
+        self._passive = np.setdiff1d(np.arange(mechanism.nv), self._act)
+        self._normal = mechanism.plane_normal
+        self._basis = None if self._normal is None else in_plane_basis(self._normal)
+        self.dof = mechanism.nv - mechanism.n_constraints
+        self.length_m = self._length_scale()
+        self._row_scale = self._closure_row_scale()
+        self.no_legs_reason = ""
+        self._task_kind = self._choose_task()
+        self._legs, self._leg_ends = self._find_legs()
+        self._revolute = np.array([joint_axis(model.joints[j]).revolute
+                                   for j in range(1, model.njoints)])
+        self._phi_row = self._platform_angle_row() if self._task_kind == "pose" else None
+
+    # ------------------------------------------------------------------ structure
+    def _length_scale(self) -> float:
+        """RMS distance [m] of the joint origins from their centroid at q = 0."""
+        data = self._model.createData()
+        pin.forwardKinematics(self._model, data, pin.neutral(self._model))
+        pts = np.array([data.oMi[j].translation for j in range(1, self._model.njoints)])
+        size = float(np.sqrt(np.mean(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1))))
+        return size if size > 0 else 1.0
+
+    def _closure_row_scale(self) -> np.ndarray:
+        """Per closure row: 1 for a translation row [m], L for a rotation or coupling row."""
+        scale = []
+        for lc in self.mechanism.loops:
+            rows = lc.residual_rows
+            n_t = rows.translation_world.shape[1] + rows.translation_frame1.shape[1]
+            scale += [1.0] * n_t + [self.length_m] * len(rows.rotation)
+        scale += [self.length_m] * len(getattr(self.mechanism, "couplings", ()))
+        return np.asarray(scale, float)
+
+    def _choose_task(self) -> str | None:
+        if self.end_effector is None:
+            self.no_legs_reason = "no output frame (name one with end_effector=...)"
+            return None
+        kinds = {(True, 2): "point", (True, 3): "pose", (False, 3): "point"}
+        kind = kinds.get((self._normal is not None, self.dof))
+        if kind is None:
+            self.no_legs_reason = (f"{self.dof} degrees of freedom "
+                                   f"({'planar' if self._normal is not None else 'spatial'}): "
+                                   "no task coordinates for that")
+        return kind
+
+    def _find_legs(self):
+        if self._task_kind is None:
+            return (), ()
+        model = self._model
+        fid = model.getFrameId(self.end_effector)
+        pf = model.frames[fid].parentJoint
+        platform_path = [j for j in model.supports[pf] if j != 0]
+        idx = lambda joints: tuple(model.joints[j].idx_v for j in joints)  # noqa: E731
+        legs = [Leg("leg1", idx(platform_path), "platform")]
+        ends = [None]
+        for lc in self.mechanism.loops:
+            if lc.joint1 == pf:
+                other, placement = lc.joint2, lc.placement2
+            elif lc.joint2 == pf:
+                other, placement = lc.joint1, lc.placement1
+            else:
+                self.no_legs_reason = (f"loop {lc.name} does not end on the platform "
+                                       f"({self.end_effector}'s body): not a parallel "
+                                       "manipulator with legs")
+                return (), ()
+            if lc.residual_rows.translation_world.shape[1] != lc.dim:
+                self.no_legs_reason = f"loop {lc.name} is not a point loop"
+                return (), ()
+            joints = [j for j in model.supports[other] if j != 0 and j not in platform_path]
+            legs.append(Leg(f"leg{len(legs) + 1}", idx(joints), lc.name))
+            ends.append((other, placement, lc.directions))
+        sizes = [len(leg.joints) for leg in legs]
+        rows = [self.task_dim] + [e[2].shape[1] for e in ends[1:]]
+        if sizes != rows:
+            self.no_legs_reason = (f"legs with {sizes} joints for {rows} rows: the legs' serial "
+                                   "Jacobians are not square")
+            return (), ()
+        return tuple(legs), tuple(ends)
+
+    @property
+    def legs(self) -> tuple[Leg, ...]:
+        return self._legs
+
+    @property
+    def default_guess(self) -> str:
+        """Task-space paths for a mechanism with legs, else the paper's Case I / II."""
+        return "taskspace" if self._legs else "paper"
+
+    @property
+    def task_dim(self) -> int:
+        return {"point": 2 if self._normal is not None else 3, "pose": 3, None: 0}[self._task_kind]
+
+    @property
+    def task_labels(self) -> tuple[str, ...]:
+        if self._task_kind is None:
+            return ()
+        if self._normal is None:
+            return ("x [m]", "y [m]", "z [m]")
+        return ("x [m]", "y [m]") + (("phi [rad]",) if self._task_kind == "pose" else ())
+
+    @property
+    def is_planar(self) -> bool:
+        return self._normal is not None
+
+    # ------------------------------------------------------------------ kinematics
+    def _kinematics(self, q: np.ndarray) -> None:
+        pin.computeJointJacobians(self._model, self._data, np.asarray(q, float))
+        pin.updateFramePlacements(self._model, self._data)
+
+    def _platform_angle_row(self) -> np.ndarray:
+        """(nv,) s with phi = s . q: +-1 for the revolute joints on the platform's path (the
+        axes at q = 0, on a private Data so that no kinematics in use is overwritten)."""
+        row = np.zeros(self._model.nv)
+        data = self._model.createData()
+        pin.forwardKinematics(self._model, data, pin.neutral(self._model))
+        for i in self._legs[0].joints if self._legs else ():
+            jid = next(j for j in range(1, self._model.njoints)
+                       if self._model.joints[j].idx_v == i)
+            ax = joint_axis(self._model.joints[jid])
+            if ax.revolute:
+                row[i] = float(data.oMi[jid].rotation @ np.asarray(ax.axis) @ self._normal)
+        return row
+
+    def _task_now(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """Task coordinates and their Jacobian (rows: task, columns: nv; rotation unscaled)
+        after :meth:`_kinematics`."""
+        fid = self._model.getFrameId(self.end_effector)
+        p = self._data.oMf[fid].translation
+        jac = pin.getFrameJacobian(self._model, self._data, fid, pin.LOCAL_WORLD_ALIGNED)
+        if self._normal is None:
+            return p.copy(), jac[:3].copy()
+        x, jx = self._basis.T @ p, self._basis.T @ jac[:3]
+        if self._task_kind == "pose":
+            x = np.append(x, self._phi_row @ q)
+            jx = np.vstack([jx, self._normal @ jac[3:]])
+        return x, jx
+
+    def _loop_point(self, jid: int, placement: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
+        """World position [m] and point Jacobian (3, nv) of a frame fixed in joint ``jid``."""
+        p = (self._data.oMi[jid] * placement).translation.copy()
+        jac = pin.getFrameJacobian(self._model, self._data, jid, placement,
+                                   pin.LOCAL_WORLD_ALIGNED)[:3]
+        return p, jac
+
+    def task_coordinates(self, q: np.ndarray) -> np.ndarray:
+        if self._task_kind is None:
+            raise ModelError(f"{self.mechanism.name}: no task coordinates ({self.no_legs_reason})")
+        q = np.asarray(q, float)
+        self._kinematics(q)
+        return self._task_now(q)[0]
+
+    def leg_jacobians(self, q: np.ndarray) -> list[np.ndarray]:
+        """The legs' serial Jacobians (square; rotation rows scaled by L [m])."""
+        q = np.asarray(q, float)
+        self._kinematics(q)
+        out = []
+        for leg, end in zip(self._legs, self._leg_ends, strict=True):
+            if end is None:
+                _, jx = self._task_now(q)
+                if self._task_kind == "pose":
+                    jx[-1] *= self.length_m
+            else:
+                _, jp = self._loop_point(end[0], end[1])
+                jx = end[2].T @ jp
+            out.append(jx[:, list(leg.joints)])
+        return out
+
+    def leg_measures(self, q: np.ndarray) -> np.ndarray:
+        return np.array([hadamard_ratio(j) for j in self.leg_jacobians(q)])
+
+    def passive_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """J_p = d eta / d q_passive (rotation and coupling rows scaled by L)."""
+        jac = self.mechanism.closure_jacobian(np.asarray(q, float))
+        return (self._row_scale[:, None] * jac)[:, self._passive]
+
+    def input_measure(self, q: np.ndarray) -> float:
+        return hadamard_ratio(self.passive_jacobian(q))
+
+    def output_measure(self, q: np.ndarray) -> float:
+        """Product of the leg measures; without legs, NaN."""
+        return super().output_measure(q)
+
+    # ------------------------------------------------------------------ inverse kinematics
+    def _leg_residual(self, k: int, q: np.ndarray, x) -> tuple[np.ndarray, np.ndarray]:
+        """Residual and its Jacobian in the leg's joints: leg k's end minus its target (the
+        task x for the first leg, the platform's loop point for the others)."""
+        self._kinematics(q)
+        leg, end = self._legs[k], self._leg_ends[k]
+        if end is None:
+            xq, jx = self._task_now(q)
+            return xq - x, jx[:, list(leg.joints)]
+        lc = next(lc for lc in self.mechanism.loops if lc.name == leg.end)
+        platform = (lc.joint1, lc.placement1) if end[0] == lc.joint2 else (lc.joint2, lc.placement2)
+        p_leg, j_leg = self._loop_point(end[0], end[1])
+        p_pf, _ = self._loop_point(*platform)
+        d = end[2]
+        return d.T @ (p_leg - p_pf), (d.T @ j_leg)[:, list(leg.joints)]
+
+    def _newton_leg(self, k, q0, x, tol, max_iter=60, max_step=0.5):
+        q = np.array(q0, float)
+        cols = list(self._legs[k].joints)
+        for _ in range(max_iter):
+            r, jac = self._leg_residual(k, q, x)
+            if np.max(np.abs(r)) < tol:
+                return q
+            try:
+                step = np.linalg.solve(jac, r)
+            except np.linalg.LinAlgError:
+                step = np.linalg.lstsq(jac, r, rcond=None)[0]
+            big = np.max(np.abs(step))
+            q[cols] -= step * (min(1.0, max_step / big) if big > 0 else 1.0)
+        return None
+
+    def _wrap_leg(self, k: int, q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
+        """Each revolute leg joint to its representative (mod 2 pi) nearest ``q_ref``; on the
+        platform's path of a pose task, the last revolute joint absorbs the turns so that
+        the unwrapped platform angle is kept."""
+        q = q.copy()
+        cols = [i for i in self._legs[k].joints if self._revolute[i]]
+        keep_angle = k == 0 and self._task_kind == "pose"
+        last = cols[-1] if keep_angle and cols else None
+        for i in cols:
+            if i == last:
+                continue
+            turns = np.round((q_ref[i] - q[i]) / _TWO_PI)
+            q[i] += _TWO_PI * turns
+            if last is not None:
+                row = self._phi_row
+                q[last] -= _TWO_PI * turns * row[i] / row[last]
+        return q
+
+    def leg_solutions(self, k: int, q_ref: np.ndarray, x, n_seeds: int = 24,
+                      seed: int = 0) -> list[np.ndarray]:
+        """Distinct solutions of leg k for task x (the other joints as in ``q_ref``), wrapped
+        near ``q_ref``: Newton from q_ref and from ``n_seeds`` random leg angles."""
+        q_ref = np.asarray(q_ref, float)
+        cols = list(self._legs[k].joints)
+        tol = 1e-13  # [m], [rad]
+        rng = np.random.default_rng(seed)
+        seeds = [q_ref.copy()]
+        for _ in range(n_seeds):
+            s = q_ref.copy()
+            s[cols] = q_ref[cols] + rng.uniform(-np.pi, np.pi, len(cols))
+            seeds.append(s)
+        sols: list[np.ndarray] = []
+        for s in seeds:
+            q = self._newton_leg(k, s, x, tol)
+            if q is None:
+                continue
+            q = self._wrap_leg(k, q, q_ref)
+            if not any(np.allclose(q[cols], o[cols], atol=1e-7) for o in sols):
+                sols.append(q)
+        sols.sort(key=lambda qq: float(np.linalg.norm(qq[cols] - q_ref[cols])))
+        return sols
+
+    def inverse_kinematics(self, x, working=None, assembly=None, q_ref=None) -> np.ndarray:
+        if not self._legs:
+            raise AssemblyError(f"{self.mechanism.name}: no leg inverse kinematics "
+                                f"({self.no_legs_reason})")
+        x = np.asarray(x, float)
+        if x.shape != (self.task_dim,):
+            raise AssemblyError(f"task coordinates need {self.task_dim} values "
+                                f"({', '.join(self.task_labels)}), got {x.size}")
+        q_ref = self.default_start() if q_ref is None else np.asarray(q_ref, float)
+        working = (None,) * len(self._legs) if working is None else tuple(working)
+        q = q_ref.copy()
+        for k, leg in enumerate(self._legs):
+            sols = self.leg_solutions(k, q, x)
+            if not sols:
+                raise AssemblyError(f"{leg.name} cannot reach the platform at "
+                                    f"{np.round(x, 6).tolist()}: out of its workspace")
+            want = working[k]
+            if want is not None:
+                ok = [s for s in sols if sign_of(self.leg_measures(s)[k]) == int(want)]
+                if not ok:
+                    raise AssemblyError(f"{leg.name} reaches {np.round(x, 6).tolist()} only "
+                                        f"in working mode {-int(want):+d}, not {int(want):+d}")
+                sols = ok
+            q = sols[0]
+        if np.max(np.abs(self.mechanism.closure_residual(q))) > 1e-9:
+            raise AssemblyError("leg inverse kinematics did not close the loops "
+                                f"(|eta| = {np.linalg.norm(self.mechanism.closure_residual(q)):.3g})")
+        if assembly is not None and self.assembly_mode(q) != int(assembly):
+            raise AssemblyError(f"at {np.round(x, 6).tolist()} with working modes "
+                                f"{self.working_modes(q)} the assembly mode is "
+                                f"{self.assembly_mode(q):+d}, not {int(assembly):+d}")
+        return q
+
+    # ------------------------------------------------------------------ singular poses
+    def leg_singular_configuration(self, x_target, leg: int, q_ref: np.ndarray,
+                                   max_iter: int = 60) -> np.ndarray | None:
+        """An assembled q where ``leg``'s measure is zero, with task coordinates as near
+        ``x_target`` as the constraint allows (Gauss-Newton on eta = 0, m_leg = 0, least
+        squares on the task error with the angle weighted by L), from ``q_ref``; None if it
+        does not converge."""
+        q = np.array(q_ref, float)
+        x_target = np.asarray(x_target, float)
+        w = np.ones(self.task_dim)
+        if self._task_kind == "pose":
+            w[-1] = self.length_m
+        n = self.mechanism.nv
+        eps = 1e-7
+        for _ in range(max_iter):
+            eta = self.mechanism.closure_residual(q)
+            jeta = self.mechanism.closure_jacobian(q)
+            m = self.leg_measures(q)[leg]
+            grad = np.array([(self.leg_measures(q + eps * e)[leg]
+                              - self.leg_measures(q - eps * e)[leg]) / (2 * eps)
+                             for e in np.eye(n)])
+            x, jx = self.task_coordinates(q), None
+            self._kinematics(q)
+            _, jx = self._task_now(q)
+            a = np.vstack([jeta, grad[None]])
+            b = -np.concatenate([eta, [m]])
+            # min |W (jx dq + x - x_t)|^2 s.t. a dq = b (KKT)
+            h = (w[:, None] * jx).T @ (w[:, None] * jx) + 1e-9 * np.eye(n)
+            g = (w[:, None] * jx).T @ (w * (x - x_target))
+            kkt = np.block([[h, a.T], [a, np.zeros((a.shape[0], a.shape[0]))]])
+            try:
+                sol = np.linalg.solve(kkt, np.concatenate([-g, b]))
+            except np.linalg.LinAlgError:
+                return None
+            dq = sol[:n]
+            big = np.max(np.abs(dq))
+            q = q + dq * min(1.0, 0.3 / big) if big > 0 else q
+            if big < 1e-11 and np.max(np.abs(eta)) < 1e-12 and abs(m) < 1e-10:
+                return q
+        eta = self.mechanism.closure_residual(q)
+        if np.max(np.abs(eta)) < 1e-10 and abs(self.leg_measures(q)[leg]) < 1e-8:
+            return q
+        return None
