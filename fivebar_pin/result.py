@@ -434,6 +434,43 @@ def _candidates(path: Path):
         k += 1
 
 
+def _rename_if_free(tmp: str, candidate: Path) -> bool:
+    """Without hard links: rename ``tmp`` onto ``candidate`` unless it exists, under a
+    hidden lock file ``.NAME.lock`` (O_EXCL, holding the writer's pid; a dead writer's lock
+    is removed) so that concurrent writers do not both take the name. The final name never
+    exists in part: it appears by the rename, whole. Returns False if the name is taken."""
+    lock = candidate.with_name(f".{candidate.name}.lock")
+    for _ in range(2):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)
+            break
+        except FileExistsError:
+            try:
+                owner = int(lock.read_text().strip() or "0")
+            except (OSError, ValueError):
+                owner = 0
+            if owner and _pid_alive(owner):
+                return False  # another writer is taking this name: try the next one
+            try:
+                lock.unlink()
+            except FileNotFoundError:
+                pass
+    else:
+        return False
+    try:
+        os.write(fd, str(os.getpid()).encode())
+        os.close(fd)
+        if candidate.exists():
+            return False
+        os.replace(tmp, candidate)
+        return True
+    finally:
+        try:
+            lock.unlink()
+        except FileNotFoundError:
+            pass
+
+
 def place_file(path: Path, data: bytes, replace: bool = False, max_names: int = 10000) -> Path:
     """Write ``data`` to ``path`` atomically: the whole file appears at once or not at all.
 
@@ -453,13 +490,9 @@ def place_file(path: Path, data: bytes, replace: bool = False, max_names: int = 
                 os.link(tmp, candidate)
             except FileExistsError:
                 continue
-            except OSError:  # no hard links here: reserve the name, then rename onto it
-                try:
-                    fd = os.open(candidate, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666)
-                except FileExistsError:
+            except OSError:  # no hard links on this file system (vfat, some mounts)
+                if not _rename_if_free(tmp, candidate):
                     continue
-                os.close(fd)
-                os.replace(tmp, candidate)
                 tmp = None
             _fsync_dir(path.parent)
             return candidate

@@ -289,10 +289,6 @@ def test_two_processes_replace_one_name(tmp_path, versions):
 
 
 # ---------------------------------------------------------------------- bugs found (regressions)
-@pytest.mark.xfail(strict=True, reason="bug: on a file system without hard links, place_file "
-                   "reserves NAME.npz as an EMPTY file (O_EXCL) and then renames the temporary "
-                   "onto it; if the rename fails, or the process dies in between, the empty "
-                   "NAME.npz stays: a partial result, and readers see it during every save")
 def test_without_hard_links_a_failed_save_leaves_no_empty_result(tmp_path, versions,
                                                                  monkeypatch):
     def no_hard_links(src, dst, *args, **kwargs):  # vfat, exFAT, some network mounts
