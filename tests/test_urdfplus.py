@@ -227,6 +227,12 @@ def test_ignore_drops_named_tags_knowingly(fourbar_file):
     assert [(i.tag, i.name) for i in spec.ignored] == [("drake:collision_filter_group", "g")]
     assert spec.ignored[0].line == line_of(path, "<drake:collision_filter_group")
     assert Mechanism.from_urdf(path, ignore=["drake:collision_filter_group"]).n_constraints == 2
+    # "drake:name" matches Drake's element under any prefix bound to Drake's namespace
+    other = fourbar_file(name="d.urdf", extra='<d:collision_filter_group name="g"/>')
+    other.write_text(other.read_text().replace(
+        '<robot name="small_fourbar">', '<robot name="small_fourbar" xmlns:d="http://drake.mit.edu">'))
+    assert "Drake extension <d:collision_filter_group>" in model_error(other)
+    assert len(read_urdfplus(other, ignore=["drake:collision_filter_group"]).ignored) == 1
 
 
 @pytest.mark.parametrize("change,what", [

@@ -121,7 +121,8 @@ def _drop_ignored(doc: XmlDocument, ignore: Iterable[str]) -> tuple[IgnoredEleme
     tags = set(ignore)
     if not tags:
         return ()
-    dropped = [e for e in doc.root.iter() if e is not doc.root and e.tag in tags]
+    dropped = [e for e in doc.root.iter() if e is not doc.root and (
+        e.tag in tags or (drake.is_drake(doc, e) and "drake:" + local_name(e.tag) in tags))]
     for elem in dropped:
         doc.detach(elem)
     return tuple(IgnoredElement(e.tag, e.get("name"), doc.line(e)) for e in dropped)
@@ -400,8 +401,9 @@ def read_urdfplus(path: str | Path, ignore: Iterable[str] = (),
 
     Args:
         path: the ``.urdf`` file.
-        ignore: tags to drop knowingly before reading (e.g. ``("drake:proximity_properties",)``),
-            anywhere in the file; they are listed in ``UrdfPlus.ignored``.
+        ignore: tags to drop knowingly before reading (e.g. ``("drake:proximity_properties",)``;
+            ``drake:name`` matches Drake's element whatever its prefix), anywhere in the file;
+            they are listed in ``UrdfPlus.ignored``.
         strict_inertia: refuse a link whose principal moments violate the triangle
             inequality (otherwise it is listed in ``UrdfPlus.inertia_issues``).
 
