@@ -197,7 +197,9 @@ def cmd_switch(args) -> int:
     try:
         settings = TranscriptionSettings(method=Method(args.transcription), N=args.N, Nc=args.Nc,
                                          scheme=CollocationScheme(args.scheme),
-                                         project_points=args.project_points)
+                                         project_points=args.project_points,
+                                         baumgarte_alpha=args.baumgarte_gains[0],
+                                         baumgarte_beta=args.baumgarte_gains[1])
         options = SolverOptions(max_iter=args.max_iter, progress=not args.quiet,
                                 objective_scaling=args.objective_scaling)
     except ValueError as exc:
@@ -211,7 +213,8 @@ def cmd_switch(args) -> int:
     start, goal, labels = resolve_targets(mech, args)
     problem = SwitchProblem(mech, start, goal, args.T, labels=labels,
                             torque_bound=args.torque_bound, velocity_bound=args.velocity_bound,
-                            use_model_limits=not args.ignore_limits)
+                            use_model_limits=not args.ignore_limits, objective=args.objective,
+                            horizon_bounds=args.T_bounds)
     result = plan_switch(problem, settings, guess=guess, options=options, quiet=args.quiet,
                          time_limit_s=args.time_limit)
     wanted = result_path(out_dir / name)
@@ -410,6 +413,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .ocp.objectives import objective_names
+    from .ocp.transcriptions import transcription_names
+
     parser = _Parser(
         prog="fivebar-pin",
         description="Dynamic output-mode switching of closed-chain mechanisms "
@@ -459,7 +465,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--Nc", type=_integer(1, 10), default=4,
                    help="collocation points per element, 1..10 (default 4)")
     p.add_argument("--T", type=POSITIVE, default=1.5, help="horizon [s] (default 1.5)")
-    p.add_argument("--transcription", choices=("projection", "plain"), default="projection")
+    p.add_argument("--transcription", choices=transcription_names(), default="projection",
+                   help="how the closure is transcribed (plain = basic; default projection)")
+    p.add_argument("--baumgarte-gains", nargs=2, type=NONNEGATIVE, default=(2.0, 0.5),
+                   metavar=("ALPHA", "BETA"),
+                   help="Baumgarte's alpha [1/s], beta [1/s^2] (default 2 0.5, Bordalba's)")
+    p.add_argument("--objective", default="joule", metavar="|".join(objective_names()),
+                   help="what to minimise, or a weighted sum such as joule+0.1*time "
+                        "(default joule, the paper's Eq. 14)")
+    p.add_argument("--T-bounds", dest="T_bounds", nargs=2, type=POSITIVE, metavar=("MIN", "MAX"),
+                   help="bounds [s] on a free horizon (objective time; default 0.1 T, 1.5 T)")
     p.add_argument("--scheme", choices=("radau", "legendre"), default="radau")
     p.add_argument("--project-points", action="store_true",
                    help="also project the collocation states onto the closure manifold")

@@ -69,13 +69,14 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
     prob, s, lay = nlp.problem, nlp.settings, nlp.layout
     mech = prob.mechanism
     parts = lay.unpack(outcome.w)
+    h_sol, t_knots, t_points = nlp.mesh(outcome.w)  # T / N when the horizon is free
     n = lay.n
     tau_knots = knot_torques(nlp, parts["tau"])
     guess_parts = lay.unpack(guess.w)
     x_tilde = nlp.x_tilde(outcome.w)
     arrays = {
-        "t": nlp.times_knots, "q": parts["x"][:, :n], "v": parts["x"][:, n:], "tau": tau_knots,
-        "t_points": nlp.times_points, "X_points": parts["X"], "a_points": parts["a"],
+        "t": t_knots, "q": parts["x"][:, :n], "v": parts["x"][:, n:], "tau": tau_knots,
+        "t_points": t_points, "X_points": parts["X"], "a_points": parts["a"],
         "tau_points": parts["tau"], "lam_points": parts["lam"], "mu": parts["mu"],
         "x_tilde": x_tilde, "w": outcome.w, "lam_g": outcome.lam_g,
         **({} if outcome.lam_x is None else {"lam_x": outcome.lam_x}),  # replan's warm start
@@ -87,11 +88,11 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
     arrays.update(modes.result_arrays(arrays["q"]))
     verifier = verifier or Verifier(nlp.dynamics, nlp.colloc.tau, nlp.colloc.w)
     w_if = work_between(nlp.dynamics, prob.x_start, prob.x_goal)
-    joule = joule_energy(parts["tau"], nlp.h, nlp.colloc.w, prob.joule_coefficient)
+    joule = joule_energy(parts["tau"], h_sol, nlp.colloc.w, prob.joule_coefficient)
     check = verifier.verify(arrays["t"], arrays["q"], arrays["v"], tau_knots, arrays["X_points"],
-                            parts["tau"], x_tilde, check_jump=s.method is Method.PROJECTION)
+                            parts["tau"], x_tilde, check_jump=nlp.transcription.checks_jump)
     guess_joule = joule_energy(guess_parts["tau"], nlp.h, nlp.colloc.w, prob.joule_coefficient)
-    times = np.concatenate([nlp.times_knots, nlp.times_points.ravel()])
+    times = np.concatenate([t_knots, t_points.ravel()])
     qs = np.vstack([parts["x"][:, :n], parts["X"][:, :, :n].reshape(-1, n)])
     if mech.n_actuated == mech.nv - mech.n_constraints:  # J_p square: modes are defined
         measures = modes.crossing_measures()

@@ -18,6 +18,7 @@ import numpy as np
 from ..errors import ProblemError
 from ..mechanism import Mechanism
 from .limits import JointLimits
+from .objectives import JOULE, Objective, parse_objective
 
 MANIFOLD_TOL = 1e-9  # [m], [m/s]: boundary states must satisfy Eq. (10) this well
 
@@ -42,6 +43,8 @@ class SwitchProblem:
         use_model_limits: the model's position, velocity and effort limits bound the NLP
             (default); False drops them (``--ignore-limits``). Either way torque_bound and
             velocity_bound apply, and the result reports the largest use of each limit.
+        objective: what to minimise (:mod:`.objectives`): an Objective or its text,
+            "joule" (default, Eq. 14), "smooth", "time", or a weighted sum "joule+0.1*time".
         horizon_bounds: (T_min, T_max) [s] when the objective leaves T free (minimum time);
             None: (0.1 T, 1.5 T), the bounds Bordalba et al. put on each free step h.
     """
@@ -54,6 +57,7 @@ class SwitchProblem:
     torque_bound: float | None = None
     velocity_bound: float | None = None
     use_model_limits: bool = True
+    objective: Objective | str = JOULE
     horizon_bounds: tuple[float, float] | None = None
     labels: dict = field(default_factory=dict)  # free-form provenance (example, paper q)
 
@@ -79,6 +83,7 @@ class SwitchProblem:
             b = getattr(self, name)
             if b is not None and not (np.isfinite(b) and b > 0):
                 raise ProblemError(f"{name} must be positive, got {b}")
+        object.__setattr__(self, "objective", parse_objective(self.objective))
         if self.horizon_bounds is not None:
             lo, hi = (float(b) for b in self.horizon_bounds)
             if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= self.horizon <= hi):

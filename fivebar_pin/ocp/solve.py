@@ -179,7 +179,7 @@ def objective_scale(nlp: CollocationNLP, how: str | float | None) -> float | Non
     """IPOPT's objective scaling factor for ``SolverOptions.objective_scaling``."""
     if how is None or not isinstance(how, str):
         return None if how is None else float(how)
-    return 1.0 / (2.0 * nlp.problem.joule_coefficient * nlp.h * float(np.mean(nlp.colloc.w)))
+    return nlp.objective_hessian_scale()  # Joule: 1 / (2 (R/Kt^2) h mean_j w_j)
 
 
 @functools.cache
@@ -240,7 +240,8 @@ def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = Solv
     with _stop_on_signals(callback):
         duals = {k: np.asarray(v, float) for k, v in (("lam_g0", lam_g0), ("lam_x0", lam_x0))
                  if v is not None}
-        sol = solver(x0=w0, lbx=nlp.lbw, ubx=nlp.ubw, lbg=nlp.lbg, ubg=nlp.ubg, **duals)
+        sol = solver(x0=w0, p=nlp.parameters(w0), lbx=nlp.lbw, ubx=nlp.ubw, lbg=nlp.lbg,
+                     ubg=nlp.ubg, **duals)
     elapsed = time.perf_counter() - start
     if callback.stop_signal is not None:
         raise Interrupted(callback.stop_signal)

@@ -1,14 +1,18 @@
-"""How the problem is discretised: Gauss-Radau (or -Legendre) collocation, with or without
-projection of each element's end state onto the closure manifold (paper Eqs. 14-20).
+"""How the problem is discretised: Gauss-Radau (or -Legendre) collocation of the constrained
+dynamics, with the closure handled by one of the registered transcriptions
+(:mod:`fivebar_pin.ocp.transcriptions`: projection, the paper's Eqs. 14-20, by default;
+basic = plain; Baumgarte; local coordinates) and the objective by one of
+:mod:`fivebar_pin.ocp.objectives` (Joule heat, Eq. 14, by default).
 
 Mesh: N elements of length h = T / N, Nc collocation points per element at t_kj = t_k + h tau_j.
+With a free horizon (minimum time) T is the last decision variable and h = T / N.
 
 Decision variables, element by element (so that element k's variables z_k are contiguous):
-    w = [x_0,  S_0, mu_1, x_1,  S_1, mu_2, x_2,  ...,  S_{N-1}, mu_N, x_N]
+    w = [x_0,  S_0, mu_1, x_1,  S_1, mu_2, x_2,  ...,  S_{N-1}, mu_N, x_N (, T)]
     S_k = [X_k1, a_k1, tau_k1, lam_k1,  ...,  X_kNc, a_kNc, tau_kNc, lam_kNc]
-    z_k = [x_k, S_k, mu_{k+1}, x_{k+1}]
+    z_k = [x_k, S_k, mu_{k+1}, x_{k+1} (, T)]
 with X_kj = [q; v] the state at a collocation point, a_kj its acceleration, tau_kj the
-actuator torques and lam_kj the loop forces. Constraints of element k:
+actuator torques and lam_kj the loop forces. Constraints of element k (projection):
     Eq. (15), implicit:  M a + C v + G - B tau - J^T lam = 0,  J a + Jdot v = 0
         (the pair is Eq. (7) with the twice-differentiated closure; solving it for a is
         exactly Eq. (8), without forming M^-1 symbolically)
@@ -20,22 +24,26 @@ actuator torques and lam_kj the loop forces. Constraints of element k:
     Eq. (20):  f_c(x_{k+1}) = [eta; J v] = 0                                (projection)
     jump:      |x_{k+1} - x~_{k+1}|_inf <= jump_bound                      (projection)
     Eq. (17):  x_{k+1} = x~_{k+1}                                           (plain)
-Objective Eq. (14): (R/Kt^2) sum_k h sum_j w_j tau_kj^T tau_kj.
-x_0 and x_N are fixed by variable bounds; Eq. (20) is dropped for x_N, which is given on
-the manifold (keeping it would make the constraint Jacobian rank-deficient).
+The other transcriptions' rows are in their files. Objective Eq. (14):
+(R/Kt^2) sum_k h sum_j w_j tau_kj^T tau_kj. x_0 and x_N are fixed by variable bounds; Eq. (20)
+is dropped for x_N, which is given on the manifold (keeping it would make the constraint
+Jacobian rank-deficient). The model's joint limits bound q, v (interior knots and collocation
+points) and tau (collocation points) (:mod:`.limits`).
 
 Derivatives. Every element has the same equations, so the Jacobian of the constraints and
 the Hessian of the Lagrangian of ONE element are derived once (CasADi SX), evaluated for all
 elements by ``Function.map``, and scattered into the global sparse matrices by fixed index
-maps (summing where consecutive elements share the knot x_{k+1}). IPOPT is handed these as
-the ``jac_g``, ``grad_f`` and ``hess_lag`` functions of ``nlpsol``.
+maps (summing where consecutive elements share the knot x_{k+1}, or the free T). Objective
+terms that couple two elements (smoothness across a knot) are one more mapped function over
+the N - 1 knots. Per-element constants (the local coordinates' chart bases) are the NLP's
+parameter vector p, set from the initial guess (:meth:`CollocationNLP.parameters`). IPOPT
+is handed these as the ``jac_g``, ``grad_f`` and ``hess_lag`` functions of ``nlpsol``.
 """
 
 from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from enum import Enum
 
 import casadi as ca
 import numpy as np
@@ -46,6 +54,7 @@ from .budget import ResourceEstimate, check_budget, estimate
 from .collocation import Collocation, CollocationScheme, collocation
 from .limits import limits_report
 from .problem import SwitchProblem
+from .transcriptions import ElementContext, Method, Transcription, transcription_for
 
 # element functions are evaluated on this many threads (FIVEBAR_PIN_THREADS overrides)
 _THREADS = int(os.environ.get("FIVEBAR_PIN_THREADS", max(1, min(os.cpu_count() or 1, 4))))
@@ -53,12 +62,7 @@ _THREADS = int(os.environ.get("FIVEBAR_PIN_THREADS", max(1, min(os.cpu_count() o
 
 MAX_NC = 10  # collocation points per element: beyond this the nodes' weights lose accuracy
 
-
-class Method(Enum):
-    """Transcription of the closure constraints."""
-
-    PROJECTION = "projection"  # Eqs. (18)-(20): knot states projected onto the manifold
-    PLAIN = "plain"  # Eq. (17): plain collocation, drifts off the manifold
+__all__ = ["CollocationNLP", "Layout", "Method", "TranscriptionSettings", "MAX_NC"]
 
 
 @dataclass(frozen=True)
@@ -66,7 +70,8 @@ class TranscriptionSettings:
     """Mesh and method.
 
     Attributes:
-        method: projection (the paper) or plain collocation.
+        method: the transcription (:mod:`.transcriptions`): projection (the paper), plain
+            (= basic), baumgarte, local.
         N: number of elements.
         Nc: collocation points per element.
         scheme: Gauss-Radau IIA (the paper) or Gauss-Legendre.
@@ -83,6 +88,8 @@ class TranscriptionSettings:
             and its velocity drives Eqs. (16), (18). For Radau the last point's projection
             is the knot x_{k+1} itself (Xp = x_{k+1}, nu = 0), which keeps the constraint
             Jacobian full rank. Projection method only.
+        baumgarte_alpha, baumgarte_beta: Baumgarte's gains [1/s], [1/s^2] of
+            J a + Jdot v + alpha J v + beta eta = 0 (Bordalba: 2 and 0.5); baumgarte only.
     """
 
     method: Method = Method.PROJECTION
@@ -92,6 +99,8 @@ class TranscriptionSettings:
     jump_bound: float = ACCEPT_JUMP
     length_scale: float = 0.05
     project_points: bool = False
+    baumgarte_alpha: float = 2.0
+    baumgarte_beta: float = 0.5
 
     def __post_init__(self):
         for name in ("N", "Nc"):
@@ -110,6 +119,10 @@ class TranscriptionSettings:
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
         if self.project_points and self.method is not Method.PROJECTION:
             raise ValueError("project_points needs the projection method")
+        for name in ("baumgarte_alpha", "baumgarte_beta"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -121,8 +134,10 @@ class Layout:
     nc: int  # closure rows
     N: int
     Nc: int
-    n_mu: int  # 2 nc for projection, 0 for plain
+    n_mu: int  # 2 nc for projection, 0 otherwise
     n_pp: int = 0  # per point: Xp (2n) and nu (2nc) when collocation states are projected
+    n_time: int = 0  # 1 when the horizon T is a decision variable (last entry of w)
+    horizon: float = float("nan")  # [s] the T that pack() writes when n_time = 1
 
     @property
     def nx(self) -> int:
@@ -137,12 +152,17 @@ class Layout:
         return self.Nc * self.stage + self.n_mu + self.nx
 
     @property
-    def nz(self) -> int:  # element variables z_k
+    def nz(self) -> int:  # element variables z_k (without T)
         return self.nx + self.stride
 
     @property
     def nw(self) -> int:
-        return self.nx + self.N * self.stride
+        return self.nx + self.N * self.stride + self.n_time
+
+    @property
+    def time_index(self) -> int | None:
+        """Index of T in w (None for a fixed horizon)."""
+        return self.nw - 1 if self.n_time else None
 
     def knot(self, k: int) -> slice:
         start = k * self.stride
@@ -157,8 +177,13 @@ class Layout:
         start = k * self.stride + self.nx + self.Nc * self.stage
         return slice(start, start + self.n_mu)
 
+    def torques(self, k: int, j: int) -> np.ndarray:
+        """Indices of tau_kj in w."""
+        o = self.point(k, j) + 3 * self.n
+        return np.arange(o, o + self.m)
+
     def unpack(self, w: np.ndarray) -> dict[str, np.ndarray]:
-        """Decision vector -> arrays: x (N+1, 2n), X (N, Nc, 2n), a, tau, lam, mu."""
+        """Decision vector -> arrays: x (N+1, 2n), X (N, Nc, 2n), a, tau, lam, mu (and T)."""
         w = np.asarray(w, float).ravel()
         n, m, nc = self.n, self.m, self.nc
         x = np.array([w[self.knot(k)] for k in range(self.N + 1)])
@@ -170,10 +195,13 @@ class Layout:
                "tau": pts[..., 3 * n: 3 * n + m], "lam": pts[..., 3 * n + m: o], "mu": mu}
         if self.n_pp:
             out["Xp"], out["nu"] = pts[..., o: o + 2 * n], pts[..., o + 2 * n:]
+        if self.n_time:
+            out["T"] = float(w[-1])
         return out
 
     def pack(self, x, X, a, tau, lam, mu=None, Xp=None, nu=None) -> np.ndarray:
-        """Inverse of :meth:`unpack` (projected points default to Xp = X, nu = 0)."""
+        """Inverse of :meth:`unpack` (projected points default to Xp = X, nu = 0; a free T to
+        ``horizon``)."""
         w = np.zeros(self.nw)
         for k in range(self.N + 1):
             w[self.knot(k)] = x[k]
@@ -187,6 +215,8 @@ class Layout:
                 w[s: s + self.stage] = np.concatenate(parts)
             if self.n_mu and mu is not None:
                 w[self.mu(k)] = mu[k]
+        if self.n_time:
+            w[-1] = self.horizon
         return w
 
 
@@ -195,10 +225,11 @@ class CollocationNLP:
 
     After construction: ``nlp`` (Function (x, p) -> (f, g)), ``jac_g``, ``grad_f``,
     ``hess_lag`` (the nlpsol custom derivative functions), bounds ``lbw, ubw, lbg, ubg``,
-    ``layout``, ``times`` of knots and collocation points, and ``resources``, the memory and
-    time estimate of :mod:`.budget`. Before anything of size N is built, that estimate is
-    checked (:func:`.budget.check_budget`: ProblemError if the NLP would not fit in memory,
-    or ``time_limit_s`` [s] could not hold its first iterations).
+    ``layout``, ``transcription`` (the registry entry), ``times`` of knots and collocation
+    points for the initial horizon (``mesh(w)`` for a solution's, when T is free), and
+    ``resources``, the memory and time estimate of :mod:`.budget`. Before anything of size N
+    is built, that estimate is checked (:func:`.budget.check_budget`: ProblemError if the NLP
+    would not fit in memory, or ``time_limit_s`` [s] could not hold its first iterations).
     """
 
     def __init__(self, problem: SwitchProblem, settings: TranscriptionSettings,
@@ -209,12 +240,15 @@ class CollocationNLP:
         mech = problem.mechanism
         self.dynamics = dynamics or SymbolicDynamics(mech)
         self.colloc: Collocation = collocation(settings.scheme, settings.Nc)
-        projection = settings.method is Method.PROJECTION
-        nc = mech.n_constraints
-        self.layout = Layout(mech.nv, mech.n_actuated, nc, settings.N, settings.Nc,
-                             2 * nc if projection else 0,
-                             2 * mech.nv + 2 * nc if settings.project_points else 0)
-        self.h = problem.horizon / settings.N
+        self.transcription: Transcription = transcription_for(settings)
+        self.objective = problem.objective
+        nc, nv = mech.n_constraints, mech.nv
+        self.layout = Layout(nv, mech.n_actuated, nc, settings.N, settings.Nc,
+                             self.transcription.n_mu(nv, nc),
+                             2 * nv + 2 * nc if settings.project_points else 0,
+                             1 if self.objective.free_time else 0, problem.horizon)
+        self.n_param = self.transcription.n_param(nv, nc)
+        self.h = problem.horizon / settings.N  # [s] (the initial one when T is free)
         self.times_knots = np.linspace(0.0, problem.horizon, settings.N + 1)
         self.times_points = self.times_knots[:-1, None] + self.h * self.colloc.tau[None, :]
         self._element_functions()
@@ -227,12 +261,11 @@ class CollocationNLP:
 
     # ------------------------------------------------------------------ one element
     def _element_functions(self):
-        lay, dyn, col, h = self.layout, self.dynamics, self.colloc, self.h
+        lay, dyn, col = self.layout, self.dynamics, self.colloc
         n, m, nc, nx = lay.n, lay.m, lay.nc, lay.nx
-        s = self.settings
-        z = ca.SX.sym("z", lay.nz)
-        xk = z[:nx]
-        implicit = dyn.implicit_dynamics_fun()
+        z = ca.SX.sym("z", lay.nz + lay.n_time)
+        # h: a number, or T / N when the horizon is free (T is the element's last entry)
+        h = z[lay.nz] / lay.N if lay.n_time else self.h
         pts, projected = [], []
         o_pp = 3 * n + m + nc
         for j in range(lay.Nc):
@@ -242,73 +275,56 @@ class CollocationNLP:
             if lay.n_pp:
                 projected.append((z[o + o_pp: o + o_pp + nx], z[o + o_pp + nx: o + lay.stage]))
         mu = z[nx + lay.Nc * lay.stage: nx + lay.Nc * lay.stage + lay.n_mu]
-        x_next = z[lay.nz - nx:]
-        # the states where the dynamics hold: X itself, or its projection Xp
-        dyn_states = [p[0] for p in projected] if lay.n_pp else [p[0] for p in pts]
-        xdots = [ca.vertcat(Xd[n:], a) for Xd, (_, a, _, _) in zip(dyn_states, pts, strict=True)]
-        rows_dyn, rows_col = [], []
-        for j, ((X, a, tau, lam), Xd) in enumerate(zip(pts, dyn_states, strict=True)):
-            r_dyn, r_acc = implicit(Xd[:n], Xd[n:], a, tau, lam)
-            rows_dyn += [r_dyn, r_acc]  # Eq. (15)
-            rows_col.append(X - xk - h * sum(col.beta[j, i] * xdots[i] for i in range(lay.Nc)))
-        x_tilde = xk + h * sum(col.w[j] * xdots[j] for j in range(lay.Nc))  # Eq. (18)
-        # Radau IIA is stiffly accurate (tau_Nc = 1, beta_Nc,i = w_i): Eq. (16) at the last
-        # point already states X_kNc = x~_{k+1}. The rows below then use X_kNc, one nonzero
-        # per row where the sum has Nc + 1 (x_k and the Nc point derivatives): the same NLP
-        # with a sparser Jacobian, which cuts the fill of IPOPT's KKT factorisation
-        # (docs/performance.md). Legendre keeps Eq. (18).
-        stiffly_accurate = bool(np.isclose(col.tau[-1], 1.0) and np.allclose(col.beta[-1], col.w))
-        x_end = pts[-1][0] if stiffly_accurate else x_tilde
-        groups = {"dyn": ca.vertcat(*rows_dyn), "col": ca.vertcat(*rows_col)}
-        if lay.n_pp:
-            fc_fun = dyn.constraint_expr_fun()
-            radau = s.scheme is CollocationScheme.RADAU
-            rows_pp, rows_ppm, rows_ppj = [], [], []
-            for j, ((X, *_), (Xp, nu)) in enumerate(zip(pts, projected, strict=True)):
-                if radau and j == lay.Nc - 1:  # X_kNc = x~_{k+1}: its projection is x_{k+1}
-                    rows_pp.append(Xp - x_next)
-                    rows_ppm.append(nu)
-                else:
-                    fc_p = fc_fun(Xp)
-                    rows_pp.append(Xp - X - ca.jacobian(fc_p, Xp).T @ nu)
-                    rows_ppm.append(fc_p / s.length_scale)
-                rows_ppj.append(Xp - X)
-            groups["point_proj"] = ca.vertcat(*rows_pp)
-            groups["point_manifold"] = ca.vertcat(*rows_ppm)
-            groups["point_jump"] = ca.vertcat(*rows_ppj)
-        if s.method is Method.PROJECTION:
-            fc = dyn.constraint_expr_fun()(x_next)
-            dfc = ca.jacobian(fc, x_next)
-            groups["proj"] = x_next - x_end - dfc.T @ mu  # Eq. (19)
-            groups["manifold"] = fc / s.length_scale  # Eq. (20)
-            groups["jump"] = x_next - x_end
-        else:
-            groups["proj"] = x_next - x_end  # Eq. (17)
+        param = ca.SX.sym("p", self.n_param)
+        ctx = ElementContext(z=z, xk=z[:nx], x_next=z[lay.nz - nx: lay.nz], points=pts,
+                             projected=projected, mu=mu, h=h, param=param, n=n, nc=nc,
+                             colloc=col, dynamics=dyn, settings=self.settings)
+        groups = self.transcription.groups(ctx)
         self._groups = {k: v.numel() for k, v in groups.items()}
         g = ca.vertcat(*groups.values())
-        cost = self.problem.joule_coefficient * h * sum(
-            col.w[j] * ca.sumsqr(pts[j][2]) for j in range(lay.Nc))  # Eq. (14)
+        taus = [p[2] for p in pts]
+        c = self.problem.joule_coefficient
+        terms = self.objective.instances()
+        cost = sum((t.element(taus, h, col, c) if w == 1.0 else w * t.element(taus, h, col, c))
+                   for t, w in terms)  # Eq. (14) for the default objective
         sigma = ca.SX.sym("sigma")
         lam_g = ca.SX.sym("lam_g", g.numel())
         jac = ca.jacobian(g, z)
         grad = ca.gradient(cost, z)
         hess = ca.triu(ca.hessian(sigma * cost + ca.dot(lam_g, g), z)[0])
         self._sp_jac, self._sp_hess, self._sp_grad = jac.sparsity(), hess.sparsity(), grad.sparsity()
-
-        def nz(expr):
-            return ca.vertcat(*expr.nonzeros()) if expr.nnz() else ca.SX.zeros(0)
-
         # common subexpression elimination: the RNEA expressions of the Nc points share much
         # (element Jacobian 7900 -> 3800 SX instructions, Hessian 12522 -> 8840), and IPOPT
         # evaluates these functions every iteration (docs/performance.md)
         cse = {"cse": True}
-        self._f_g = ca.Function("element_g", [z], [g], cse)
+        zp = [z, param] if self.n_param else [z]
+        self._f_g = ca.Function("element_g", zp, [g], cse)
         self._f_cost = ca.Function("element_cost", [z], [cost], cse)
-        self._f_jac = ca.Function("element_jac", [z], [nz(jac)], cse)
-        self._f_grad = ca.Function("element_grad", [z], [nz(grad)], cse)
-        self._f_hess = ca.Function("element_hess", [z, sigma, lam_g], [nz(hess)], cse)
-        self._f_x_tilde = ca.Function("element_x_tilde", [z], [x_tilde], cse)
+        self._f_jac = ca.Function("element_jac", zp, [_nonzeros(jac)], cse)
+        self._f_grad = ca.Function("element_grad", [z], [_nonzeros(grad)], cse)
+        self._f_hess = ca.Function("element_hess", zp + [sigma, lam_g], [_nonzeros(hess)], cse)
+        self._f_x_tilde = ca.Function("element_x_tilde", [z], [ctx.x_tilde()], cse)
         self.ng_element = g.numel()
+        self._knot_functions(terms, h_of=lambda zk: zk[2 * m] / lay.N if lay.n_time else self.h)
+
+    def _knot_functions(self, terms, h_of):
+        """Objective terms across a knot: tau_{k-1,Nc} and tau_{k,1} (+ T), k = 1..N-1."""
+        lay, m = self.layout, self.layout.m
+        zk = ca.SX.sym("zk", 2 * m + lay.n_time)
+        parts = [(t.across_knot(zk[:m], zk[m: 2 * m], h_of(zk), self.colloc), w)
+                 for t, w in terms]
+        parts = [(e, w) for e, w in parts if e is not None]
+        self._f_knot = None
+        if not parts or lay.N < 2:
+            return
+        cost = sum(e if w == 1.0 else w * e for e, w in parts)
+        sigma = ca.SX.sym("sigma")
+        grad = ca.gradient(cost, zk)
+        hess = ca.triu(ca.hessian(sigma * cost, zk)[0])
+        self._sp_knot_grad, self._sp_knot_hess = grad.sparsity(), hess.sparsity()
+        self._f_knot = ca.Function("knot_cost", [zk], [cost])
+        self._f_knot_grad = ca.Function("knot_grad", [zk], [_nonzeros(grad)])
+        self._f_knot_hess = ca.Function("knot_hess", [zk, sigma], [_nonzeros(hess)])
 
     def group_rows(self, name: str) -> slice:
         """Rows of one constraint group within an element's g."""
@@ -319,67 +335,103 @@ class CollocationNLP:
             start += size
         raise KeyError(name)
 
+    # ------------------------------------------------------------------ index maps
+    def _element_index(self) -> np.ndarray:
+        """(nz [+1], N): the global index of every element variable (T last if free)."""
+        lay = self.layout
+        offsets = np.arange(lay.N) * lay.stride
+        index = np.arange(lay.nz)[:, None] + offsets[None, :]
+        if lay.n_time:
+            index = np.vstack([index, np.full((1, lay.N), lay.time_index)])
+        return index
+
+    def _knot_index(self) -> np.ndarray:
+        """(2m [+1], N-1): tau_{k-1,Nc}, tau_{k,1} (and T) for the knots k = 1..N-1."""
+        lay = self.layout
+        cols = [np.r_[lay.torques(k - 1, lay.Nc - 1), lay.torques(k, 0),
+                      [lay.time_index] if lay.n_time else []] for k in range(1, lay.N)]
+        return np.array(cols, int).T
+
     # ------------------------------------------------------------------ global scatter
     def _assemble(self):
         lay, N = self.layout, self.settings.N
         nge = self.ng_element
         keep = np.ones((N, nge), bool)
-        if "manifold" in self._groups:
-            keep[N - 1, self.group_rows("manifold")] = False  # x_N is fixed on the manifold
+        for group in self.transcription.last_element_drops:
+            if group in self._groups:
+                keep[N - 1, self.group_rows(group)] = False  # x_N is fixed on the manifold
         self._keep = keep
         flat_keep = keep.ravel()  # element-major, the order of vec(G) below
         row_of = -np.ones(N * nge, int)
         row_of[flat_keep] = np.arange(flat_keep.sum())
         self.ng = int(flat_keep.sum())
-        offsets = np.arange(N) * lay.stride
-        index = (np.arange(lay.nz)[:, None] + offsets[None, :]).ravel(order="F")
+        index = self._element_index()
+        nze = index.shape[0]
 
         w = ca.MX.sym("w", lay.nw)
-        p = ca.MX.sym("p", 0)
+        p = ca.MX.sym("p", N * self.n_param)
         lam_f = ca.MX.sym("lam_f")
         lam_g = ca.MX.sym("lam_g", self.ng)
-        Z = ca.reshape(w[index.tolist()], lay.nz, N)
+        Z = ca.reshape(w[index.ravel(order="F").tolist()], nze, N)
+        P = [ca.reshape(p, self.n_param, N)] if self.n_param else []
 
-        def mapped(fun, *args):
-            return fun.map(N, "thread", _THREADS)(*args)
+        def mapped(fun, *args, count=N):
+            return fun.map(count, "thread", _THREADS)(*args)
 
-        G = ca.vec(mapped(self._f_g, Z))
+        G = ca.vec(mapped(self._f_g, Z, *P))
         g = G[np.flatnonzero(flat_keep).tolist()]
         f = ca.sum2(mapped(self._f_cost, Z))
 
-        def scatter(sp_local, values, nrow, rows_fn, symmetric=False):
-            r_loc, c_loc = sp_local.get_triplet()
-            r_loc, c_loc = np.asarray(r_loc), np.asarray(c_loc)
-            rows, cols, src = [], [], []
-            nnz = len(r_loc)
-            for k in range(N):
-                rk = rows_fn(k, r_loc)
-                ok = rk >= 0
-                rows.append(rk[ok])
-                cols.append(c_loc[ok] + offsets[k])
-                src.append(k * nnz + np.flatnonzero(ok))
+        def scatter(parts, nrow):
+            """parts: (local sparsity, values (vec of K blocks), K, rows_fn, column index
+            (nloc, K)); entries landing on one global position are summed."""
+            rows, cols, src, vals, base = [], [], [], [], 0
+            for sp_local, values, count, rows_fn, col_index in parts:
+                r_loc, c_loc = sp_local.get_triplet()
+                r_loc, c_loc = np.asarray(r_loc, int), np.asarray(c_loc, int)
+                nnz = len(r_loc)
+                for k in range(count):
+                    rk = rows_fn(k, r_loc)
+                    ok = rk >= 0
+                    rows.append(rk[ok])
+                    cols.append(col_index[c_loc[ok], k])
+                    src.append(base + k * nnz + np.flatnonzero(ok))
+                vals.append(values)
+                base += count * nnz
             rows, cols, src = map(np.concatenate, (rows, cols, src))
             sp, mapping = ca.Sparsity.triplet(nrow, lay.nw, rows.tolist(), cols.tolist(), True)
             mapping = np.asarray(mapping, int).ravel()
-            summer = ca.DM(ca.Sparsity.triplet(sp.nnz(), N * nnz, mapping.tolist(),
+            summer = ca.DM(ca.Sparsity.triplet(sp.nnz(), base, mapping.tolist(),
                                                src.tolist()), 1.0)
-            return ca.MX(sp, ca.mtimes(summer, values)), sp
+            return ca.MX(sp, ca.mtimes(summer, ca.vertcat(*vals))), sp
 
-        jac_vals = ca.vec(mapped(self._f_jac, Z))
-        jac, self.jac_sparsity = scatter(self._sp_jac, jac_vals, self.ng,
-                                         lambda k, r: row_of[k * nge + r])
+        jac_vals = ca.vec(mapped(self._f_jac, Z, *P))
+        jac, self.jac_sparsity = scatter(
+            [(self._sp_jac, jac_vals, N, lambda k, r: row_of[k * nge + r], index)], self.ng)
         grad_vals = ca.vec(mapped(self._f_grad, Z))
         grad_rows = self._sp_grad.get_triplet()[0]
-        grad_sp = ca.Sparsity.triplet(1, lay.nz, [0] * len(grad_rows), list(grad_rows))
-        grad, _ = scatter(grad_sp, grad_vals, 1, lambda k, r: np.zeros_like(r))
+        grad_sp = ca.Sparsity.triplet(1, nze, [0] * len(grad_rows), list(grad_rows))
+        grad_parts = [(grad_sp, grad_vals, N, lambda k, r: np.zeros_like(r), index)]
         # multipliers back to elements: dropped rows get zero
         gather = ca.DM(ca.Sparsity.triplet(N * nge, self.ng, np.flatnonzero(flat_keep).tolist(),
                                            list(range(self.ng))), 1.0)
         lam_elements = ca.reshape(ca.mtimes(gather, lam_g), nge, N)
-        hess_vals = ca.vec(self._f_hess.map(N, "thread", _THREADS)(Z, ca.repmat(lam_f, 1, N),
-                                                        lam_elements))
-        hess_local_rows = lambda k, r: r + offsets[k]  # noqa: E731
-        hess, self.hess_sparsity = scatter(self._sp_hess, hess_vals, lay.nw, hess_local_rows)
+        hess_vals = ca.vec(mapped(self._f_hess, Z, *P, ca.repmat(lam_f, 1, N), lam_elements))
+        hess_parts = [(self._sp_hess, hess_vals, N, lambda k, r: index[r, k], index)]
+        if self._f_knot is not None:  # objective terms across the knots
+            kidx = self._knot_index()
+            K = N - 1
+            ZK = ca.reshape(w[kidx.ravel(order="F").tolist()], kidx.shape[0], K)
+            f = f + ca.sum2(mapped(self._f_knot, ZK, count=K))
+            krows = self._sp_knot_grad.get_triplet()[0]
+            ksp = ca.Sparsity.triplet(1, kidx.shape[0], [0] * len(krows), list(krows))
+            grad_parts.append((ksp, ca.vec(mapped(self._f_knot_grad, ZK, count=K)), K,
+                               lambda k, r: np.zeros_like(r), kidx))
+            hess_parts.append((self._sp_knot_hess,
+                               ca.vec(mapped(self._f_knot_hess, ZK, ca.repmat(lam_f, 1, K),
+                                             count=K)), K, lambda k, r: kidx[r, k], kidx))
+        grad, _ = scatter(grad_parts, 1)
+        hess, self.hess_sparsity = scatter(hess_parts, lay.nw)
         self.nlp = ca.Function("nlp", [w, p], [f, g], ["x", "p"], ["f", "g"])
         self.jac_g = ca.Function("nlp_jac_g", [w, p], [g, jac], ["x", "p"], ["g", "jac_g_x"])
         self.grad_f = ca.Function("nlp_grad_f", [w, p], [f, grad], ["x", "p"],
@@ -405,8 +457,10 @@ class CollocationNLP:
                 lbw[o: o + 2 * n], ubw[o: o + 2 * n] = x_lo, x_hi
                 lbw[o + 3 * n: o + 3 * n + lay.m] = -lim.tau_max
                 ubw[o + 3 * n: o + 3 * n + lay.m] = lim.tau_max
+        if lay.n_time:
+            lbw[-1], ubw[-1] = prob.horizon_range
         lbg, ubg = np.zeros((s.N, self.ng_element)), np.zeros((s.N, self.ng_element))
-        for group in ("jump", "point_jump"):
+        for group in self.transcription.jump_groups:
             if group in self._groups:
                 lbg[:, self.group_rows(group)] = -s.jump_bound
                 ubg[:, self.group_rows(group)] = s.jump_bound
@@ -414,20 +468,87 @@ class CollocationNLP:
         self.lbg, self.ubg = lbg.ravel()[self._keep.ravel()], ubg.ravel()[self._keep.ravel()]
 
     # ------------------------------------------------------------------ helpers
+    def parameters(self, w0: np.ndarray) -> np.ndarray:
+        """The NLP's parameter vector p for a solve started from ``w0`` (empty unless the
+        transcription has per-element constants: the local coordinates' chart bases)."""
+        if not self.n_param:
+            return np.zeros(0)
+        return self.transcription.parameters(self, np.asarray(w0, float))
+
+    def dynamics_constraint_jacobian_fun(self) -> ca.Function:
+        """x -> d f_c / dx (2 nc, 2 n), numeric use (charts)."""
+        if not hasattr(self, "_dfc"):
+            x = ca.SX.sym("x", self.layout.nx)
+            fc = self.dynamics.constraint_expr_fun()(x)
+            self._dfc = ca.Function("dfc_dx", [x], [ca.jacobian(fc, x)])
+        return self._dfc
+
+    def mesh(self, w: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """(h [s], knot times (N+1,), collocation times (N, Nc)) of a decision vector: the
+        fixed mesh, or the one its free T scales to."""
+        if not self.layout.n_time:
+            return self.h, self.times_knots, self.times_points
+        T = float(np.asarray(w).ravel()[-1])
+        knots = np.linspace(0.0, T, self.settings.N + 1)
+        h = T / self.settings.N
+        return h, knots, knots[:-1, None] + h * self.colloc.tau[None, :]
+
+    def objective_hessian_scale(self) -> float | None:
+        """IPOPT's "hessian" objective scaling: 1 / (the objective's mean Hessian diagonal
+        with respect to one torque sample), 1 / (2 (R/Kt^2) h mean_j w_j) for Joule heat;
+        None (IPOPT's 1) when the objective does not involve the torques (minimum time)."""
+        c = self.problem.joule_coefficient
+        total = sum(w * t.torque_hessian(self.h, self.colloc, c)
+                    for t, w in self.objective.instances())
+        return 1.0 / total if total > 0 else None
+
+    def objective_terms(self, w: np.ndarray) -> dict[str, float]:
+        """The value of each objective term (unweighted) at a decision vector."""
+        parts = self.layout.unpack(w)
+        h, *_ = self.mesh(w)
+        out = {}
+        for term, _ in self.objective.instances():
+            out[term.name] = term.value(parts["tau"], h, self.colloc,
+                                        self.problem.joule_coefficient)
+        return out
+
     def solution_report(self, w: np.ndarray) -> dict:
-        """Summary entries of a solution that this module owns: ``limits`` (the largest use
-        of each joint limit at the knots and collocation points, :mod:`.limits`),
+        """Summary entries of a solution that this module owns: ``objective`` (expression,
+        weighted value, each term), ``horizon`` (T and whether it was free), ``limits`` (the
+        largest use of each joint limit at the knots and collocation points, :mod:`.limits`),
         ``extra_rejections`` (limits the NLP had to keep and the solution breaks) and
         ``warnings`` (model limits broken while ignored), for :func:`result.acceptance`."""
         parts = self.layout.unpack(w)
         n = self.layout.n
-        times = np.concatenate([self.times_knots, self.times_points.ravel()])
+        h, t_knots, t_points = self.mesh(w)
+        times = np.concatenate([t_knots, t_points.ravel()])
         states = np.vstack([parts["x"], parts["X"].reshape(-1, 2 * n)])
         tau = parts["tau"].reshape(-1, self.layout.m)
         entry, rejections, warnings = limits_report(
-            self.problem, times, states[:, :n], states[:, n:], tau, self.times_points.ravel())
-        return {"limits": entry, "extra_rejections": rejections, "warnings": warnings}
+            self.problem, times, states[:, :n], states[:, n:], tau, t_points.ravel())
+        terms = self.objective_terms(w)
+        weights = dict(self.objective.terms)
+        lo, hi = self.problem.horizon_range
+        horizon = {"T_s": float(t_knots[-1]), "free": bool(self.layout.n_time),
+                   "bounds_s": [lo, hi] if self.layout.n_time else None}
+        if self.layout.n_time and not lo * (1 + 1e-6) < t_knots[-1] < hi * (1 - 1e-6):
+            warnings = warnings + [f"the free horizon T = {t_knots[-1]:.4g} s is at its bound "
+                                   f"[{lo:g}, {hi:g}] s"]
+        method = {"method": self.settings.method.value, "about": self.transcription.summary}
+        if self.settings.method is Method.BAUMGARTE:
+            method.update(alpha_per_s=self.settings.baumgarte_alpha,
+                          beta_per_s2=self.settings.baumgarte_beta)
+        return {"transcription": method,
+                "objective": {"expression": str(self.objective),
+                              "value": float(sum(weights[k] * v for k, v in terms.items())),
+                              "terms": terms},
+                "horizon": horizon, "limits": entry, "extra_rejections": rejections,
+                "warnings": warnings}
 
     def x_tilde(self, w: np.ndarray) -> np.ndarray:
         """(N, 2n): the unprojected quadrature end states x~_{k+1} of Eq. (18)."""
         return np.array(self._Z_fun(w)).T
+
+
+def _nonzeros(expr):
+    return ca.vertcat(*expr.nonzeros()) if expr.nnz() else ca.SX.zeros(0)
