@@ -215,8 +215,18 @@ def cmd_switch(args) -> int:
                             torque_bound=args.torque_bound, velocity_bound=args.velocity_bound,
                             use_model_limits=not args.ignore_limits, objective=args.objective,
                             horizon_bounds=args.T_bounds)
-    result = plan_switch(problem, settings, guess=guess, options=options, quiet=args.quiet,
-                         time_limit_s=args.time_limit)
+    if args.starts > 1 or args.winding != "as-given":  # batch/: windings, multi-start on Dask
+        from .batch.engine import Engine
+        from .batch.multistart import plan_with_starts
+
+        result = plan_with_starts(problem, settings, guess, options, args.quiet,
+                                  args.time_limit, args.starts, args.winding,
+                                  Engine(workers=args.workers, address=args.scheduler),
+                                  writable_directory(Path(args.store), "--store")
+                                  if args.store else None)
+    else:
+        result = plan_switch(problem, settings, guess=guess, options=options, quiet=args.quiet,
+                             time_limit_s=args.time_limit)
     wanted = result_path(out_dir / name)
     try:
         path = result.save(wanted, force=args.force)
@@ -405,6 +415,24 @@ def _add_gain_args(p) -> None:
                    help="[N m s/rad] on every joint")
 
 
+def _add_engine_args(p, store_default: str | None = None) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=_integer(1, 512), metavar="K",
+                   help="local Dask workers, one process each (default: one per core)")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a running Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--store", default=store_default, metavar="DIR",
+                   help="per-task records (Parquet) read first: a repeated or interrupted run "
+                        "recomputes nothing done" + (f" (default {store_default})"
+                                                    if store_default else ""))
+
+
+def _cmd_atlas(args) -> int:
+    from .batch.atlas import cmd_atlas
+
+    return cmd_atlas(args)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with errors in one line (the usage is one --help away), exit code 2."""
 
@@ -501,7 +529,37 @@ def build_parser() -> argparse.ArgumentParser:
                    help="replace an existing result of that name (atomically)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--starts", type=_integer(1), default=1, metavar="K",
+                   help="multi-start: solve K guesses of a portfolio in parallel (Dask), keep "
+                        "the least accepted Joule energy (default 1)")
+    p.add_argument("--winding", default="as-given",
+                   choices=("as-given", "nearest-start", "nearest-guess"),
+                   help="how the goal's revolute angles are represented mod 2 pi (default "
+                        "as-given; nearest-guess needs --guess FILE)")
+    _add_engine_args(p)
     p.set_defaults(func=cmd_switch)
+
+    p = sub.add_parser("atlas", help="mode atlas: holding power, best mode, switch energy "
+                                     "and payback over a grid of end-effector points (Dask)")
+    _add_model_args(p)
+    p.add_argument("--grid", type=_integer(1, 200), default=25, metavar="N",
+                   help="N x N cells (default 25)")
+    p.add_argument("--x-range", nargs=2, type=FINITE, metavar=("XMIN", "XMAX"),
+                   help="[m] (default: the five-bar's workspace)")
+    p.add_argument("--y-range", nargs=2, type=FINITE, metavar=("YMIN", "YMAX"), help="[m]")
+    p.add_argument("--from", dest="q_from", nargs="+", type=FINITE, metavar="Q",
+                   help="start configuration (as for switch; default q_I)")
+    p.add_argument("--N", type=_integer(2), default=20,
+                   help="elements of each switch solve (default 20)")
+    p.add_argument("--T", type=POSITIVE, default=1.5, help="switch horizon [s] (default 1.5)")
+    p.add_argument("--no-switch", action="store_true",
+                   help="kinematics and holding power only (no switch solves)")
+    p.add_argument("--out", default="results/atlas",
+                   help="directory of the figures and atlas.html (default results/atlas)")
+    p.add_argument("--json", action="store_true", help="print the cells as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    _add_engine_args(p, store_default="results/atlas/store")
+    p.set_defaults(func=_cmd_atlas)
 
     p = sub.add_parser("show", help="print a saved result's summary (checked on load)")
     p.add_argument("result")

@@ -136,24 +136,36 @@ def test_homotopy_strategy_reaches_the_goal_in_steps(fivebar, goal_cfg, first):
 
 def test_goal_windings_of_example1(example1):
     """All four five-bar joints are unbounded revolute joints: 8 other windings, each the
-    same pose (closure 0) one turn apart from the given goal, actuated joints first."""
-    windings = goal_windings(example1)
-    assert [label for label, _ in windings][:4] == ["A0-2pi", "A0+2pi", "B0-2pi", "B0+2pi"]
+    same pose (closure 0), actuated links first. "A0+2pi" turns the paper's phi (link A0C)
+    once more: Pinocchio's A0 +2 pi and the relative joint C -2 pi (rho unchanged)."""
+    from fivebar_pin.examples import is_paper_fivebar
+
+    windings = dict(goal_windings(example1))
+    assert list(windings)[:4] == ["A0-2pi", "A0+2pi", "B0-2pi", "B0+2pi"]
     assert len(windings) == 8
+    mech = example1.mechanism
+    names = mech.joint_names
     q0 = example1.x_goal[:4]
-    for _, q in windings:
-        assert np.sum(np.abs(q - q0) > 1e-12) == 1
-        assert np.max(np.abs(q - q0)) == pytest.approx(2 * np.pi)
-        assert np.max(np.abs(example1.mechanism.closure_residual(q))) < 1e-9
+    dq = windings["A0+2pi"] - q0
+    assert dq[names.index("A0")] == pytest.approx(2 * np.pi)
+    assert dq[names.index("C")] == pytest.approx(-2 * np.pi)
+    assert is_paper_fivebar(mech)
+    paper = fb.q_pinocchio_to_paper(windings["A0+2pi"], names) - \
+        fb.q_pinocchio_to_paper(q0, names)
+    np.testing.assert_allclose(paper, [2 * np.pi, 0, 0, 0], atol=1e-12)
+    for q in windings.values():
+        assert np.max(np.abs(mech.closure_residual(q))) < 1e-9
 
 
 def test_choose_winding(example1):
-    """nearest-start puts every goal angle within pi of the start's; Example 1's A0 goal
+    """nearest-start puts every paper angle within pi of the start's: Example 1's phi goal
     -3.25 rad becomes -3.25 + 2 pi = 3.03 rad (the issue's cheap way round)."""
+    names = example1.mechanism.joint_names
     q = choose_winding(example1, "nearest-start")
-    assert np.all(np.abs(q - example1.x_start[:4]) <= np.pi)
-    a0 = example1.mechanism.joint_names.index("A0")
-    assert q[a0] == pytest.approx(example1.x_goal[a0] + 2 * np.pi)
+    paper = fb.q_pinocchio_to_paper(q, names)
+    assert np.all(np.abs(paper - fb.q_pinocchio_to_paper(example1.x_start[:4], names)) <= np.pi)
+    given = fb.q_pinocchio_to_paper(example1.x_goal[:4], names)
+    assert paper[0] == pytest.approx(given[0] + 2 * np.pi)
     np.testing.assert_array_equal(choose_winding(example1, "as-given"), example1.x_goal[:4])
     with pytest.raises(ValueError, match="needs a guess"):
         choose_winding(example1, "nearest-guess")

@@ -1,0 +1,374 @@
+"""Mode atlas: over a grid of end-effector points, is it worth switching modes to hold a load?
+
+For every cell (x, y) [m] of a grid and every output (working) mode of the mechanism's legs
+(the five-bar: the paper's (s_A, s_B), labels "++", "+-", "-+", "--"):
+
+- ``reachable``: the inverse kinematics has a solution in that mode (on the start's input
+  mode if there is one there, else on any);
+- ``holding_power_W``: the Joule power (R/Kt^2) tau^T tau [W] of the static holding torques
+  (Eq. 8 with x_dot = 0) there;
+- ``best_mode``: the reachable mode of least holding power;
+- ``switch_energy_J``: the Joule energy [J] of the planned transfer from the atlas's start
+  configuration (at rest) to the cell in that mode (an accepted :func:`plan_switch` on a
+  coarse mesh, ``AtlasSettings.N``); None where the solve is not accepted;
+- ``payback_s``: how long holding in that mode must last before switching into it pays:
+  (E[m] - E[m0]) / (P[m0] - P[m]) [s], with m0 the start's own output mode at the cell (the
+  no-switch alternative). 0 for m0 itself and where switching costs no more than going
+  there in m0; None where m does not save holding power or m0 / m is unreachable.
+
+Each cell is one pure task (:func:`cell_task`) keyed by the SHA-256 of its inputs; records
+go to a :class:`~.store.TaskStore` (``DIR/cells/<key>.parquet``) as they finish, so an
+interrupted or repeated atlas resumes and recomputes nothing done; a cell that fails is
+recorded with its reason. The mechanism is any 2-DOF planar closed chain with mode
+kinematics (:func:`fivebar_pin.modes.mode_kinematics`); the grid range defaults to the
+paper's five-bar reach and must be given for other mechanisms.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .engine import Engine, run_tasks, stderr_progress
+from .multistart import ModelSpec
+from .store import TaskStore, finite_or_none
+
+VERSION = 1  # of the cell record; bump when cell_task's meaning changes
+
+
+@dataclass(frozen=True)
+class AtlasSettings:
+    """What every cell computes.
+
+    Attributes:
+        N: elements of the switch solves (coarse: 2500 solves for a 25 x 25 grid).
+        Nc: collocation points per element.
+        horizon: T [s] of the switch.
+        switch: plan the switch energies (False: kinematics and statics only).
+        max_iter: IPOPT iterations per switch solve.
+        time_limit_s: per switch solve [s].
+    """
+
+    N: int = 20
+    Nc: int = 4
+    horizon: float = 1.5
+    switch: bool = True
+    max_iter: int = 500
+    time_limit_s: float = 30.0
+
+
+@dataclass(frozen=True)
+class CellTask:
+    """Everything one cell needs; :meth:`key` hashes all of it."""
+
+    model: ModelSpec
+    x: float
+    y: float
+    q_start: tuple[float, ...]
+    settings: AtlasSettings
+    version: int = VERSION
+
+    def key(self) -> str:
+        text = json.dumps(asdict(self), sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+def mode_label(working) -> str:
+    """(+1, -1) -> "+-"."""
+    return "".join("+" if s > 0 else "-" for s in working)
+
+
+def _modes_of(mech):
+    from ..modes import mode_kinematics
+
+    kin = mode_kinematics(mech)
+    return kin, [tuple(m) for m in itertools.product((1, -1), repeat=len(kin.legs))]
+
+
+def cell_task(task: CellTask) -> dict:
+    """One cell of the atlas (pure; see the module docstring for the quantities)."""
+    from ..dynamics import SymbolicDynamics
+    from ..errors import FivebarPinError
+    from ..ocp.problem import SwitchProblem
+    from ..ocp.solve import SolverOptions
+    from ..ocp.transcription import TranscriptionSettings
+    from ..planner import plan_switch
+
+    t0 = time.perf_counter()
+    mech = task.model.load()
+    kin, modes = _modes_of(mech)
+    dyn = SymbolicDynamics(mech)
+    q0 = np.asarray(task.q_start, float)
+    start_labels = kin.labels(q0)
+    m0 = mode_label(start_labels.working)
+    point = np.array([task.x, task.y])
+    reachable, power, energy, reasons, configs = {}, {}, {}, {}, {}
+    for mode in modes:
+        label = mode_label(mode)
+        q = None
+        for assembly in (start_labels.assembly, None):
+            try:
+                q = kin.inverse_kinematics(point, working=mode, assembly=assembly, q_ref=q0)
+                break
+            except FivebarPinError as exc:
+                reasons[label] = str(exc)[:300]
+        reachable[label] = q is not None
+        if q is None:
+            continue
+        reasons.pop(label, None)
+        configs[label] = q
+        tau, _ = dyn.static_torques(q)
+        power[label] = finite_or_none(float(tau @ tau))
+    settings = TranscriptionSettings(N=task.settings.N, Nc=task.settings.Nc)
+    options = SolverOptions(max_iter=task.settings.max_iter, progress=False)
+    if task.settings.switch:
+        for label, q in configs.items():
+            try:
+                problem = SwitchProblem(mech, np.r_[q0, np.zeros(mech.nv)],
+                                        np.r_[q, np.zeros(mech.nv)], task.settings.horizon)
+                result = plan_switch(problem, settings, options=options, quiet=True,
+                                     time_limit_s=task.settings.time_limit_s)
+            except FivebarPinError as exc:
+                energy[label], reasons[label] = None, f"switch: {exc}"[:300]
+                continue
+            energy[label] = (finite_or_none(result.summary["joule_energy_J"])
+                             if result.accepted else None)
+            if not result.accepted:
+                reasons[label] = "switch: " + "; ".join(result.rejection_reasons)[:300]
+    best = min((lbl for lbl in power if power[lbl] is not None), key=lambda lbl: power[lbl],
+               default=None)
+    payback = {}
+    for label in power:
+        payback[label] = _payback(label, m0, power, energy)
+    return {"x": task.x, "y": task.y, "status": "ok", "start_mode": m0,
+            "reachable": reachable, "holding_power_W": power, "best_mode": best,
+            "switch_energy_J": energy, "payback_s": payback, "reasons": reasons,
+            "time_s": time.perf_counter() - t0}
+
+
+def _payback(m, m0, power, energy):
+    if m == m0:
+        return 0.0 if power.get(m0) is not None else None
+    p, p0 = power.get(m), power.get(m0)
+    e, e0 = energy.get(m), energy.get(m0)
+    if None in (p, p0, e, e0) or p >= p0:
+        return None
+    return max(0.0, (e - e0) / (p0 - p))
+
+
+# ---------------------------------------------------------------------- the grid
+def default_range(mechanism, samples: int = 121) -> tuple[tuple[float, float], tuple[float, float]]:
+    """(x range, y range) [m] of the paper's five-bar's workspace: the bounding box of the
+    points of a ``samples`` x ``samples`` grid over the disc P can reach around A0
+    (l_A0C + l_CP) that have an inverse-kinematics solution, padded by one sample."""
+    from .. import fivebar as fb
+    from ..errors import ProblemError
+    from ..examples import is_paper_fivebar
+
+    if not is_paper_fivebar(mechanism):
+        raise ProblemError("atlas: give --x-range and --y-range for this mechanism (the "
+                           "default range is the paper's five-bar's)")
+    g = fb.PAPER_GEOMETRY
+    reach = g.l_A0C + g.l_CP
+    xs = g.A0[0] + np.linspace(-reach, reach, samples)
+    ys = g.A0[1] + np.linspace(-reach, reach, samples)
+    ok = np.array([[bool(fb.inverse_kinematics([x, y])) for x in xs] for y in ys])
+    iy, ix = np.nonzero(ok)
+    step = xs[1] - xs[0]
+    return ((float(xs[ix.min()] - step), float(xs[ix.max()] + step)),
+            (float(ys[iy.min()] - step), float(ys[iy.max()] + step)))
+
+
+def grid_points(x_range, y_range, n: int) -> list[tuple[float, float]]:
+    """n x n cell centres [m], row by row (y outer, x inner)."""
+    xs = np.linspace(*x_range, n + 1)
+    ys = np.linspace(*y_range, n + 1)
+    cx, cy = (xs[:-1] + xs[1:]) / 2, (ys[:-1] + ys[1:]) / 2
+    return [(float(x), float(y)) for y in cy for x in cx]
+
+
+def run_atlas(mechanism, q_start: np.ndarray, n: int, store_dir: str | Path | None,
+              engine: Engine, settings: AtlasSettings = AtlasSettings(),
+              x_range=None, y_range=None, quiet: bool = False) -> dict:
+    """Compute (or read from the store) every cell of an n x n grid; returns
+    ``{"cells": [...], "grid": {...}, "stats": {...}}`` with the cells in grid order."""
+    from ..errors import ProblemError
+
+    if x_range is None or y_range is None:
+        dx, dy = default_range(mechanism)
+        x_range, y_range = x_range or dx, y_range or dy
+    try:
+        model = ModelSpec.of(mechanism)
+    except ValueError as exc:
+        raise ProblemError(str(exc)) from None
+    tasks = {}
+    for x, y in grid_points(x_range, y_range, n):
+        task = CellTask(model, x, y, tuple(map(float, q_start)), settings)
+        tasks[task.key()] = task
+    store = TaskStore(store_dir, "cells") if store_dir is not None else None
+
+    def describe(rec):
+        if rec.get("status") == "failed":
+            return f"failed: {rec.get('reason', '')[:80]}"
+        return (f"({rec['x']:.3f}, {rec['y']:.3f}) m: best mode {rec.get('best_mode')}, "
+                f"{sum(bool(v) for v in rec.get('reachable', {}).values())} modes reachable")
+
+    progress = None if quiet else stderr_progress("cell", describe)
+    records, stats = run_tasks(cell_task, tasks, store, engine, progress, prefix="cell")
+    cells = []
+    for key, task in tasks.items():
+        rec = dict(records[key])
+        rec.setdefault("x", task.x)
+        rec.setdefault("y", task.y)
+        cells.append(rec)
+    return {"cells": cells, "grid": {"n": n, "x_range_m": list(x_range),
+                                     "y_range_m": list(y_range), "settings": asdict(settings)},
+            "stats": stats}
+
+
+def atlas_json(atlas: dict) -> dict:
+    """The documented JSON: ``{"cells": [{"x", "y", "holding_power_W", "best_mode",
+    "switch_energy_J", "payback_s"}]}`` (plus status and reason of failed cells)."""
+    keys = ("x", "y", "holding_power_W", "best_mode", "switch_energy_J", "payback_s")
+    cells = []
+    for c in atlas["cells"]:
+        entry = {k: c.get(k) for k in keys}
+        if c.get("status") == "failed":
+            entry.update(status="failed", reason=c.get("reason"))
+        cells.append(entry)
+    return {"cells": cells}
+
+
+# ---------------------------------------------------------------------- figures
+def _grid_values(atlas, what: str, mode: str | None):
+    n = atlas["grid"]["n"]
+    out = np.full((n, n), np.nan)
+    for i, c in enumerate(atlas["cells"]):
+        v = c.get(what)
+        if isinstance(v, dict):
+            v = v.get(mode)
+        if v is not None and not isinstance(v, str):
+            out[i // n, i % n] = v
+    return out
+
+
+def write_figures(atlas: dict, out_dir: str | Path, stem: str = "atlas") -> list[Path]:
+    """Heat maps (PNG and SVG) of holding power, switch energy and payback per mode and of
+    the best mode, and ``<stem>.html``, one page embedding the PNGs; returns the paths."""
+    import base64
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..result import atomic_write
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    g = atlas["grid"]
+    extent = [*g["x_range_m"], *g["y_range_m"]]
+    modes = sorted({m for c in atlas["cells"] for m in (c.get("reachable") or {})})
+    written, pngs = [], []
+
+    def save(fig, name):
+        for ext in ("png", "svg"):
+            path = out / f"{stem}_{name}.{ext}"
+            atomic_write(path, lambda f, e=ext: fig.savefig(f, format=e, dpi=110,
+                                                            bbox_inches="tight"))
+            written.append(path)
+        pngs.append(out / f"{stem}_{name}.png")
+        plt.close(fig)
+
+    for what, unit, title in (("holding_power_W", "W", "holding Joule power"),
+                              ("switch_energy_J", "J", "switch energy from the start"),
+                              ("payback_s", "s", "payback time")):
+        fig, axes = plt.subplots(1, len(modes), figsize=(3.2 * len(modes), 3.2), squeeze=False)
+        for ax, mode in zip(axes[0], modes):
+            im = ax.imshow(_grid_values(atlas, what, mode), origin="lower", extent=extent,
+                           cmap="viridis")
+            ax.set_title(f"mode {mode}")
+            ax.set_xlabel("x [m]")
+            fig.colorbar(im, ax=ax, shrink=0.8, label=unit)
+        axes[0][0].set_ylabel("y [m]")
+        fig.suptitle(title)
+        save(fig, what)
+    best = np.full((g["n"], g["n"]), np.nan)
+    for i, c in enumerate(atlas["cells"]):
+        if c.get("best_mode") in modes:
+            best[i // g["n"], i % g["n"]] = modes.index(c["best_mode"])
+    fig, ax = plt.subplots(figsize=(4.2, 3.6))
+    cmap = plt.get_cmap("tab10", max(len(modes), 1))
+    im = ax.imshow(best, origin="lower", extent=extent, cmap=cmap, vmin=-0.5,
+                   vmax=len(modes) - 0.5)
+    bar = fig.colorbar(im, ax=ax, ticks=range(len(modes)))
+    bar.ax.set_yticklabels(modes)
+    ax.set_title("best mode (least holding power)")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    save(fig, "best_mode")
+    stats = atlas.get("stats", {})
+    body = "".join(f'<h2>{p.stem.removeprefix(stem + "_")}</h2><img src="data:image/png;base64,'
+                   f'{base64.b64encode(p.read_bytes()).decode()}">' for p in pngs)
+    html = (f"<!doctype html><html><head><meta charset='utf-8'><title>Mode atlas</title>"
+            f"</head><body><h1>Mode atlas</h1><p>{g['n']} x {g['n']} cells, x "
+            f"{g['x_range_m']} m, y {g['y_range_m']} m; {stats.get('computed', 0)} computed, "
+            f"{stats.get('reused', 0)} from the store, {stats.get('failed', 0)} failed.</p>"
+            f"{body}</body></html>")
+    path = out / f"{stem}.html"
+    atomic_write(path, lambda f: f.write(html.encode()))
+    written.append(path)
+    return written
+
+
+def cmd_atlas(args) -> int:
+    """``fivebar-pin atlas``: compute (or resume) the atlas, write figures, atlas.json and
+    atlas.html to ``--out``, print a summary or ``--json``. Exit 0 when every cell was
+    computed, 1 when some failed (each recorded with its reason in the store)."""
+    from ..cli import EXIT_OK, EXIT_REJECTED, _mechanism, _print_json, writable_directory
+    from ..errors import ProblemError
+    from ..modes import mode_kinematics
+    from ..result import atomic_write, json_default
+
+    out = writable_directory(Path(args.out))
+    store = writable_directory(Path(args.store), "--store") if args.store else None
+    mech = _mechanism(args)
+    kin = mode_kinematics(mech)
+    if args.q_from:
+        q_start, _ = kin.user_configuration(args.q_from)
+    else:
+        q_start = kin.default_start()
+    for name in ("x_range", "y_range"):
+        r = getattr(args, name)
+        if r is not None and not r[0] < r[1]:
+            raise ProblemError(f"--{name.replace('_', '-')}: want MIN < MAX, got {r}")
+    settings = AtlasSettings(N=args.N, horizon=args.T, switch=not args.no_switch)
+    engine = Engine(workers=args.workers, address=args.scheduler)
+    atlas = run_atlas(mech, q_start, args.grid, store, engine, settings,
+                      tuple(args.x_range) if args.x_range else None,
+                      tuple(args.y_range) if args.y_range else None, quiet=args.quiet)
+    figures = write_figures(atlas, out)
+    doc = {**atlas_json(atlas), "grid": atlas["grid"], "stats": atlas["stats"]}
+    atomic_write(out / "atlas.json",
+                 lambda f: f.write(json.dumps(doc, indent=1, default=json_default).encode()))
+    stats = atlas["stats"]
+    if args.json:
+        _print_json(atlas_json(atlas))
+    else:
+        best = {}
+        for c in atlas["cells"]:
+            if c.get("best_mode"):
+                best[c["best_mode"]] = best.get(c["best_mode"], 0) + 1
+        print(f"atlas       {args.grid} x {args.grid} cells: {stats['computed']} computed, "
+              f"{stats['reused']} from the store, {stats['failed']} failed, "
+              f"{stats['wall_s']:.1f} s")
+        print(f"best mode   " + ", ".join(f"{m}: {k} cells" for m, k in sorted(best.items())))
+        print(f"figures     {out / 'atlas.html'} ({len(figures) - 1} heat maps)")
+        if store:
+            print(f"store       {store / 'cells'}")
+    return EXIT_OK if stats["failed"] == 0 else EXIT_REJECTED

@@ -1,0 +1,158 @@
+"""Run many pure tasks on Dask (``dask.distributed``), store first, interrupts that stop.
+
+As the distributed documentation shows: a ``Client`` on a ``LocalCluster`` (default: one
+single-threaded worker process per core) or on any scheduler (``address``); the tasks are
+submitted with ``Client.map`` under keys derived from their inputs (``pure``: the same
+input is one task), and collected with ``as_completed``. The engine:
+
+- reads the store first and submits only the tasks it has no record of (an interrupted or
+  repeated run recomputes nothing done);
+- writes each task's record to the store as soon as it arrives (client side, so any
+  cluster works and a killed run keeps every finished task);
+- records a task that raised, or whose worker died (``KilledWorker`` after
+  ``allowed_failures`` reschedulings), as ``{"status": "failed", "reason": ...}``: it is
+  never lost and never retried forever (a later run sees its record and skips it);
+- prints a progress line per finished task (``progress``);
+- on KeyboardInterrupt (Ctrl-C; SIGTERM in the CLI) cancels every pending future, closes a
+  cluster it started (which ends its worker processes) and re-raises.
+
+Workers carry no global state: a task function gets everything in its argument and builds
+what it needs; worker processes get ``FIVEBAR_PIN_THREADS=1`` and ``OMP_NUM_THREADS=1`` so
+that K workers use K cores.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Callable
+
+from .store import TaskStore
+
+WORKER_ENV = {"FIVEBAR_PIN_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+              "MKL_NUM_THREADS": "1"}
+
+
+@dataclass(frozen=True)
+class Engine:
+    """Where tasks run.
+
+    Attributes:
+        workers: LocalCluster worker count (default: os.cpu_count()).
+        address: a running scheduler's address (``tcp://host:8786``); then ``workers`` and
+            ``processes`` are ignored.
+        processes: worker processes (True) or threads in this process (False: tests).
+        allowed_failures: reschedulings of a task whose worker died, then it is failed.
+        client: an existing ``distributed.Client`` to use as it is (not closed here).
+    """
+
+    workers: int | None = None
+    address: str | None = None
+    processes: bool = True
+    allowed_failures: int = 1
+    client: object = field(default=None, compare=False)
+
+    @contextlib.contextmanager
+    def connect(self):
+        """A ``distributed.Client`` for the run; a LocalCluster started here is closed."""
+        import dask
+        from distributed import Client, LocalCluster
+
+        if self.client is not None:
+            yield self.client
+            return
+        with dask.config.set({"distributed.scheduler.allowed-failures": self.allowed_failures,
+                              "distributed.worker.daemon": False}):
+            if self.address:
+                client = Client(self.address)
+                try:
+                    yield client
+                finally:
+                    client.close()
+                return
+            n = self.workers or os.cpu_count() or 1
+            kwargs = dict(n_workers=n, threads_per_worker=1, processes=self.processes,
+                          dashboard_address=None)
+            if self.processes:
+                kwargs["env"] = dict(WORKER_ENV)
+            cluster = LocalCluster(**kwargs)
+            client = Client(cluster)
+            try:
+                yield client
+            finally:
+                client.close()
+                cluster.close()
+
+
+def failure_record(key: str, exc: BaseException) -> dict:
+    """The record of a task that raised (or whose worker died)."""
+    reason = f"{type(exc).__name__}: {exc}".strip()
+    tb = "".join(traceback.format_exception_only(type(exc), exc)).strip()
+    return {"key": key, "status": "failed", "reason": reason[:2000], "traceback": tb[:4000]}
+
+
+def run_tasks(fn: Callable[[object], dict], tasks: dict[str, object], store: TaskStore | None,
+              engine: Engine, progress: Callable[[str, dict, int, int], None] | None = None,
+              prefix: str = "task") -> tuple[dict[str, dict], dict]:
+    """Run ``fn(task)`` for every ``tasks[key]`` not in ``store``; returns (records by key,
+    stats: reused, computed, failed, wall time [s]).
+
+    ``fn`` must be a pure module-level function of its one argument returning a
+    JSON/Parquet-ready dict (its own failures, if it catches them, as
+    ``{"status": "failed", "reason": ...}``).
+    """
+    t0 = time.perf_counter()
+    records: dict[str, dict] = {}
+    if store is not None:
+        for key in tasks:
+            rec = store.get(key)
+            if rec is not None:
+                records[key] = rec
+    todo = [k for k in tasks if k not in records]
+    stats = {"tasks": len(tasks), "reused": len(records), "computed": 0, "failed": 0}
+    if todo:
+        from distributed import as_completed
+
+        with engine.connect() as client:
+            futures = client.map(fn, [tasks[k] for k in todo],
+                                 key=[f"{prefix}-{k}" for k in todo], pure=True, retries=0)
+            by_future = {f.key: k for f, k in zip(futures, todo)}
+            try:
+                for future in as_completed(futures):
+                    key = by_future[future.key]
+                    try:
+                        record = future.result()
+                    except KeyboardInterrupt:
+                        raise
+                    except Exception as exc:  # noqa: BLE001 - a task's failure, recorded
+                        record = failure_record(key, exc)
+                    record = dict(record, key=key)
+                    if store is not None:
+                        store.put(key, record)
+                    records[key] = record
+                    stats["computed"] += 1
+                    stats["failed"] += record.get("status") == "failed"
+                    if progress is not None:
+                        progress(key, record, stats["reused"] + stats["computed"], len(tasks))
+            except KeyboardInterrupt:
+                client.cancel(futures, force=True)
+                raise
+    stats["wall_s"] = time.perf_counter() - t0
+    return records, stats
+
+
+def stderr_progress(what: str, describe: Callable[[dict], str]):
+    """A ``progress`` callback printing ``what k/n: <describe(record)>`` to stderr."""
+    def show(key: str, record: dict, done: int, total: int) -> None:
+        width = 20
+        filled = int(width * done / max(total, 1))
+        try:
+            print(f"[{'#' * filled}{'.' * (width - filled)}] {what} {done}/{total}: "
+                  f"{describe(record)}", file=sys.stderr, flush=True)
+        except (BrokenPipeError, ValueError):
+            pass
+    return show

@@ -1,0 +1,161 @@
+"""Multi-start on Dask (fivebar_pin.batch.multistart), the engine and the task store.
+
+Every test that runs Dask starts its own LocalCluster (threads: processes=False, or one
+small process cluster through the CLI) and closes it; solves are on coarse meshes.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from fivebar_pin.batch.engine import Engine, run_tasks
+from fivebar_pin.batch.multistart import (ModelSpec, ProblemSpec, Start, StartTask,
+                                          _settings_dict, multistart, portfolio)
+from fivebar_pin.batch.store import TaskStore
+from fivebar_pin.examples import example_configurations, load_fivebar
+from fivebar_pin.ocp.problem import SwitchProblem
+from fivebar_pin.ocp.transcription import TranscriptionSettings
+
+THREADS = dict(processes=False)
+
+
+@pytest.fixture(scope="module")
+def fivebar():
+    return load_fivebar()
+
+
+def _example(mech, k):
+    q = example_configurations(mech)[f"example{k}_q_F"].q
+    return SwitchProblem(mech, np.zeros(8), np.r_[q, np.zeros(4)], horizon=1.5)
+
+
+def test_portfolios_of_the_two_examples(fivebar):
+    """Example 1 (same input mode: Case I) starts with the least-objective arc, then the
+    goal's actuated windings; Example 2 (input mode changes: Case II) with the coarse meshes
+    and the unscaled objective (the start that reaches the paper's 0.1126 J)."""
+    one = [s.label for s in portfolio(_example(fivebar, 1), 8, N=100)]
+    assert one == ["auto", "auto@A0-2pi", "auto@A0+2pi", "auto@B0-2pi", "auto@B0+2pi",
+                   "arc+", "arc-", "case2-N10"]
+    two = portfolio(_example(fivebar, 2), 8, N=100)
+    assert [s.label for s in two][:4] == ["auto", "case2-N10-unscaled", "case2-N5",
+                                         "case2-N20"]
+    assert two[1].objective_scaling is None and two[1].coarse == 10
+    assert len({s.label for s in portfolio(_example(fivebar, 2), 20)}) == \
+        len(portfolio(_example(fivebar, 2), 20))  # labels are unique
+
+
+def test_task_keys_follow_their_inputs(fivebar):
+    problem = _example(fivebar, 1)
+    model, spec = ModelSpec.of(fivebar), ProblemSpec.of(problem)
+    settings = _settings_dict(TranscriptionSettings(N=10))
+    a = StartTask(model, spec, settings, Start("auto"))
+    assert a.key() == StartTask(model, spec, settings, Start("auto")).key()
+    assert a.key() != StartTask(model, spec, settings, Start("auto", seed=1)).key()
+    other = _settings_dict(TranscriptionSettings(N=11))
+    assert a.key() != StartTask(model, spec, other, Start("auto")).key()
+    assert ModelSpec.of(model.load()) == model  # a worker rebuilds the same mechanism
+
+
+def test_store_round_trip(tmp_path):
+    store = TaskStore(tmp_path, "starts")
+    record = {"label": "x", "n": 3, "j": 0.25, "none": None, "ok": True,
+              "nested": {"a": [1, 2], "b": None}, "blob": b"\x00\x01npz"}
+    path = store.put("k1", record)
+    assert path.name == "k1.parquet" and store.keys() == ["k1"]
+    assert store.get("k1") == record
+    assert store.get("missing") is None
+    (tmp_path / "starts" / "bad.parquet").write_bytes(b"not parquet")
+    assert store.get("bad") is None  # damaged: recomputed, not an error
+    with pytest.raises(ValueError):
+        store.path("../escape")
+
+
+def test_multistart_keeps_the_least_accepted_and_reuses_its_store(fivebar, tmp_path):
+    """K = 2 on N = 10 (2 threads): "auto" and the A0-2pi winding; the winner is the
+    accepted start of least Joule energy, every start is listed, and a second run with the
+    same store recomputes nothing (both starts read back)."""
+    problem = _example(fivebar, 1)
+    settings = TranscriptionSettings(N=10)
+    result = multistart(problem, settings, 2, Engine(workers=2, **THREADS), tmp_path,
+                        quiet=True)
+    ms = result.summary["multistart"]
+    assert [s["label"] for s in ms["starts"]] == ["auto", "auto@A0-2pi"]
+    assert ms["computed"] == 2 and ms["reused"] == 0
+    accepted = [s for s in ms["starts"] if s["accepted"]]
+    assert accepted, ms["starts"]
+    best = min(accepted, key=lambda s: s["joule_energy_J"])
+    assert ms["best"] == best["label"]
+    assert result.accepted
+    assert result.summary["joule_energy_J"] == pytest.approx(best["joule_energy_J"], rel=1e-12)
+    again = multistart(problem, settings, 2, Engine(workers=2, **THREADS), tmp_path,
+                       quiet=True)
+    assert again.summary["multistart"]["reused"] == 2
+    assert again.summary["multistart"]["computed"] == 0
+    assert again.summary["joule_energy_J"] == result.summary["joule_energy_J"]
+
+
+def _fails(task):
+    if task == "boom":
+        raise RuntimeError("this task always fails")
+    return {"status": "ok", "value": task}
+
+
+def test_failed_task_is_recorded_not_retried(tmp_path):
+    store = TaskStore(tmp_path, "t")
+    tasks = {"a": "fine", "b": "boom"}
+    records, stats = run_tasks(_fails, tasks, store, Engine(workers=1, **THREADS))
+    assert records["a"] == {"status": "ok", "value": "fine", "key": "a"}
+    assert records["b"]["status"] == "failed"
+    assert "this task always fails" in records["b"]["reason"]
+    assert stats["failed"] == 1 and stats["computed"] == 2
+    records2, stats2 = run_tasks(_fails, tasks, store, Engine(workers=1, **THREADS))
+    assert stats2["computed"] == 0 and stats2["reused"] == 2
+    assert records2["b"]["reason"] == records["b"]["reason"]
+
+
+def _slow(task):
+    import time
+
+    time.sleep(0.05 if task == 0 else 2.0)
+    return {"status": "ok", "task": task}
+
+
+def test_interrupt_cancels_pending_tasks(tmp_path):
+    """A KeyboardInterrupt in the client (here: raised by the progress callback after the
+    first record) cancels the other futures and propagates; only the finished task is in
+    the store, and the cluster is closed (the call returns at once, not after 4 x 2 s)."""
+    import time
+
+    store = TaskStore(tmp_path, "t")
+
+    def stop(key, record, done, total):
+        raise KeyboardInterrupt
+
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        run_tasks(_slow, {str(i): i for i in range(5)}, store, Engine(workers=1, **THREADS),
+                  progress=stop)
+    assert store.keys() == ["0"]
+    assert time.perf_counter() - t0 < 8.0
+
+
+@pytest.mark.parametrize("winding", ["nearest-start"])
+def test_cli_switch_with_two_starts(tmp_path, winding):
+    """switch --example 1 --N 10 --starts 2 --workers 1 (a process cluster): exit 0, the
+    summary lists both starts and the winding; --winding nearest-start puts A0's goal one
+    turn the other way (paper phi -3.25 -> 3.03 rad)."""
+    cmd = [sys.executable, "-m", "fivebar_pin.cli", "switch", "--example", "1", "--N", "10",
+           "--starts", "2", "--workers", "1", "--winding", winding, "--out", str(tmp_path),
+           "--json", "--quiet"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode in (0, 1), proc.stderr
+    s = json.loads(proc.stdout)
+    assert [st["label"] for st in s["multistart"]["starts"]] == ["auto", "auto@A0-2pi"]
+    assert s["winding"]["choice"] == winding
+    assert s["winding"]["goal_shift_rad"][0] == pytest.approx(2 * np.pi)
+    assert (proc.returncode == 0) == s["accepted"]
