@@ -96,18 +96,31 @@ class TrackingRun:
     step: float  # control step h [s]
 
 
+def pinocchio_expresses(mechanism: Mechanism) -> bool:
+    """True when every closure is a Pinocchio rigid constraint (point or whole frame)."""
+    from .errors import ModelError
+
+    try:
+        mechanism.constraint_models()
+    except ModelError:
+        return False
+    return True
+
+
 class _Accel:
     """Joint accelerations of Eq. (8) for a generalized force f [Nm], two independent paths:
     Pinocchio's proximal ``constraintDynamics`` (Mechanism.forward_dynamics_pinocchio) or
     the KKT solve of the CasADi model (SymbolicDynamics.forward_dynamics_generalized_fun)."""
 
     def __init__(self, mechanism: Mechanism, kind: str, symbolic: SymbolicDynamics | None):
+        if kind == "auto":  # Pinocchio where its rigid constraints express every closure
+            kind = "pinocchio" if pinocchio_expresses(mechanism) else "casadi"
         self.kind = kind
         self.mechanism = mechanism
         if kind == "casadi":
             self.fun = (symbolic or SymbolicDynamics(mechanism)).forward_dynamics_generalized_fun()
         elif kind != "pinocchio":
-            raise ValueError(f"dynamics must be 'pinocchio' or 'casadi', got {kind!r}")
+            raise ValueError(f"dynamics must be 'auto', 'pinocchio' or 'casadi', got {kind!r}")
 
     def __call__(self, q, v, f):
         if self.kind == "pinocchio":
@@ -155,7 +168,7 @@ def simulate_tracking(mechanism: Mechanism, result: TrajectoryResult, disturbanc
                       gains: PIGains = PIGains(), step: float | None = None,
                       t_max: float | None = None, joint_damping: float = 0.0,
                       settle_band_deg: float = 1.5, stop_band_deg: float = 1.0,
-                      dynamics: str = "pinocchio", control: bool = True,
+                      dynamics: str = "auto", control: bool = True,
                       feedforward: bool = True, max_substep: float = 5e-3,
                       dwell_s: float | None = None, diverge_rad: float = 1.0,
                       joule_coefficient: float | None = None,
@@ -176,7 +189,9 @@ def simulate_tracking(mechanism: Mechanism, result: TrajectoryResult, disturbanc
         gains: Eq. (21) gains. step: control step h [s] (default T/N).
         t_max: end of the run [s] (default 10 T). joint_damping: c [Nm s/rad].
         settle_band_deg, stop_band_deg: [deg] settling and stopping bands about theta*_N.
-        dynamics: "pinocchio" (numeric constraintDynamics) or "casadi" (SymbolicDynamics).
+        dynamics: "pinocchio" (numeric constraintDynamics), "casadi" (SymbolicDynamics), or
+            "auto" (default): Pinocchio unless it cannot express a closure (a spatial
+            revolute or prismatic loop joint, a coupling), then CasADi.
         control, feedforward: False drops the feedback / the tau* terms (open-loop checks).
         max_substep: largest RK4 substep [s]. dwell_s: time [s] the angles must stay in the
             settling band before the run stops (default T). diverge_rad: |e| [rad] taken as
@@ -303,4 +318,6 @@ def robustness_study(mechanism: Mechanism, result: TrajectoryResult, gains: PIGa
             "worst_thermal_loss_J": max(r["thermal_loss_J"] for r in runs.values()),
             "optimal_thermal_loss_J": e_opt, "optimal_thermal_loss_source": source,
             "tau_rms_Nm": rms.tolist(), "gains": asdict(gains), "joint_damping": joint_damping,
-            "disturbance_fraction": fraction}
+            "disturbance_fraction": fraction,
+            "dynamics": kw.get("dynamics", "auto") if kw.get("dynamics", "auto") != "auto" else
+            ("pinocchio" if pinocchio_expresses(mechanism) else "casadi")}
