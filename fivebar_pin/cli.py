@@ -31,6 +31,7 @@ import signal
 import sys
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -675,6 +676,7 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or a malformed command line (2, one line printed)
         return int(exc.code or 0) if isinstance(exc.code, int) or exc.code is None else 2
+    warnings.showwarning = _one_line_warning(args.command)
     previous = None
     if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
         try:  # SIGTERM unwinds like Ctrl-C (temporary files removed), exit 143
@@ -726,6 +728,17 @@ def main(argv=None) -> int:
             sys.stdout.flush()
         except (BrokenPipeError, ValueError, OSError):
             _silence_stdout()
+
+
+def _one_line_warning(command: str):
+    """warnings.showwarning for the command line: ``fivebar-pin CMD: warning: ...``."""
+    def show(message, category, filename, lineno, file=None, line=None):
+        stream = file or sys.stderr
+        try:
+            print(f"fivebar-pin {command}: warning: {message}", file=stream)
+        except (OSError, ValueError):
+            pass
+    return show
 
 
 def _silence_stdout() -> None:
