@@ -328,38 +328,6 @@ def cmd_compare(args) -> int:
     return EXIT_OK
 
 
-def cmd_compare(args) -> int:
-    from .compare import compare, format_table
-    from .ocp.collocation import CollocationScheme
-    from .ocp.problem import SwitchProblem
-    from .ocp.solve import SolverOptions
-    from .ocp.transcription import TranscriptionSettings
-    from .switch_targets import resolve_targets
-
-    try:
-        settings = TranscriptionSettings(N=args.N, Nc=args.Nc,
-                                         scheme=CollocationScheme(args.scheme),
-                                         baumgarte_alpha=args.baumgarte_gains[0],
-                                         baumgarte_beta=args.baumgarte_gains[1])
-        options = SolverOptions(max_iter=args.max_iter, progress=False)
-    except ValueError as exc:
-        raise ProblemError(str(exc)) from None
-    mech = _mechanism(args)
-    start, goal, labels = resolve_targets(mech, args)
-    problem = SwitchProblem(mech, start, goal, args.T, labels=labels,
-                            torque_bound=args.torque_bound, objective=args.objective,
-                            use_model_limits=not args.ignore_limits, horizon_bounds=args.T_bounds)
-    rows = compare(problem, args.methods, settings, options, quiet=args.quiet,
-                   time_limit_s=args.time_limit)
-    if args.json:
-        _print_json({"rows": rows, "N": args.N, "Nc": args.Nc, "scheme": args.scheme,
-                     "T_s": args.T, "objective": str(problem.objective),
-                     "mechanism": mech.name, "labels": labels})
-    else:
-        print(format_table(rows))
-    return EXIT_OK
-
-
 def cmd_show(args) -> int:
     from .result import TrajectoryResult
 
@@ -633,36 +601,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     _add_engine_args(p, store_default="results/atlas/store")
     p.set_defaults(func=_cmd_atlas)
-
-    p = sub.add_parser("compare", help="one problem, every transcription: iterations, time, "
-                                       "objective, Bordalba's errors E_K, E_D")
-    _add_model_args(p)
-    p.add_argument("--example", type=int, choices=(1, 2), help="the paper's Example 1 or 2")
-    p.add_argument("--from", dest="q_from", nargs="+", type=FINITE, metavar="Q",
-                   help="start configuration (as for switch)")
-    p.add_argument("--to", dest="q_to", nargs="+", type=FINITE, metavar="Q",
-                   help="goal configuration (as for switch)")
-    p.add_argument("--to-actuated", nargs="+", type=FINITE, metavar="V",
-                   help="goal: actuated coordinates, passive ones assembled")
-    p.add_argument("--methods", nargs="+", choices=transcription_names(),
-                   default=[m for m in transcription_names() if m != "basic"],
-                   help="transcriptions to compare (default: all)")
-    p.add_argument("--N", type=_integer(1), default=100, help="elements (default 100)")
-    p.add_argument("--Nc", type=_integer(1, 10), default=4, help="points per element (4)")
-    p.add_argument("--T", type=POSITIVE, default=1.5, help="horizon [s] (default 1.5)")
-    p.add_argument("--scheme", choices=("radau", "legendre"), default="radau")
-    p.add_argument("--baumgarte-gains", nargs=2, type=NONNEGATIVE, default=(2.0, 0.5),
-                   metavar=("ALPHA", "BETA"), help="Baumgarte's alpha [1/s], beta [1/s^2]")
-    p.add_argument("--objective", default="joule", metavar="|".join(objective_names()))
-    p.add_argument("--T-bounds", dest="T_bounds", nargs=2, type=POSITIVE, metavar=("MIN", "MAX"))
-    p.add_argument("--torque-bound", type=POSITIVE, help="|tau| bound [N m]")
-    p.add_argument("--ignore-limits", action="store_true", help="do not bound by <limit>s")
-    p.add_argument("--max-iter", type=_integer(0), default=3000)
-    p.add_argument("--time-limit", type=POSITIVE, metavar="S",
-                   help="wall-clock limit of each method's planning [s]")
-    p.add_argument("--json", action="store_true", help="print {\"rows\": [...]} as JSON")
-    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("compare", help="one problem, every transcription: iterations, time, "
                                        "objective, Bordalba's errors E_K, E_D")
