@@ -14,6 +14,14 @@ Quantities (q, v, a in Pinocchio joint order; SI units; world frame for position
   M a + C v + G = B tau + J^T lambda (Eq. 7);
 - total energy E(q, v) = T + V [J] and its rate dE/dt [W].
 
+Springs and dampers of the model file (:class:`~fivebar_pin.mechanism.PassiveForces`) add the
+generalized force f_p(q, v) = -K (q - q_ref) - D v to the right-hand side of Eq. (7) in the
+implicit, forward and inverse dynamics, and the spring energy 1/2 (q - q_ref)^T K (q - q_ref)
+to V; the dampers dissipate v^T D v [W] (:meth:`SymbolicDynamics.dissipation_fun`). A joint's
+armature (rotor inertia, Pinocchio's ``model.armature``) adds armature * a to the RNEA, as
+Pinocchio's ``rnea`` and ``crba`` do. A mechanism without any of them builds exactly the same
+expressions as before (the terms are not added at all).
+
 Spatial vectors are [linear; angular], Pinocchio's order. Each ``*_fun()`` builds its
 ``casadi.Function`` once and caches it.
 """
@@ -95,6 +103,9 @@ class SymbolicDynamics:
         self._v = ca.SX.sym("v", self.nv)
         self._a = ca.SX.sym("a", self.nv)
         self._tau = ca.SX.sym("tau", self.nu)
+        self._passive = getattr(mechanism, "passive", None)  # None: no springs, no damping
+        armature = np.array(model.armature, float)
+        self._armature = armature if np.any(armature != 0.0) else None
 
     # ------------------------------------------------------------------ kinematics
     def _joint_pose(self, jid: int, q) -> _Pose:
@@ -150,10 +161,14 @@ class SymbolicDynamics:
             force[jid] = [ia_lin + ca.cross(va, h_lin),
                           ia_ang + ca.cross(va, h_ang) + ca.cross(vl, h_lin)]
         tau = [None] * self.nv
+        arm = self._armature  # rotor inertia on the diagonal, as Pinocchio's rnea (or None)
         for jid in range(n - 1, 0, -1):
             s_lin, s_ang = self._subspace(jid)
             f_lin, f_ang = force[jid]
             tau[model.joints[jid].idx_v] = ca.dot(s_lin, f_lin) + ca.dot(s_ang, f_ang)
+            if arm is not None and arm[model.joints[jid].idx_v] != 0.0:
+                idx = model.joints[jid].idx_v
+                tau[idx] = tau[idx] + float(arm[idx]) * a[idx]
             par = model.parents[jid]
             if par > 0:
                 pf_lin, pf_ang = poses[jid].act_force(f_lin, f_ang)
@@ -184,10 +199,47 @@ class SymbolicDynamics:
                 for j in range(1, self._model.njoints)]
 
     def potential_energy_expr(self, q):
-        """V(q) = -sum_i m_i g . c_i [J]."""
+        """V(q) = -sum_i m_i g . c_i [J], plus the springs' 1/2 (q - q_ref)^T K (q - q_ref)."""
         masses = [self._model.inertias[j].mass for j in range(1, self._model.njoints)]
-        return -sum(m * ca.dot(ca.DM(self._gravity), c)
-                    for m, c in zip(masses, self.com_positions_expr(q), strict=True))
+        v = -sum(m * ca.dot(ca.DM(self._gravity), c)
+                 for m, c in zip(masses, self.com_positions_expr(q), strict=True))
+        if self._passive is not None and self._passive.has_springs:
+            k = self._passive.stiffness
+            dq = q - ca.DM(self._passive.spring_reference)
+            v = v + 0.5 * sum(float(k[i]) * dq[i] ** 2 for i in range(self.nv) if k[i] != 0.0)
+        return v
+
+    def passive_force_expr(self, q, v):
+        """f_p(q, v) = -K (q - q_ref) - D v [N m or N], or None without springs and damping."""
+        if self._passive is None:
+            return None
+        p = self._passive
+        terms = [0] * self.nv
+        for i in range(self.nv):
+            f = 0
+            if p.stiffness[i] != 0.0:
+                f = f - float(p.stiffness[i]) * (q[i] - float(p.spring_reference[i]))
+            if p.damping[i] != 0.0:
+                f = f - float(p.damping[i]) * v[i]
+            terms[i] = f
+        return ca.vertcat(*terms)
+
+    @_built_once
+    def passive_force_fun(self) -> ca.Function:
+        """f_p(q, v) (nv,) [N m or N]: springs and dampers (zeros without them)."""
+        q, v = self._q, self._v
+        f = self.passive_force_expr(q, v)
+        return ca.Function("f_passive", [q, v], [ca.SX.zeros(self.nv) if f is None else f],
+                           ["q", "v"], ["f_p"])
+
+    @_built_once
+    def dissipation_fun(self) -> ca.Function:
+        """P_d(v) = v^T D v [W] >= 0: the power the dampers dissipate."""
+        v = self._v
+        d = (np.zeros(self.nv) if self._passive is None else self._passive.damping)
+        expr = sum((float(d[i]) * v[i] ** 2 for i in range(self.nv) if d[i] != 0.0),
+                   ca.SX(0))
+        return ca.Function("P_dissipated", [v], [expr], ["v"], ["P_d"])
 
     # ------------------------------------------------------------------ functions
     @_built_once
@@ -257,6 +309,9 @@ class SymbolicDynamics:
         jac = ca.jacobian(eta, q)
         drift = ca.jacobian(jac @ v, q) @ v
         r_dyn = self._rnea(q, v, a) - self._B @ tau - jac.T @ lam
+        passive = self.passive_force_expr(q, v)
+        if passive is not None:
+            r_dyn = r_dyn - passive
         r_acc = jac @ a + drift
         return ca.Function("implicit_dynamics", [q, v, a, tau, lam], [r_dyn, r_acc],
                            ["q", "v", "a", "tau", "lam"], ["r_dyn", "r_acc"])
@@ -274,6 +329,9 @@ class SymbolicDynamics:
         q, v = x[: self.nv], x[self.nv:]
         m = self.mass_matrix_fun()(q)
         h = self._rnea(q, v, ca.SX.zeros(self.nv))
+        passive = self.passive_force_expr(q, v)
+        if passive is not None:
+            h = h - passive
         eta = self.closure_expr(q)
         jac = ca.jacobian(eta, q)
         drift = ca.jacobian(jac @ v, q) @ v
@@ -301,8 +359,11 @@ class SymbolicDynamics:
         """
         q, v, a = self._q, self._v, self._a
         jac = ca.jacobian(self.closure_expr(q), q)
-        parts = ca.Function("id_parts", [q, v, a],
-                            [ca.horzcat(self._B, jac.T), self._rnea(q, v, a)])
+        rhs = self._rnea(q, v, a)
+        passive = self.passive_force_expr(q, v)
+        if passive is not None:
+            rhs = rhs - passive
+        parts = ca.Function("id_parts", [q, v, a], [ca.horzcat(self._B, jac.T), rhs])
         qm, vm, am = (ca.MX.sym(s, self.nv) for s in "qva")
         basis, rhs = parts(qm, vm, am)
         if self.nu + self.nc == self.nv:

@@ -82,4 +82,8 @@ def mechanism_fingerprint(mechanism) -> str:
         _feed(h, [attr, list(getattr(mechanism, attr, ()) or ())])
     _feed(h, ["actuated", list(mechanism.actuated_joints)])
     _feed(h, ["gravity", np.asarray(mechanism.gravity, float)])
+    extras = getattr(mechanism, "fingerprint_extras", None)
+    extras = extras() if callable(extras) else None
+    if extras:  # gears, springs, damping, armature: hashed only where present
+        _feed(h, ["extras", extras])
     return h.hexdigest()

@@ -24,6 +24,7 @@ Conventions (SI throughout):
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 import tempfile
@@ -36,6 +37,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import ModelError
+from .formats.mjcf import MjcfSpec, build_mjcf_model, read_mjcf
 from .formats.specs import LoopSpec, LoopType
 from .urdfplus import UrdfPlus, read_urdfplus
 
@@ -48,6 +50,60 @@ _PARALLEL_TOL = 1e-9
 
 class InertiaWarning(UserWarning):
     """A link's inertia is not that of a rigid body (triangle inequality violated)."""
+
+
+class FrictionWarning(UserWarning):
+    """The file gives Coulomb friction (URDF ``<dynamics friction>``, MJCF ``frictionloss``):
+    it is not modelled (the dynamics stay smooth) and is ignored, with this warning."""
+
+
+@dataclass(frozen=True, eq=False)
+class PassiveForces:
+    """Springs and viscous damping on the joints, from the model file.
+
+    The generalized force on joint i is ``-stiffness_i (q_i - spring_reference_i) -
+    damping_i v_i`` [N m or N]; the springs store ``1/2 sum stiffness_i (q_i -
+    spring_reference_i)^2`` [J], the dampers dissipate ``sum damping_i v_i^2`` [W]. Arrays
+    (nv,), Pinocchio joint order, read-only.
+    """
+
+    stiffness: np.ndarray  # [N m/rad or N/m]
+    spring_reference: np.ndarray  # [rad or m]
+    damping: np.ndarray  # [N m s/rad or N s/m]
+
+    def __post_init__(self):
+        for name in ("stiffness", "spring_reference", "damping"):
+            arr = np.array(getattr(self, name), float).ravel()
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    @property
+    def has_springs(self) -> bool:
+        return bool(np.any(self.stiffness != 0.0))
+
+    @property
+    def has_damping(self) -> bool:
+        return bool(np.any(self.damping != 0.0))
+
+    @property
+    def is_zero(self) -> bool:
+        return not (self.has_springs or self.has_damping)
+
+    def generalized_force(self, q, v) -> np.ndarray:
+        """-K (q - q_ref) - D v [N m or N]."""
+        return (-self.stiffness * (np.asarray(q, float) - self.spring_reference)
+                - self.damping * np.asarray(v, float))
+
+
+@dataclass(frozen=True)
+class IdleJoint:
+    """A joint that moves no loop frame (its closure-Jacobian column is zero at several
+    configurations) on a body that carries nothing below it: a rod spinning about its own
+    axis between two ball joints. ``inertia`` [kg m^2]: the subtree's moment about the axis
+    (~0 for a thin rod: the spin is then nearly undetermined by the dynamics)."""
+
+    name: str
+    inertia: float
 
 
 @dataclass(frozen=True)
@@ -341,6 +397,32 @@ def _coupling_from_spec(model: pin.Model, spec: UrdfPlus, cs) -> CouplingConstra
                               tuple(model.names[j] for j in reversed(succ)), coefficients)
 
 
+class _Found(Exception):
+    pass
+
+
+def _root_tag(path) -> str | None:
+    """The root element's tag of an XML file (None when unreadable: the reader will say why)."""
+    from xml.parsers import expat
+
+    parser = expat.ParserCreate()
+    found: list[str] = []
+
+    def start(tag, _attrs):
+        found.append(tag)
+        raise _Found
+
+    parser.StartElementHandler = start
+    try:
+        with open(path, "rb") as fh:
+            parser.ParseFile(fh)
+    except _Found:
+        pass
+    except (OSError, expat.ExpatError, ValueError):
+        return None
+    return found[0] if found else None
+
+
 def _with_stderr_captured(fn):
     """(fn's result or the exception it raised, what its C++ code printed on the process's
     stderr): urdfdom explains on fd 2 why it refuses a file; the ModelError should say it."""
@@ -417,9 +499,18 @@ class Mechanism:
 
     def __init__(self, model: pin.Model, loops: Sequence[LoopConstraint],
                  actuated_joints: Sequence[str], name: str = "mechanism",
-                 source: UrdfPlus | None = None,
-                 couplings: Sequence[CouplingConstraint] = ()):
+                 source: UrdfPlus | MjcfSpec | None = None,
+                 couplings: Sequence[CouplingConstraint] = (),
+                 gears: Sequence[float] | None = None,
+                 passive: PassiveForces | None = None,
+                 home: np.ndarray | None = None):
         self._model = model.copy() if hasattr(model, "copy") else pin.Model(model)
+        self._home = None if home is None else np.array(home, float)
+        if passive is not None and passive.is_zero:
+            passive = None
+        self.passive = passive  # None: no springs and no damping (the NLP is unchanged)
+        self.locked: tuple[str, ...] = ()  # joints fixed at their reference value (lock=)
+        self._idle: tuple[IdleJoint, ...] | None = None
         self._data = self._model.createData()
         self._pin_constraints = None  # (models, datas, settings), built on first use
         self._reference: tuple[np.ndarray, float] | None = None
@@ -442,22 +533,98 @@ class Mechanism:
                 raise ModelError(f"{name}: actuated joint \"{j}\" does not exist "
                                  f"(joints: {', '.join(self.joint_names)})")
         self.actuated_joints = tuple(actuated_joints)
+        gears = np.ones(len(self.actuated_joints)) if gears is None else np.array(gears, float)
+        if gears.shape != (len(self.actuated_joints),) or not np.all(np.isfinite(gears)):
+            raise ModelError(f"{name}: {gears.size} gears for {len(self.actuated_joints)} "
+                             "actuated joints")
+        gears.setflags(write=False)
+        self.gears = gears  # joint torque = gear * actuator command tau
         b = np.zeros((self.nv, len(self.actuated_joints)))
         for col, j in enumerate(self.actuated_joints):
-            b[self._model.joints[self._model.getJointId(j)].idx_v, col] = 1.0
+            b[self._model.joints[self._model.getJointId(j)].idx_v, col] = gears[col]
         self._actuation = b
         self._actuation.setflags(write=False)
 
     # ------------------------------------------------------------------ construction
     @classmethod
+    def from_file(cls, path: str | Path, actuated: Sequence[str] | None = None,
+                  gravity: Sequence[float] | None = None, **kwargs) -> "Mechanism":
+        """Load any supported model file, the reader picked by its root element (``<robot>``:
+        URDF+, :meth:`from_urdf`; ``<mujoco>``: MJCF, :meth:`from_mjcf`), else by its suffix.
+
+        ``gravity`` None: the format's default (URDF: :data:`DEFAULT_GRAVITY`; MJCF: the file's
+        ``<option gravity>``). Other keyword arguments go to the reader's constructor.
+        """
+        if _root_tag(path) == "mujoco":
+            return cls.from_mjcf(path, actuated=actuated, gravity=gravity, **kwargs)
+        return cls.from_urdf(path, actuated=actuated,
+                             gravity=DEFAULT_GRAVITY if gravity is None else gravity, **kwargs)
+
+    @classmethod
+    def from_mjcf(cls, path: str | Path, actuated: Sequence[str] | None = None,
+                  gravity: Sequence[float] | None = None, keyframe: str | int | None = None,
+                  fixed_base: bool = False, lock: Sequence[str] = (),
+                  ignore: Sequence[str] = (), **_unused) -> "Mechanism":
+        """Load an MJCF file (:mod:`fivebar_pin.formats.mjcf`): ``<connect>`` point loops,
+        ``<weld>`` loops, ``<motor>`` actuators with gears, limits, springs, damping,
+        armature, keyframes; ball joints as three revolute joints
+        (:mod:`fivebar_pin.formats.spherical`).
+
+        Args:
+            actuated: actuated joints (default: the ``<motor>`` joints, with their gears; a
+                named joint without a motor has gear 1).
+            gravity: world gravity [m/s^2]; None: the file's (``MjcfSpec.gravity``).
+            keyframe: a ``<key>`` name or index: the configuration the reference configuration
+                is assembled from, and the pose a welded free joint keeps; default qpos0.
+            fixed_base: weld free joints to the world (else they are refused).
+            lock: joints fixed at their reference value (e.g. idle spins,
+                :attr:`idle_joints`).
+            ignore: elements to drop knowingly (:func:`~fivebar_pin.formats.mjcf.read_mjcf`).
+
+        Raises:
+            ModelError: naming the file, the line, the element and the value.
+        """
+        spec = read_mjcf(path, ignore=ignore)
+        built = build_mjcf_model(spec, fixed_base=fixed_base, keyframe=keyframe)
+        model = built.model
+        model.name = spec.model_name
+        model.gravity.linear[:] = np.asarray(spec.gravity if gravity is None else gravity, float)
+        for joint, value in built.friction:
+            warnings.warn(f"{path}: joint \"{joint}\": frictionloss={value:g} (Coulomb friction) "
+                          "is not modelled and is ignored", FrictionWarning, stacklevel=2)
+        gear_of = dict(zip(built.actuated, built.gears, strict=True))
+        chosen = list(actuated) if actuated else list(built.actuated)
+        if not chosen:
+            raise ModelError(f"{path}: no actuated joint: the file has no <motor>; name the "
+                             "actuated joints (actuated=[...], CLI --actuated NAME ...)")
+        passive = PassiveForces(built.stiffness, built.spring_reference, built.damping)
+        spec = dataclasses.replace(spec, loops=built.loops)
+
+        def make(model, passive, home):
+            data = model.createData()
+            normal = _plane_normal(model, data)
+            loops = [_loop_from_spec(model, data, spec, lc, normal) for lc in spec.loops]
+            try:
+                return cls(model, loops, chosen, name=spec.model_name, source=spec,
+                           gears=[gear_of.get(j, 1.0) for j in chosen], passive=passive,
+                           home=home)
+            except ModelError as exc:
+                raise ModelError(f"{path}: {exc}") from None
+
+        mech = make(model, passive, np.array(built.q_home))
+        return mech._locked(lock, make, path)
+
+    @classmethod
     def from_urdf(cls, path: str | Path, actuated: Sequence[str] | None = None,
                   gravity: Sequence[float] = DEFAULT_GRAVITY,
                   q_check: np.ndarray | None = None, coincidence_tol: float | None = None,
                   ignore: Sequence[str] = (), strict_inertia: bool = False,
+                  fixed_base: bool = False, lock: Sequence[str] = (), **mjcf_options,
                   ) -> "Mechanism":
         """Load a URDF+ file: ``<loop>``, ``<loop_constraint>``, ``<coupling>`` and
         ``<drake:ball_constraint>`` for closures, ``<transmission>`` or ``independent`` flags
-        for actuators (:mod:`fivebar_pin.formats`).
+        for actuators (:mod:`fivebar_pin.formats`). An MJCF file (root ``<mujoco>``) is handed
+        to :meth:`from_mjcf`.
 
         The loops need not be closed at q = 0: the reference configuration
         (:meth:`reference_configuration`) is the nearest assembled one, found by min-norm
@@ -467,6 +634,10 @@ class Mechanism:
         any gap). Given ``q_check`` or ``coincidence_tol``, every closure is checked at
         ``q_check`` (default q = 0): the point distance [m] of point loops, the residual norm
         [m, rad] of the others.
+
+        ``<dynamics damping>`` (Pinocchio's ``model.damping``) is a viscous force on the
+        joint (:class:`PassiveForces`); ``<dynamics friction>`` is ignored with a
+        :class:`FrictionWarning`.
 
         Args:
             path: the URDF+ file.
@@ -478,25 +649,74 @@ class Mechanism:
             strict_inertia: refuse a link whose principal moments violate the triangle
                 inequality; otherwise a spatial mechanism's violation is an InertiaWarning
                 (a planar one's is harmless: only the moment about the normal acts).
+            fixed_base: weld a ``floating`` joint at its origin (else it is refused).
+            lock: joints fixed at their value in the reference configuration.
 
         Raises:
             ModelError: naming the file, the line, the element and the value, also when the
                 loops cannot be closed from q = 0.
         """
-        spec = read_urdfplus(path, ignore=ignore, strict_inertia=strict_inertia)
+        if _root_tag(path) == "mujoco":
+            return cls.from_mjcf(path, actuated=actuated, ignore=ignore, fixed_base=fixed_base,
+                                 lock=lock, gravity=None if gravity is DEFAULT_GRAVITY
+                                 else gravity, **mjcf_options)
+        if mjcf_options:
+            raise ModelError(f"{path}: {', '.join(sorted(mjcf_options))}: options of MJCF "
+                             "files only")
+        spec = read_urdfplus(path, ignore=ignore, strict_inertia=strict_inertia,
+                             fixed_base=fixed_base)
         model = _build_model(spec, path, gravity)
-        data = model.createData()
-        normal = _plane_normal(model, data)
-        loops = [_loop_from_spec(model, data, spec, lc, normal) for lc in spec.loops]
-        couplings = [_coupling_from_spec(model, spec, cs) for cs in spec.couplings]
+        for jid in range(1, model.njoints):
+            idx = model.joints[jid].idx_v
+            if model.friction[idx] != 0.0:
+                warnings.warn(f"{path}: <joint name=\"{model.names[jid]}\"> <dynamics friction="
+                              f"{model.friction[idx]:g}>: Coulomb friction is not modelled and "
+                              "is ignored", FrictionWarning, stacklevel=2)
         actuated = _default_actuated(spec, actuated, path)
-        try:
-            mech = cls(model, loops, actuated, name=spec.robot_name, source=spec,
-                       couplings=couplings)
-        except ModelError as exc:
-            raise ModelError(f"{path}: {exc}") from None
+
+        def make(model, passive, home):
+            data = model.createData()
+            normal = _plane_normal(model, data)
+            loops = [_loop_from_spec(model, data, spec, lc, normal) for lc in spec.loops]
+            couplings = [_coupling_from_spec(model, spec, cs) for cs in spec.couplings]
+            try:
+                return cls(model, loops, actuated, name=spec.robot_name, source=spec,
+                           couplings=couplings, passive=passive, home=home)
+            except ModelError as exc:
+                raise ModelError(f"{path}: {exc}") from None
+
+        damping = np.array(model.damping, float)
+        passive = (PassiveForces(np.zeros(model.nv), np.zeros(model.nv), damping)
+                   if np.any(damping != 0.0) else None)
+        mech = make(model, passive, None)
         _warn_inertia(spec, mech.is_planar)
         mech._check_closed(spec, q_check, coincidence_tol)
+        return mech._locked(lock, make, path)
+
+    def _locked(self, lock: Sequence[str], make, path) -> "Mechanism":
+        """This mechanism, assembled (its reference configuration checked), with the joints
+        in ``lock`` fixed at their reference values (a rebuilt mechanism)."""
+        try:
+            q_ref = self.reference_configuration()
+        except ModelError as exc:
+            raise ModelError(f"{path}: {exc}") from None
+        if not lock:
+            return self
+        unknown = [j for j in lock if j not in self.joint_names]
+        if unknown:
+            raise ModelError(f"{path}: cannot lock {', '.join(unknown)}: no such joint "
+                             f"(joints: {', '.join(self.joint_names)})")
+        locked_act = [j for j in lock if j in self.actuated_joints]
+        if locked_act:
+            raise ModelError(f"{path}: cannot lock the actuated joint(s) {', '.join(locked_act)}")
+        ids = [self._model.getJointId(j) for j in lock]
+        reduced = pin.buildReducedModel(self._model, ids, q_ref)
+        keep = [i for i, n in enumerate(self.joint_names) if n not in set(lock)]
+        passive = None if self.passive is None else PassiveForces(
+            self.passive.stiffness[keep], self.passive.spring_reference[keep],
+            self.passive.damping[keep])
+        mech = make(reduced, passive, q_ref[keep])
+        mech.locked = tuple(lock)
         try:
             mech.reference_configuration()
         except ModelError as exc:
@@ -567,6 +787,11 @@ class Mechanism:
     def is_planar(self) -> bool:
         return self._plane_normal is not None
 
+    def home_configuration(self) -> np.ndarray:
+        """The configuration the reference configuration is assembled from: an MJCF
+        keyframe's (or qpos0), else q = 0."""
+        return self.neutral() if self._home is None else self._home.copy()
+
     def neutral(self) -> np.ndarray:
         """All joint coordinates zero (the file's zero, not necessarily assembled)."""
         return pin.neutral(self._model)
@@ -579,7 +804,7 @@ class Mechanism:
             ModelError: Newton does not converge (the loops cannot be closed from q = 0).
         """
         if self._reference is None:
-            q0 = self.neutral()
+            q0 = self.home_configuration()
             tol = 1e-12 * self._length_scale()
             q, ok = self.project_to_closure(q0, tol=tol, max_iter=100)
             if not ok:
@@ -604,6 +829,61 @@ class Mechanism:
         wrapped = np.where(unbounded, np.angle(np.exp(1j * q)), q)
         eta = self.closure_residual(wrapped)
         return wrapped if np.max(np.abs(eta), initial=0.0) < tol else q
+
+    @property
+    def idle_joints(self) -> tuple[IdleJoint, ...]:
+        """Joints that move no loop frame (:class:`IdleJoint`): their closure-Jacobian column is
+        zero (below 1e-12 of the largest entry) at the reference configuration and at two
+        seeded configurations near it, they lie on a loop's tree path and carry no joint
+        below them. Lock them with ``lock=`` (CLI ``--lock``)."""
+        if self._idle is None:
+            self._idle = self._find_idle()
+        return self._idle
+
+    def _find_idle(self) -> tuple[IdleJoint, ...]:
+        model = self._model
+        if not self.loops:
+            return ()
+        on_loop = set()
+        for lc in self.loops:
+            s1, s2 = set(model.supports[lc.joint1]), set(model.supports[lc.joint2])
+            on_loop |= (s1 ^ s2) - {0}
+        parents = set(model.parents[1:])
+        q_ref = self.reference_configuration()
+        rng = np.random.default_rng(0)
+        cols = []
+        for q in (q_ref, q_ref + 0.3 * rng.standard_normal(self.nv),
+                  q_ref + 0.3 * rng.standard_normal(self.nv)):
+            jac = np.abs(self.closure_jacobian(q))
+            cols.append(jac.max(axis=0) <= 1e-12 * max(jac.max(), 1e-300))
+        zero = np.logical_and.reduce(cols)
+        out = []
+        for jid in range(1, model.njoints):
+            idx = model.joints[jid].idx_v
+            if jid in on_loop and jid not in parents and zero[idx]:
+                ax = joint_axis(model.joints[jid])
+                if not ax.revolute:
+                    continue
+                inertia = model.inertias[jid]
+                a, c = np.asarray(ax.axis), np.asarray(inertia.lever)
+                moment = a @ (inertia.inertia + inertia.mass * (c @ c * np.eye(3) - np.outer(c, c))) @ a
+                out.append(IdleJoint(model.names[jid], float(moment)))
+        return tuple(out)
+
+    def fingerprint_extras(self) -> list:
+        """What changes the dynamics beyond the tree, closures, actuated joints and gravity,
+        only where present (so that a mechanism without them keeps its fingerprint): gears
+        other than 1, springs, damping, armature, locked joints."""
+        out: list = []
+        if np.any(self.gears != 1.0):
+            out.append(["gears", self.gears])
+        if self.passive is not None:
+            out.append(["passive", self.passive.stiffness, self.passive.spring_reference,
+                        self.passive.damping])
+        armature = np.array(self._model.armature, float)
+        if np.any(armature != 0.0):
+            out.append(["armature", armature])
+        return out
 
     @property
     def reference_distance(self) -> float:

@@ -185,12 +185,23 @@ def _check_joint_numbers(elem: ET.Element, kind: str, where: str) -> None:
                              f"{values['upper']:g}")
 
 
-def _read_joint(doc: XmlDocument, elem: ET.Element, links: set[str]) -> JointSpec:
+def _read_joint(doc: XmlDocument, elem: ET.Element, links: set[str],
+                fixed_base: bool = False) -> JointSpec:
     name = elem.get("name", "")
     where = doc.where(elem, name)
     if not name:
         raise ModelError(f"{where}: every <joint> needs a name")
     kind = elem.get("type", "")
+    if kind == "floating":
+        if not fixed_base:
+            raise ModelError(f"{where}: type=\"floating\": joint \"{name}\" is a floating base, "
+                             "which is not supported: pass fixed_base=True (command line --fixed-base) "
+                             "to weld it to its parent at its <origin>")
+        elem.set("type", "fixed")  # welded at q = identity: the child at the joint's origin
+        for tag in ("axis", "limit", "dynamics"):
+            for sub in elem.findall(tag):
+                elem.remove(sub)
+        kind = "fixed"
     if kind not in SUPPORTED_JOINT_TYPES:
         raise ModelError(f"{where}: type=\"{kind}\" is not supported "
                          f"(supported: {', '.join(SUPPORTED_JOINT_TYPES)})")
@@ -205,11 +216,11 @@ def _read_joint(doc: XmlDocument, elem: ET.Element, links: set[str]) -> JointSpe
     return JointSpec(name, kind, parent, child, independent, doc.line(elem))
 
 
-def _joints(doc: XmlDocument, links: list[str]) -> list[JointSpec]:
+def _joints(doc: XmlDocument, links: list[str], fixed_base: bool = False) -> list[JointSpec]:
     joints: list[JointSpec] = []
     parent_of: dict[str, str] = {}  # child link -> joint that gives it its parent
     for elem in doc.root.findall("joint"):
-        spec = _read_joint(doc, elem, set(links))
+        spec = _read_joint(doc, elem, set(links), fixed_base)
         where = doc.where(elem)
         if any(j.name == spec.name for j in joints):
             raise ModelError(f"{where}: a second joint named \"{spec.name}\"")
@@ -396,7 +407,7 @@ def _tree_for_pinocchio(root: ET.Element) -> str:
 
 
 def read_urdfplus(path: str | Path, ignore: Iterable[str] = (),
-                  strict_inertia: bool = False) -> UrdfPlus:
+                  strict_inertia: bool = False, fixed_base: bool = False) -> UrdfPlus:
     """Parse and validate a URDF+ file.
 
     Args:
@@ -406,6 +417,8 @@ def read_urdfplus(path: str | Path, ignore: Iterable[str] = (),
             they are listed in ``UrdfPlus.ignored``.
         strict_inertia: refuse a link whose principal moments violate the triangle
             inequality (otherwise it is listed in ``UrdfPlus.inertia_issues``).
+        fixed_base: read a ``floating`` joint as fixed (welded at its origin); without it a
+            floating joint is refused, naming the joint and this option.
 
     Returns:
         The tree as plain URDF text for Pinocchio, and the loops, couplings, joints and
@@ -425,7 +438,7 @@ def read_urdfplus(path: str | Path, ignore: Iterable[str] = (),
     links, issues = _links(doc)
     if strict_inertia and issues:
         raise ModelError(issues[0].describe(str(path)))
-    joints = _joints(doc, links)
+    joints = _joints(doc, links, fixed_base)
     loops, couplings = _closures(doc, links)
     return UrdfPlus(
         path=str(path),
