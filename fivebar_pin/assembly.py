@@ -213,3 +213,79 @@ def project_configuration(dynamics: SymbolicDynamics, q_approx: np.ndarray,
         raise AssemblyError(f"q = {np.array2string(q0, precision=4)} is {dist:.3g} from the closure "
                             f"manifold (more than {max_distance:g}): not an assembled configuration")
     return q, dist
+
+
+@dataclass(frozen=True)
+class EquilibriumReport:
+    """A static equilibrium with springs (:func:`static_equilibrium`).
+
+    ``q`` [rad, m]; ``tau`` actuator commands (joint torque = gear * tau) [N m or N];
+    ``lam`` closure forces; ``residual`` max |equations| (closure [m, rad] and force
+    balance [N m, N]); ``rank_deficiency``: directions the equations leave free (idle
+    spins), kept at their start values.
+    """
+
+    q: np.ndarray
+    tau: np.ndarray
+    lam: np.ndarray
+    iterations: int
+    residual: float
+    rank_deficiency: int
+
+
+def static_equilibrium(dynamics: SymbolicDynamics, q_independent: np.ndarray,
+                       q_start: np.ndarray, independent=None, tol: float = 1e-10,
+                       max_iter: int = 50) -> EquilibriumReport:
+    """Statics of a mechanism with springs: the actuated (``independent``) coordinates held,
+    the other coordinates settle where the springs, gravity, the actuators and the closure
+    forces balance.
+
+    Unknowns: the other coordinates q_p, the commands tau and the closure forces lambda.
+    Equations: eta(q) = 0 and G(q) + K (q - q_ref) - B tau - J(q)^T lambda = 0 (Eq. 7 at rest
+    with the springs' force). Gauss-Newton with minimum-norm steps from ``q_start`` (so a
+    direction that no equation sees, an idle spin, stays where it starts).
+
+    Raises:
+        AssemblyError: no convergence to ``tol`` in ``max_iter`` steps.
+    """
+    mech = dynamics.mechanism
+    nv, nu, nc = mech.nv, mech.n_actuated, mech.n_constraints
+    ind = np.asarray(mech.actuated_indices() if independent is None else independent, int)
+    passive = np.setdiff1d(np.arange(nv), ind)
+    z = ca.SX.sym("z", len(passive) + nu + nc)
+    q = ca.SX.zeros(nv)
+    qi = ca.SX.sym("qi", len(ind))
+    for k, i in enumerate(ind):
+        q[int(i)] = qi[k]
+    for k, i in enumerate(passive):
+        q[int(i)] = z[k]
+    tau = z[len(passive):len(passive) + nu]
+    lam = z[len(passive) + nu:]
+    eta = dynamics.closure_expr(q)
+    jac = ca.jacobian(eta, q)
+    zero = ca.SX.zeros(nv)
+    gravity = dynamics.inverse_dynamics_fun()(q, zero, zero)
+    spring = dynamics.passive_force_fun()(q, zero)
+    balance = gravity - spring - ca.DM(mech.actuation_matrix) @ tau - jac.T @ lam
+    res = ca.vertcat(eta, balance)
+    fun = ca.Function("equilibrium", [z, qi], [res, ca.jacobian(res, z)])
+    q0 = np.array(q_start, float)
+    q0[ind] = q_independent
+    zk = np.concatenate([q0[passive], np.zeros(nu + nc)])
+    qi_val = np.asarray(q_independent, float)
+    deficiency = 0
+    for it in range(max_iter + 1):
+        r, jz = fun(zk, qi_val)
+        r, jz = np.array(r).ravel(), np.array(jz)
+        if np.max(np.abs(r), initial=0.0) < tol:
+            break
+        if it == max_iter:
+            raise AssemblyError(f"{mech.name}: no static equilibrium found in {max_iter} steps "
+                                f"(max residual {np.max(np.abs(r)):.3g})")
+        step, _, rank, _ = np.linalg.lstsq(jz, r, rcond=1e-12)
+        deficiency = jz.shape[1] - int(rank)
+        zk = zk - step
+    qk = q0.copy()
+    qk[passive] = zk[:len(passive)]
+    return EquilibriumReport(qk, zk[len(passive):len(passive) + nu], zk[len(passive) + nu:],
+                             it, float(np.max(np.abs(r), initial=0.0)), deficiency)

@@ -151,10 +151,13 @@ def _mechanism(args):
     from .mechanism import Mechanism
 
     path = Path(args.urdf) if getattr(args, "urdf", None) else FIVEBAR_URDF
-    _readable_file(path, "URDF+ model file")
+    _readable_file(path, "model file")
     gravity = _finite_floats(args.gravity, "--gravity") if getattr(args, "gravity", None) else None
     kw = {"gravity": gravity} if gravity is not None else {}
-    return Mechanism.from_urdf(path, actuated=getattr(args, "actuated", None) or None,
+    for key in ("fixed_base", "keyframe", "lock"):  # given only when set: URDF files unchanged
+        if getattr(args, key, None):
+            kw[key] = tuple(args.lock) if key == "lock" else getattr(args, key)
+    return Mechanism.from_file(path, actuated=getattr(args, "actuated", None) or None,
                                ignore=tuple(getattr(args, "ignore", None) or ()),
                                strict_inertia=bool(getattr(args, "strict_inertia", False)), **kw)
 
@@ -434,7 +437,15 @@ def cmd_robustness(args) -> int:
 
 # ---------------------------------------------------------------------- parser
 def _add_model_args(p) -> None:
-    p.add_argument("--urdf", help="URDF+ file of the mechanism (default: models/fivebar.urdf)")
+    p.add_argument("--model", "--urdf", dest="urdf", metavar="FILE",
+                   help="model file: URDF+ (<robot>) or MJCF (<mujoco>), picked by its root "
+                        "element (default: models/fivebar.urdf)")
+    p.add_argument("--fixed-base", action="store_true",
+                   help="weld a free (floating) joint to the world (MJCF: at the keyframe pose)")
+    p.add_argument("--keyframe", metavar="NAME",
+                   help="MJCF <key> to assemble from (name or index; default qpos0)")
+    p.add_argument("--lock", nargs="+", metavar="JOINT",
+                   help="joints fixed at their reference value (e.g. idle spins)")
     p.add_argument("--actuated", nargs="+", metavar="NAME",
                    help="actuated joints (default: those with a <transmission>)")
     p.add_argument("--gravity", nargs=3, type=FINITE, metavar=("GX", "GY", "GZ"),
@@ -595,6 +606,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--T", type=POSITIVE, default=1.5, help="switch horizon [s] (default 1.5)")
     p.add_argument("--no-switch", action="store_true",
                    help="kinematics and holding power only (no switch solves)")
+    p.add_argument("--max-iter", type=_integer(1), default=500,
+                   help="IPOPT iterations per switch solve (default 500)")
+    p.add_argument("--time-limit", type=POSITIVE, default=30.0, metavar="S",
+                   help="wall-clock limit of each switch solve [s] (default 30)")
     p.add_argument("--out", default="results/atlas",
                    help="directory of the figures and atlas.html (default results/atlas)")
     p.add_argument("--json", action="store_true", help="print the cells as JSON")

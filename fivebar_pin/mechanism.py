@@ -709,8 +709,14 @@ class Mechanism:
         locked_act = [j for j in lock if j in self.actuated_joints]
         if locked_act:
             raise ModelError(f"{path}: cannot lock the actuated joint(s) {', '.join(locked_act)}")
+        from .formats.spherical import expand_model
+
         ids = [self._model.getJointId(j) for j in lock]
-        reduced = pin.buildReducedModel(self._model, ids, q_ref)
+        pin.forwardKinematics(self._model, self._data, q_ref)
+        weld = {jid: self._data.oMi[int(self._model.parents[jid])].actInv(self._data.oMi[jid])
+                for jid in ids}  # the joint frame in its parent's, at the reference value
+        reduced, _ = expand_model(self._model, weld)
+        reduced.gravity = self._model.gravity
         keep = [i for i, n in enumerate(self.joint_names) if n not in set(lock)]
         passive = None if self.passive is None else PassiveForces(
             self.passive.stiffness[keep], self.passive.spring_reference[keep],

@@ -63,6 +63,8 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
     singular. Mode labels: the signs of det J_p (input mode) and det J_out (output mode);
     a label changes only across the corresponding singularity.
     """
+    if getattr(mechanism, "passive", None) is not None and mechanism.passive.has_springs:
+        return spring_statics_report(mechanism, q_actuated, q_start)
     dyn = SymbolicDynamics(mechanism)
     asm = Assembler(dyn)
     q0 = mechanism.neutral() if q_start is None else np.asarray(q_start, float)
@@ -111,6 +113,44 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
     return report
 
 
+def spring_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None) -> dict:
+    """Statics of a mechanism with springs (:func:`fivebar_pin.assembly.static_equilibrium`):
+    the actuated coordinates held (default: the reference configuration's), every other
+    coordinate settles where springs, gravity, motors and closure forces balance. ``tau`` are
+    the actuator commands (joint torque = gear * tau, ``joint_torque``); closure forces along
+    redundant closure rows are indeterminate (the minimum-norm ones are reported), idle joints
+    stay where they start."""
+    from .assembly import static_equilibrium
+
+    dyn = SymbolicDynamics(mechanism)
+    q0 = (mechanism.reference_configuration() if q_start is None
+          else np.asarray(q_start, float))
+    act = mechanism.actuated_indices()
+    q_act = q0[act] if q_actuated is None else np.asarray(q_actuated, float)
+    if q_act.shape != (len(act),):
+        raise AssemblyError(f"--actuated-q needs {len(act)} values (joints "
+                            f"{', '.join(mechanism.actuated_joints)}), got {q_act.size}")
+    rep = static_equilibrium(dyn, q_act, q0)
+    jac = mechanism.closure_jacobian(rep.q)
+    rank = int(np.linalg.matrix_rank(jac)) if jac.size else 0
+    tau = rep.tau
+    return {
+        "mechanism": mechanism.name, "joint_names": list(mechanism.joint_names),
+        "actuated_joints": list(mechanism.actuated_joints), "q": rep.q.tolist(),
+        "closure_residual": float(np.linalg.norm(mechanism.closure_residual(rep.q))),
+        "det_passive_jacobian": float("nan"), "input_singular": False, "input_mode": None,
+        "tau": tau.tolist(), "joint_torque": (tau * mechanism.gears).tolist(),
+        "gears": mechanism.gears.tolist(), "lambda": rep.lam.tolist(),
+        "joule_power_W": float(tau @ tau),
+        "spring_equilibrium": {
+            "residual": rep.residual, "iterations": rep.iterations,
+            "settled_from_reference": {n: float(d) for n, d in zip(
+                mechanism.joint_names, rep.q - q0, strict=True) if abs(d) > 1e-12},
+            "closure_rows": int(jac.shape[0]), "closure_rank": rank,
+            "idle_joints": [j.name for j in mechanism.idle_joints]},
+    }
+
+
 def _output_singularity(mechanism: Mechanism, q, asm: Assembler, frame: str) -> dict:
     import pinocchio as pin
 
@@ -145,6 +185,13 @@ def format_statics(report: dict) -> str:
                  f"closure residual {report['closure_residual']:.2e} m, det J_p = "
                  f"{report['det_passive_jacobian']:.4g}"
                  + ("  INPUT SINGULARITY" if report["input_singular"] else "")]
+        if "spring_equilibrium" in report:  # springs: the passive joints settled
+            eq = report["spring_equilibrium"]
+            lines[1] = (f"closure residual {report['closure_residual']:.2e} m ({eq['closure_rows']} "
+                        f"rows, rank {eq['closure_rank']}); spring equilibrium residual "
+                        f"{eq['residual']:.1e} after {eq['iterations']} Newton steps; idle "
+                        f"joints: {', '.join(eq['idle_joints']) or 'none'}")
+            lines.append(f"joint torques gear*tau {np.round(report['joint_torque'], 5).tolist()}")
         if report.get("tau") is not None:
             lines.append(f"holding torques {np.round(report['tau'], 5).tolist()} "
                          f"({', '.join(report['actuated_joints'])})")

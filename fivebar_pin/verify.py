@@ -7,7 +7,9 @@ Metrics, at the N+1 knots x_k = [q_k; v_k] with torques tau_k:
   (dE/dt - P reduces to lambda^T J v, which vanishes on the manifold), so two checks that
   CAN fail are added:
 - energy balance per element: E(x_{k+1}) - E(x_k) - integral of tau . theta_dot dt
-  (Radau quadrature over the element's collocation points) [J];
+  (Radau quadrature over the element's collocation points) [J], plus the work the model's
+  dampers dissipated over the element, integral v^T D v dt (same quadrature; E includes the
+  springs' energy, the actuator power uses the joint torques gear * tau);
 - re-simulation: each element integrated from x_k under the element's torque polynomial
   (Lagrange through the collocation torques) with RK4 on f(x, tau), compared with x_{k+1}.
 
@@ -118,7 +120,14 @@ class Verifier:
         self._resim = ca.Function("resimulate_element", [x0, taus, h], [x])
         qs, vs, ts = ca.MX.sym("q", self.n), ca.MX.sym("v", self.n), ca.MX.sym("tau", self.m)
         xdot, _ = f(ca.vertcat(qs, vs), ts)
-        e_k = dynamics.energy_rate_fun()(qs, vs, xdot[self.n:]) - ca.dot(ts, vs[self.act.tolist()])
+        self._gears = None if np.all(mech.gears == 1.0) else np.asarray(mech.gears, float)
+        power_k = ca.dot(ts if self._gears is None else ts * ca.DM(self._gears),
+                         vs[self.act.tolist()])
+        e_k = dynamics.energy_rate_fun()(qs, vs, xdot[self.n:]) - power_k
+        damped = mech.passive is not None and mech.passive.has_damping
+        self._dissipation = dynamics.dissipation_fun() if damped else None
+        if damped:  # dE/dt = P_actuators - v^T D v: the dampers' power is not a residual
+            e_k = e_k + self._dissipation(vs)
         self._e = ca.Function("energy_residual", [qs, vs, ts], [e_k])
         self._fc = dynamics.constraint_expr_fun()
         self._energy = dynamics.energy_fun()
@@ -137,9 +146,14 @@ class Verifier:
         e = np.array(self._e.map(K)(q.T, v.T, tau.T)).ravel()
         energy = np.array(self._energy.map(K)(q.T, v.T)).ravel()
         X = np.asarray(X_points)
-        power = np.einsum("kjm,kjm->kj", tau_points, X[:, :, self.n + self.act])
+        tau_joint = tau_points if self._gears is None else tau_points * self._gears
+        power = np.einsum("kjm,kjm->kj", tau_joint, X[:, :, self.n + self.act])
         work = h * (power @ self.w)
         balance = np.diff(energy) - work
+        if self._dissipation is not None:  # + the work the dampers took out of the element
+            v_points = X[:, :, self.n:].reshape(-1, self.n)
+            p_d = np.array(self._dissipation.map(len(v_points))(v_points.T)).reshape(X.shape[:2])
+            balance = balance + h * (p_d @ self.w)
         taus = [np.asarray(tau_points[k]).T for k in range(n_el)]
         x_end = np.array(self._resim.map(n_el)(x[:-1].T, ca.horzcat(*taus), h)).T
         err = np.abs(x_end - x[1:])

@@ -770,7 +770,8 @@ def build_mjcf_model(spec: MjcfSpec, fixed_base: bool = False, keyframe=None) ->
             stiffness[idx], springref[idx] = j.stiffness, j.springref
             motor = motors.get(j.name)
             if motor is not None and motor.ctrlrange is not None:
-                new.effortLimit[idx] = min(abs(motor.ctrlrange[0]), abs(motor.ctrlrange[1]))
+                bound = min(abs(motor.ctrlrange[0]), abs(motor.ctrlrange[1]))
+                new.effortLimit[idx], new.lowerEffortLimit[idx] = bound, -bound
         for idx in ids:
             damping[idx] = j.damping
             new.armature[idx] = j.armature

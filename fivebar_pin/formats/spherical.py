@@ -161,10 +161,12 @@ def expand_model(model: pin.Model, weld: dict[int, pin.SE3] | None = None,
     where: dict[int, tuple[int, pin.SE3]] = {0: (0, pin.SE3.Identity())}
     report = []
     limits: list[tuple[int, float, float, float, float, float, float]] = []
+    joint_frame = {0: 0}  # joint id -> its JOINT frame (the parent frame of its bodies)
 
     def add(parent, joint_model, placement, name, lo, hi, vmax=UNBOUNDED, effort=UNBOUNDED,
             damping=0.0, armature=0.0):
         jid = new.addJoint(parent, joint_model, placement, name)
+        joint_frame[jid] = new.addJointFrame(jid, joint_frame[parent])
         limits.append((jid, lo, hi, vmax, effort, damping, armature))
         return jid
 
@@ -227,6 +229,7 @@ def expand_model(model: pin.Model, weld: dict[int, pin.SE3] | None = None,
         idx = new.joints[jid].idx_q
         new.lowerPositionLimit[idx], new.upperPositionLimit[idx] = lo, hi
         new.velocityLimit[idx], new.effortLimit[idx] = vmax, effort
+        new.lowerVelocityLimit[idx], new.lowerEffortLimit[idx] = -vmax, -effort
         new.damping[idx], new.armature[idx] = damping, armature
     for frame in model.frames:
         if frame.type not in (pin.FrameType.BODY, pin.FrameType.OP_FRAME):
@@ -234,5 +237,6 @@ def expand_model(model: pin.Model, weld: dict[int, pin.SE3] | None = None,
         target, off = where[frame.parentJoint]
         if new.existFrame(frame.name, frame.type):
             continue
-        new.addFrame(pin.Frame(frame.name, target, 0, off * frame.placement, frame.type))
+        new.addFrame(pin.Frame(frame.name, target, joint_frame[target], off * frame.placement,
+                               frame.type))
     return new, tuple(report)
