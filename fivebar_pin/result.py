@@ -41,7 +41,6 @@ import itertools
 import json
 import os
 import tempfile
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -214,21 +213,19 @@ class TrajectoryResult:
         if not path.exists():
             raise ResultFileError(f"{path}: no such result file")
         try:
-            with open(path, "rb") as f:
-                head = f.read(4)
+            blob = path.read_bytes()  # results are MBs: read once, parse from memory
         except OSError as exc:
             raise ResultFileError(f"{path}: cannot read ({exc.strerror or exc})") from None
-        if head != _SIGNATURE:
+        if blob[:4] != _SIGNATURE:
             raise ResultFileError(f"{path}: not a fivebar_pin result file (not a .npz archive)")
         try:
-            with np.load(path, allow_pickle=False) as data:
+            with np.load(io.BytesIO(blob), allow_pickle=False) as data:
                 arrays = {k: np.array(data[k]) for k in data.files}
         except ValueError as exc:
             why = ("it holds Python objects, which are never loaded (unsafe)"
                    if "pickle" in str(exc) else str(exc))
             raise ResultFileError(f"{path}: not a readable result file ({why})") from None
-        except (OSError, zipfile.BadZipFile, EOFError, KeyError, RuntimeError,
-                NotImplementedError, UnicodeDecodeError, OverflowError, MemoryError) as exc:
+        except Exception as exc:  # noqa: BLE001 - zip, zlib, npy-header parsing: all "corrupt"
             raise ResultFileError(f"{path}: not a readable result file (truncated or corrupt:"
                                   f" {type(exc).__name__}: {exc})") from None
         if SUMMARY_KEY not in arrays or DIGEST_KEY not in arrays:
@@ -253,6 +250,7 @@ class TrajectoryResult:
             raise ResultFileError(f"{path}: corrupt summary ({exc})") from None
         if not isinstance(summary, dict):
             raise ResultFileError(f"{path}: the summary is not a JSON object")
+        validate_summary(summary, str(path))
         if summary.get("format_version") != FORMAT_VERSION:
             raise ResultFileError(f"{path}: format {summary.get('format_version')!r}, this "
                                   f"fivebar_pin reads format {FORMAT_VERSION}")
@@ -326,9 +324,12 @@ def validate_arrays(arrays: dict, summary: dict, where: str) -> None:
     missing = [k for k in ARRAY_KEYS if k not in arrays]
     if missing:
         raise ResultFileError(f"{where}: missing arrays {', '.join(missing)}")
-    nv, m = len(summary.get("joint_names", ())), len(summary.get("actuated_joints", ()))
-    if nv == 0 or m == 0:
-        raise ResultFileError(f"{where}: the summary names no joints or no actuated joints")
+    for key in ("joint_names", "actuated_joints"):
+        names = summary.get(key)
+        if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
+            raise ResultFileError(f"{where}: the summary's {key} is not a list of joint names "
+                                  f"({names!r})")
+    nv, m = len(summary["joint_names"]), len(summary["actuated_joints"])
     t, tp = arrays["t"], arrays["t_points"]
     if t.ndim != 1 or t.size < 2 or tp.ndim != 2 or tp.shape[0] != t.size - 1:
         raise ResultFileError(f"{where}: t has shape {t.shape} and t_points {tp.shape}: "
@@ -341,9 +342,24 @@ def validate_arrays(arrays: dict, summary: dict, where: str) -> None:
         if arrays[key].shape != shape:
             raise ResultFileError(f"{where}: {key} has shape {arrays[key].shape}, expected "
                                   f"{shape} for {n_el} elements, {nv} joints, {m} actuators")
-    if arrays["lam_points"].ndim != 3 or arrays["lam_points"].shape[:2] != (n_el, nc_pts):
-        raise ResultFileError(f"{where}: lam_points has shape {arrays['lam_points'].shape}")
-    for key in ARRAY_KEYS:
+    lam = arrays["lam_points"]
+    if lam.ndim != 3 or lam.shape[:2] != (n_el, nc_pts):
+        raise ResultFileError(f"{where}: lam_points has shape {lam.shape}, expected "
+                              f"({n_el}, {nc_pts}, closure rows)")
+    n_rows = lam.shape[2]
+    if arrays["mu"].ndim != 2 or arrays["mu"].shape[0] != n_el or \
+            arrays["mu"].shape[1] not in (0, 2 * n_rows):
+        raise ResultFileError(f"{where}: mu has shape {arrays['mu'].shape}, expected ({n_el}, "
+                              f"{2 * n_rows}) or ({n_el}, 0) for {n_rows} closure rows")
+    optional = {"guess_q": (n_el + 1, nv), "guess_tau": (n_el + 1, m),
+                "X_points_unprojected": (n_el, nc_pts, 2 * nv)}
+    for key, shape in optional.items():
+        if key in arrays and arrays[key].shape != shape:
+            raise ResultFileError(f"{where}: {key} has shape {arrays[key].shape}, expected {shape}")
+    for key in ("w", "lam_g"):
+        if key in arrays and arrays[key].ndim != 1:
+            raise ResultFileError(f"{where}: {key} has shape {arrays[key].shape}, expected 1-D")
+    for key in arrays:
         arr = arrays[key]
         if arr.dtype.kind not in "fiu":
             raise ResultFileError(f"{where}: {key} is not numeric (dtype {arr.dtype})")
@@ -356,6 +372,42 @@ def validate_arrays(arrays: dict, summary: dict, where: str) -> None:
     if not np.all(inside) or not np.all(np.diff(tp, axis=1) > 0):
         raise ResultFileError(f"{where}: collocation times t_points are not inside their "
                               "elements in increasing order")
+
+
+_NUMBER = (int, float)
+# summary fields the tools read (show, play, plot, robustness, warm starts), with their types
+SUMMARY_SCHEMA: dict[str, tuple] = {
+    "mechanism": (str,), "mechanism_sha256": (str,), "status": (str,), "solved": (bool,),
+    "iterations": (int,), "time_build_s": _NUMBER, "time_guess_s": _NUMBER,
+    "time_solve_s": _NUMBER, "joule_energy_J": _NUMBER, "guess_joule_energy_J": _NUMBER,
+    "W_IF_J": _NUMBER, "r_p_m": _NUMBER, "r_v_mps": _NUMBER, "e_W": _NUMBER,
+    "max_projection_jump": _NUMBER, "energy_balance_max_J": _NUMBER,
+    "resim_max_error_q": _NUMBER, "rms_torque_Nm": (list,), "crossings_s": (dict,),
+    "warnings": (list,), "guess": (dict,), "settings": (dict,), "checks_passed": (bool,),
+    "check_reasons": (list,),
+}
+
+
+def validate_summary(summary: dict, where: str) -> None:
+    """ResultFileError unless every field of SUMMARY_SCHEMA is present with its type (the
+    crossings a {name: [times]} map, torques and times numbers)."""
+    for key, types in SUMMARY_SCHEMA.items():
+        value = summary.get(key, None)
+        ok = key in summary and isinstance(value, types) and not (
+            isinstance(value, bool) and bool not in types)
+        if not ok:
+            raise ResultFileError(f"{where}: the summary's {key!r} is "
+                                  + ("missing" if key not in summary else
+                                     f"{value!r}, not a {'/'.join(t.__name__ for t in types)}"))
+    def numbers(values):
+        return isinstance(values, list) and all(
+            isinstance(v, _NUMBER) and not isinstance(v, bool) for v in values)
+    if not numbers(summary["rms_torque_Nm"]):
+        raise ResultFileError(f"{where}: the summary's rms_torque_Nm is not a list of numbers")
+    if not all(isinstance(k, str) and numbers(v) for k, v in summary["crossings_s"].items()):
+        raise ResultFileError(f"{where}: the summary's crossings_s is not a map of time lists")
+    if not isinstance(summary["guess"].get("case"), (str, type(None))):
+        raise ResultFileError(f"{where}: the summary's guess.case is not a string")
 
 
 def json_default(obj):

@@ -20,9 +20,10 @@ names the file; never another exception, never a message that mentions ``allow_p
 Through the CLI (``show``, ``play --html``, ``robustness``): a file ``load`` refuses gives
 exit 2 and one line naming it; any file: no traceback, no internal error.
 
-Bugs found by this fuzzing have strict-xfail regression tests at the end of the file; a draw
-that reaches one is discarded (``KNOWN_LOAD_BUGS``, ``KNOWN_SHAPE_BUG`` and the summary
-cases in the CLI test), so that the fuzzing keeps looking for new ones.
+The bugs this fuzzing found (zlib and npy-header errors escaping load, unchecked mu /
+lam_points shapes and summary fields, an fd left open) are fixed; their regression tests are
+at the end of the file. A new bug that cannot be fixed at once goes into ``KNOWN_LOAD_BUGS``
+with a strict-xfail test, so that the fuzzing keeps looking for others.
 ``FIVEBAR_FUZZ_SCALE=10`` multiplies the number of examples (a longer exploration).
 """
 
@@ -31,12 +32,9 @@ from __future__ import annotations
 import io
 import json
 import os
-import re
 import struct
-import tokenize
 import warnings
 import zipfile
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -63,13 +61,10 @@ FUZZ = dict(deadline=None, database=None, print_blob=True,
             suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 
-# Bugs found by this fuzzing, each with a strict-xfail regression test at the end of the file:
+# Open bugs found by this fuzzing, each with a strict-xfail regression test at the end of the file:
 # exception type escaping load -> that test. A draw that reaches one is discarded, so the
 # fuzzing keeps looking for new ones. Remove an entry when its bug is fixed.
-KNOWN_LOAD_BUGS = {
-    zlib.error: "test_corrupt_deflate_stream_is_a_result_file_error",
-    tokenize.TokenError: "test_npy_header_that_does_not_parse_is_a_result_file_error",
-}
+KNOWN_LOAD_BUGS: dict = {}  # none open (the first five found are fixed, tests at the end)
 
 
 # ---------------------------------------------------------------------- the original
@@ -145,7 +140,6 @@ def byte_mutation(draw, orig: Original):
 MUST_FAIL = "must fail"  # an invalid file even with a recomputed digest
 MAY_LOAD = "may load"  # a self-consistent, valid file once the digest is recomputed
 # a self-consistent file that load should refuse but accepts: a known bug (see its test)
-KNOWN_SHAPE_BUG = "known bug: test_load_checks_the_shapes_of_mu_and_lam_points"
 
 
 def _rows(arr):
@@ -200,8 +194,7 @@ def structural_mutation(draw, orig: Original):
         arr = members[key]
         if arr.ndim:
             members[key] = np.concatenate([arr, arr[..., :1]], axis=-1)
-        expect = (MAY_LOAD if not essential else
-                  KNOWN_SHAPE_BUG if key in ("mu", "lam_points") else MUST_FAIL)
+        expect = MAY_LOAD if not essential else MUST_FAIL
     elif kind == "empty":
         members[key] = np.zeros((0,) + members[key].shape[1:])
         expect = MUST_FAIL if essential else MAY_LOAD
@@ -287,8 +280,6 @@ def structural_mutation(draw, orig: Original):
             members[DIGEST_KEY] = np.array(str(members[DIGEST_KEY]).encode())
         elif kind == "digest_1d":
             members[DIGEST_KEY] = members[DIGEST_KEY][None]
-    if key == "mu" and kind in ("empty", "scalar", "transpose"):
-        expect = KNOWN_SHAPE_BUG
     redigest = draw(st.booleans(), label="redigest")
     if redigest and DIGEST_KEY in members and SUMMARY_KEY in members and \
             not kind.startswith("digest"):
@@ -415,15 +406,10 @@ def check_load(orig: Original, desc, path: Path, expect, written):
     except Exception as exc:  # noqa: BLE001 - the property under test
         if type(exc) in KNOWN_LOAD_BUGS:
             reject()
-        if isinstance(exc, TypeError) and re.search(r"summary_value \S+ field=(joint_names|"
-                                                    r"actuated_joints) redigest=True", desc):
-            reject()  # test_load_refuses_joint_lists_that_are_not_lists
         pytest.fail(f"{desc}: load raised {type(exc).__name__}: {exc}")
     event("load: ok")
     if same_result(loaded, orig.result.arrays, orig.result.summary):
         return loaded  # a no-op (zip metadata, trailing bytes, compression)
-    if expect.startswith("known bug"):
-        reject()
     assert expect == MAY_LOAD, f"{desc}: load accepted a changed file"
     arrays = {k: v for k, v in written.items() if k not in (SUMMARY_KEY, DIGEST_KEY)}
     summary = json.loads(written[SUMMARY_KEY].tobytes())
@@ -455,9 +441,6 @@ def test_fuzz_commands_on_mutated_files(data, original, tmp_path, capfd):
     out, err = capfd.readouterr()
     event(f"{command[0]}: exit {code}")
     assert "Traceback" not in err, (desc, argv, err)
-    if loaded is not None and "internal error" in err and re.search(
-            r"rebuild summary_(value|missing_field|nan) .*redigest=True", desc):
-        reject()  # test_commands_on_a_result_with_an_unusual_summary
     assert "internal error" not in err, (desc, argv, err)
     assert code in (0, 1, 2), (desc, argv, code, err)
     lines = err.strip().splitlines()
@@ -489,9 +472,6 @@ def _deflate_data(orig: Original, member: str) -> range:
     return range(start, start + info.compress_size)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="bug: a bit flipped inside a "
-                   "member's deflate stream raises zlib.error out of TrajectoryResult.load "
-                   "(not caught in result.py), and the CLI reports an internal error")
 def test_corrupt_deflate_stream_is_a_result_file_error(original, tmp_path, capfd):
     bad = tmp_path / "flipped.npz"
     escaped = []
@@ -523,9 +503,6 @@ def _replace_member(orig: Original, member: str, data: bytes) -> bytes:
     return buf.getvalue()
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="bug: a .npy member whose header "
-                   "is an unclosed dict raises tokenize.TokenError (from numpy's header filter) "
-                   "out of TrajectoryResult.load; the CLI reports an internal error")
 def test_npy_header_that_does_not_parse_is_a_result_file_error(original, tmp_path, capfd):
     bad = tmp_path / "header.npz"
     bad.write_bytes(_replace_member(original, "t.npy", _npy("{'descr': '<f8'", b"")))
@@ -546,10 +523,6 @@ def _resave(orig: Original, path: Path, **changes) -> Path:
     return TrajectoryResult(arrays, orig.result.summary).save(path)
 
 
-@pytest.mark.xfail(strict=True, reason="bug: validate_arrays checks neither mu's shape (N, 2nc) "
-                   "nor lam_points' last axis (nc, matching mu): a file with mu of shape (0, 4) "
-                   "or lam_points (N, Nc, 3) loads; switch --guess on the latter is an internal "
-                   "error (ValueError: could not broadcast ...)")
 def test_load_checks_the_shapes_of_mu_and_lam_points(original, tmp_path, capfd):
     res = original.result.arrays
     bad_mu = _resave(original, tmp_path / "mu", mu=np.zeros((0, res["mu"].shape[1])))
@@ -566,9 +539,6 @@ def test_load_checks_the_shapes_of_mu_and_lam_points(original, tmp_path, capfd):
             TrajectoryResult.load(bad)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="bug: validate_arrays takes "
-                   "len() of the summary's joint_names / actuated_joints: null or a number there "
-                   "raises TypeError out of TrajectoryResult.load (internal error in the CLI)")
 @pytest.mark.parametrize("field", ["joint_names", "actuated_joints"])
 @pytest.mark.parametrize("value", [None, 4.0])
 def test_load_refuses_joint_lists_that_are_not_lists(original, tmp_path, field, value):
@@ -584,10 +554,6 @@ def test_load_refuses_joint_lists_that_are_not_lists(original, tmp_path, field, 
         raise AssertionError("load accepted it")
 
 
-@pytest.mark.xfail(strict=True, reason="bug: show, play and robustness index and format the "
-                   "summary's fields unchecked: a result saved through the API with a summary "
-                   "that lacks one (KeyError: 'status') or holds another type gives an internal "
-                   "error instead of exit 2 (or a display without that field)")
 @pytest.mark.parametrize("argv, field, value", [
     (["show"], "status", "DELETE"),  # e.g. TrajectoryResult(arrays, {joints only}).save(...)
     (["show"], "r_v_mps", None),
@@ -602,20 +568,17 @@ def test_commands_on_a_result_with_an_unusual_summary(original, tmp_path, capfd,
     else:
         summary[field] = value
     path = TrajectoryResult(original.result.arrays, summary).save(tmp_path / "unusual")
-    TrajectoryResult.load(path)  # a valid file for load
+    with pytest.raises(ResultFileError, match=f"summary's '{field}' is"):
+        TrajectoryResult.load(path)  # its digest is right, but a field the tools read is not
     argv = [argv[0], str(path)] + [str(tmp_path / "p.html") if a == "PAGE" else a
                                    for a in argv[1:]]
     code = main(argv)
     err = capfd.readouterr().err
     assert "internal error" not in err and "Traceback" not in err, err
-    assert code in (0, 2), err
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and field in err, err
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="bug (minor): load of a file that starts like a zip but "
-                   "is not one leaves the file open (np.load hands its handle to NpzFile, whose "
-                   "zipfile.ZipFile raises): a ResourceWarning, printed on stderr under "
-                   "python -X dev / PYTHONWARNINGS=default, an fd held until garbage collection")
 def test_load_of_a_corrupt_zip_closes_the_file(original, tmp_path):
     import gc
 
