@@ -235,15 +235,16 @@ class EquilibriumReport:
 
 def static_equilibrium(dynamics: SymbolicDynamics, q_independent: np.ndarray,
                        q_start: np.ndarray, independent=None, tol: float = 1e-10,
-                       max_iter: int = 50) -> EquilibriumReport:
+                       max_iter: int = 100) -> EquilibriumReport:
     """Statics of a mechanism with springs: the actuated (``independent``) coordinates held,
     the other coordinates settle where the springs, gravity, the actuators and the closure
     forces balance.
 
     Unknowns: the other coordinates q_p, the commands tau and the closure forces lambda.
     Equations: eta(q) = 0 and G(q) + K (q - q_ref) - B tau - J(q)^T lambda = 0 (Eq. 7 at rest
-    with the springs' force). Gauss-Newton with minimum-norm steps from ``q_start`` (so a
-    direction that no equation sees, an idle spin, stays where it starts).
+    with the springs' force). Levenberg-Marquardt steps from ``q_start`` (Newton's where the
+    Jacobian is regular; a direction that no equation sees, an idle spin, stays where it
+    starts, and the minimum-norm closure forces are taken along redundant closure rows).
 
     Raises:
         AssemblyError: no convergence to ``tol`` in ``max_iter`` steps.
@@ -273,18 +274,38 @@ def static_equilibrium(dynamics: SymbolicDynamics, q_independent: np.ndarray,
     q0[ind] = q_independent
     zk = np.concatenate([q0[passive], np.zeros(nu + nc)])
     qi_val = np.asarray(q_independent, float)
-    deficiency = 0
+    r, jz = (np.array(m) for m in fun(zk, qi_val))
+    r = r.ravel()
+    mu = 1e-6 * max(1.0, float(np.max(np.abs(jz), initial=1.0))) ** 2
     for it in range(max_iter + 1):
-        r, jz = fun(zk, qi_val)
-        r, jz = np.array(r).ravel(), np.array(jz)
+        norm = float(np.linalg.norm(r))
         if np.max(np.abs(r), initial=0.0) < tol:
             break
         if it == max_iter:
             raise AssemblyError(f"{mech.name}: no static equilibrium found in {max_iter} steps "
                                 f"(max residual {np.max(np.abs(r)):.3g})")
-        step, _, rank, _ = np.linalg.lstsq(jz, r, rcond=1e-12)
-        deficiency = jz.shape[1] - int(rank)
-        zk = zk - step
+        # Levenberg-Marquardt: a Newton step where the Jacobian is regular, a short gradient
+        # step where it is not (a pendulum at its largest moment, an idle direction)
+        newton = np.linalg.lstsq(jz, r, rcond=1e-12)[0]  # first try Newton's full step
+        r_new, j_new = (np.array(m) for m in fun(zk - newton, qi_val))
+        if np.all(np.isfinite(r_new)) and np.linalg.norm(r_new) < 0.5 * norm:
+            zk, r, jz = zk - newton, r_new.ravel(), j_new
+            continue
+        jtj, jtr = jz.T @ jz, jz.T @ r
+        for _ in range(60):
+            step = np.linalg.solve(jtj + mu * np.eye(len(zk)), jtr)
+            r_new, j_new = (np.array(m) for m in fun(zk - step, qi_val))
+            r_new = r_new.ravel()
+            if np.all(np.isfinite(r_new)) and np.linalg.norm(r_new) < norm:
+                zk, r, jz = zk - step, r_new, j_new
+                mu = max(mu / 10.0, 1e-300)
+                break
+            mu *= 10.0
+        else:
+            raise AssemblyError(f"{mech.name}: the static equilibrium search stalled (max "
+                                f"residual {np.max(np.abs(r)):.3g})")
+    rank = int(np.linalg.matrix_rank(jz, tol=1e-10 * max(np.max(np.abs(jz)), 1e-300)))
+    deficiency = jz.shape[1] - rank
     qk = q0.copy()
     qk[passive] = zk[:len(passive)]
     return EquilibriumReport(qk, zk[len(passive):len(passive) + nu], zk[len(passive) + nu:],

@@ -132,7 +132,8 @@ def spring_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None) -
                             f"{', '.join(mechanism.actuated_joints)}), got {q_act.size}")
     rep = static_equilibrium(dyn, q_act, q0)
     jac = mechanism.closure_jacobian(rep.q)
-    rank = int(np.linalg.matrix_rank(jac)) if jac.size else 0
+    rank = int(np.linalg.matrix_rank(jac, tol=1e-9 * max(np.abs(jac).max(), 1e-300))) \
+        if jac.size else 0
     tau = rep.tau
     return {
         "mechanism": mechanism.name, "joint_names": list(mechanism.joint_names),

@@ -285,7 +285,9 @@ class _Reader:
 
 # ---------------------------------------------------------------------- refusals
 def _refuse(doc: XmlDocument, elem: ET.Element, why: str) -> None:
-    raise ModelError(f"{doc.where(elem)}: {why} (pass ignore=(\"{elem.tag}\",) to drop it "
+    parent = doc.parent(elem)
+    key = elem.tag if parent is None or parent is doc.root else f"{parent.tag}/{elem.tag}"
+    raise ModelError(f"{doc.where(elem)}: {why} (pass ignore=(\"{key}\",) to drop it "
                      "knowingly)")
 
 
