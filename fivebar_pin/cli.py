@@ -194,7 +194,6 @@ def cmd_switch(args) -> int:
     from .ocp.problem import SwitchProblem
     from .ocp.solve import SolverOptions
     from .ocp.transcription import Method, TranscriptionSettings
-    from .planner import plan_switch
     from .result import TrajectoryResult, result_path
     from .switch_targets import resolve_targets
 
@@ -221,18 +220,14 @@ def cmd_switch(args) -> int:
                             torque_bound=args.torque_bound, velocity_bound=args.velocity_bound,
                             use_model_limits=not args.ignore_limits, objective=args.objective,
                             horizon_bounds=args.T_bounds)
-    if args.starts > 1 or args.winding != "as-given":  # batch/: windings, multi-start on Dask
-        from .batch.engine import Engine
-        from .batch.multistart import plan_with_starts
+    from .batch.engine import Engine  # the winding, then one solve or a multi-start (Dask)
+    from .batch.multistart import plan_with_starts
 
-        result = plan_with_starts(problem, settings, guess, options, args.quiet,
-                                  args.time_limit, args.starts, args.winding,
-                                  Engine(workers=args.workers, address=args.scheduler),
-                                  writable_directory(Path(args.store), "--store")
-                                  if args.store else None)
-    else:
-        result = plan_switch(problem, settings, guess=guess, options=options, quiet=args.quiet,
-                             time_limit_s=args.time_limit)
+    result = plan_with_starts(problem, settings, guess, options, args.quiet, args.time_limit,
+                              args.starts, args.winding,
+                              Engine(workers=args.workers, address=args.scheduler),
+                              writable_directory(Path(args.store), "--store")
+                              if args.store else None)
     wanted = result_path(out_dir / name)
     try:
         path = result.save(wanted, force=args.force)

@@ -1,13 +1,20 @@
-"""Benchmark: NLP build, guess and IPOPT solve for the paper's Examples 1 and 2.
+"""Benchmark: NLP build, guess and IPOPT solve for the paper's Examples 1 and 2; replanning.
 
 Prints one table: medians over --runs runs (each in a fresh process, so imports and
 CasADi's function construction are counted as a user sees them) of NLP build, guess, solve,
 the whole `fivebar-pin switch` command (process start to saved, verified result), iterations,
-time per iteration, peak resident memory; and the ratios to the targets of the planning issue
-(Example 1: build <= 1.0 s, solve <= 0.5 s, whole command <= 5 s; Example 2: <= 30 s).
+time per iteration, peak resident memory; and the ratios to the targets of issue 12
+(Example 1: whole command <= 1.0 s, IPOPT <= 0.25 s, Case I guess <= 0.1 s; Example 2:
+<= 30 s). The header gives the machine's load average (compare runs at similar load).
+
+--replan measures replanning in one process (fivebar_pin.replan.Replanner): Example 1 on
+N elements is solved once, then its goal's end-effector point is moved by --replan-mm
+(x direction) and back, --runs times; each replan is timed (IPOPT alone and the whole call
+with re-projection and verification) and compared with a cold solve of the moved goal
+(target: within 1 % in <= 0.1 s).
 
 Usage: python scripts/bench.py [--runs 3] [--N 100] [--examples 1 2]
-           [--env KEY=VALUE ...] [--switch-args "..."]
+           [--env KEY=VALUE ...] [--switch-args "..."] [--replan [--replan-mm 2]]
 
 --env and --switch-args measure variants the same way (the ablations in docs/performance.md),
 e.g. --switch-args "--objective-scaling none" or --env FIVEBAR_PIN_MALLOPT=0.
@@ -26,8 +33,9 @@ import sys
 import tempfile
 import time
 
-TARGETS = {1: {"time_build_s": 1.0, "time_solve_s": 0.5, "wall_s": 5.0},
+TARGETS = {1: {"wall_s": 1.0, "time_solve_s": 0.25, "time_guess_s": 0.1},
            2: {"wall_s": 30.0}}
+REPLAN_TARGET_S = 0.1
 
 
 def one_run(example: int, N: int, extra_args=(), env=None) -> dict:
@@ -58,7 +66,13 @@ def main(argv=None) -> int:
     parser.add_argument("--env", nargs="+", default=[], metavar="KEY=VALUE",
                         help="environment of the measured processes")
     parser.add_argument("--switch-args", default="", help="extra `fivebar-pin switch` arguments")
+    parser.add_argument("--replan", action="store_true",
+                        help="measure replanning (in-process) instead of the examples")
+    parser.add_argument("--replan-mm", type=float, default=2.0,
+                        help="goal move [mm] for --replan (default 2)")
     args = parser.parse_args(argv)
+    if args.replan:
+        return bench_replan(args.runs, args.N, args.replan_mm)
     bad = [item for item in args.env if "=" not in item or item.startswith("=")]
     if bad:
         parser.error(f"--env wants KEY=VALUE, got {', '.join(map(repr, bad))}")
@@ -66,8 +80,8 @@ def main(argv=None) -> int:
     extra = shlex.split(args.switch_args)
     cols = ["wall_s", "time_build_s", "time_guess_s", "time_solve_s", "iterations",
             "per_iter_ms", "peak_MB"]
-    print(f"median of {args.runs} runs, N = {args.N}, Nc = 4 "
-          "(peak_MB: largest child resident set so far)"
+    print(f"median of {args.runs} runs, N = {args.N}, Nc = 4, load average "
+          f"{os.getloadavg()[0]:.2f} (peak_MB: largest child resident set so far)"
           + (f"; env {env}" if env else "") + (f"; switch {args.switch_args}" if extra else ""))
     print(f"{'example':8s} " + " ".join(f"{c:>13s}" for c in cols) + "  accepted  joule_J")
     for k in args.examples:
@@ -79,6 +93,58 @@ def main(argv=None) -> int:
             for c, target in TARGETS[k].items():
                 print(f"         {c}: median {med[c]:.3f} s / target {target} s = "
                       f"{med[c] / target:.2f}x")
+    return 0
+
+
+def bench_replan(runs: int, N: int, move_mm: float) -> int:
+    """Replan Example 1 to a goal moved by ``move_mm`` and back, ``runs`` times."""
+    import numpy as np
+
+    from fivebar_pin import fivebar as fb
+    from fivebar_pin.examples import example_configurations, load_fivebar
+    from fivebar_pin.ocp.problem import SwitchProblem
+    from fivebar_pin.ocp.transcription import TranscriptionSettings
+    from fivebar_pin.planner import plan_switch
+    from fivebar_pin.replan import Replanner
+
+    mech = load_fivebar()
+    cfg = example_configurations(mech)["example1_q_F"]
+    settings = TranscriptionSettings(N=N)
+
+    def problem_at(dx: float) -> SwitchProblem:
+        p = fb.end_effector(cfg.q_paper) + np.array([dx, 0.0])
+        want = (fb.input_mode(cfg.q_paper), fb.output_mode(cfg.q_paper))
+        q = next(s for s in fb.inverse_kinematics(p, q_ref=cfg.q_paper)
+                 if (fb.input_mode(s), fb.output_mode(s)) == want)
+        q = fb.q_paper_to_pinocchio(q, mech.joint_names)
+        return SwitchProblem(mech, np.zeros(8), np.r_[q, np.zeros(4)], horizon=1.5)
+
+    base, moved = problem_at(0.0), problem_at(1e-3 * move_mm)
+    first = plan_switch(base, settings, quiet=True)
+    cold = plan_switch(moved, settings, quiet=True)
+    planner = Replanner(first)
+    planner.replan(base)  # builds and caches the NLP (counted once, as in a loop)
+    rows = []
+    for _ in range(runs):
+        for problem in (moved, base):
+            r = planner.replan(problem)
+            info = r.summary["replan"]
+            rows.append((problem is moved, r.summary["time_solve_s"], info["time_call_s"],
+                         r.summary["iterations"], r.summary["joule_energy_J"], r.accepted,
+                         info["strategy"]))
+    to_moved = [row for row in rows if row[0]]
+    solve = statistics.median(row[1] for row in to_moved)
+    call = statistics.median(row[2] for row in to_moved)
+    rel = max(abs(row[4] / cold.summary["joule_energy_J"] - 1) for row in to_moved)
+    print(f"replan Example 1, N = {N}: goal moved {move_mm:g} mm in x and back, {runs} runs, "
+          f"load average {os.getloadavg()[0]:.2f}")
+    print(f"cold solve of the moved goal: {cold.summary['iterations']} iterations, "
+          f"{cold.summary['time_solve_s']:.3f} s, {cold.summary['joule_energy_J']:.6f} J")
+    print(f"replan (median): IPOPT {solve:.3f} s, whole call {call:.3f} s, iterations "
+          f"{statistics.median(row[3] for row in to_moved):g}, strategy {to_moved[0][6]}, "
+          f"all accepted {all(row[5] for row in rows)}, max |J / J_cold - 1| = {rel:.1e}")
+    print(f"         IPOPT: median {solve:.3f} s / target {REPLAN_TARGET_S} s = "
+          f"{solve / REPLAN_TARGET_S:.2f}x")
     return 0
 
 

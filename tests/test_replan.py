@@ -169,3 +169,19 @@ def test_choose_winding(example1):
     np.testing.assert_array_equal(choose_winding(example1, "as-given"), example1.x_goal[:4])
     with pytest.raises(ValueError, match="needs a guess"):
         choose_winding(example1, "nearest-guess")
+
+
+def test_bench_replan_runs_on_a_small_mesh():
+    """scripts/bench.py --replan (the numbers of docs/performance.md) on N = 10, one run."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "bench.py"
+    proc = subprocess.run([sys.executable, str(script), "--replan", "--runs", "1", "--N", "10"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "replan (median): IPOPT" in proc.stdout
+    assert "all accepted True" in proc.stdout
+    rel = float(proc.stdout.split("max |J / J_cold - 1| = ")[1].split()[0])
+    assert rel < 1e-6

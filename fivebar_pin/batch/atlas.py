@@ -347,7 +347,8 @@ def cmd_atlas(args) -> int:
         r = getattr(args, name)
         if r is not None and not r[0] < r[1]:
             raise ProblemError(f"--{name.replace('_', '-')}: want MIN < MAX, got {r}")
-    settings = AtlasSettings(N=args.N, horizon=args.T, switch=not args.no_switch)
+    settings = AtlasSettings(N=args.N, horizon=args.T, switch=not args.no_switch,
+                             max_iter=args.max_iter, time_limit_s=args.time_limit)
     engine = Engine(workers=args.workers, address=args.scheduler)
     atlas = run_atlas(mech, q_start, args.grid, store, engine, settings,
                       tuple(args.x_range) if args.x_range else None,
