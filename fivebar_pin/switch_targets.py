@@ -30,6 +30,7 @@ from .assembly import Assembler
 from .dynamics import SymbolicDynamics
 from .errors import AssemblyError, ProblemError
 from .modes import mode_kinematics
+from .ocp.guess_taskspace import natural_goal
 
 
 def _at_rest(q: np.ndarray) -> np.ndarray:
@@ -88,6 +89,8 @@ def _task_goal(mechanism, mk, args, q_start, labels) -> np.ndarray | None:
     except AssemblyError as exc:
         raise ProblemError(f"{flag} {' '.join(f'{v:g}' for v in x)}: unreachable goal: "
                            f"{exc}") from None
+    if mk.default_guess == "taskspace":  # the joint angles a mode-aware path arrives at
+        q_goal = natural_goal(mk, q_start, q_goal)
     labels["asked_modes"] = {"working": list(working), "assembly": assembly}
     labels["to_point" if point is not None else "to_pose"] = x.tolist()
     if output_mode is not None:

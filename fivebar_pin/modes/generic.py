@@ -305,6 +305,21 @@ class GenericModes(ModeKinematics):
                 q[last] -= _TWO_PI * turns * row[i] / row[last]
         return q
 
+    def wrap_near(self, q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
+        """The same configuration as q (every position unchanged) with each revolute joint
+        within pi of ``q_ref``'s, and for a pose task the unwrapped platform angle within pi
+        of ``q_ref``'s (the last revolute joint on the platform's path takes the turns)."""
+        q, q_ref = np.array(q, float), np.asarray(q_ref, float)
+        rev = self._revolute
+        q[rev] = q_ref[rev] + np.mod(q[rev] - q_ref[rev] + np.pi, _TWO_PI) - np.pi
+        if self._task_kind == "pose":
+            row = self._phi_row
+            last = [i for i in self._legs[0].joints if rev[i]][-1]
+            phi, phi_ref = row @ q, row @ q_ref
+            want = phi_ref + np.mod(phi - phi_ref + np.pi, _TWO_PI) - np.pi
+            q[last] += (want - phi) / row[last]
+        return q
+
     def leg_solutions(self, k: int, q_ref: np.ndarray, x, n_seeds: int = 24,
                       seed: int = 0) -> list[np.ndarray]:
         """Distinct solutions of leg k for task x (the other joints as in ``q_ref``), wrapped
@@ -380,10 +395,12 @@ class GenericModes(ModeKinematics):
             eta = self.mechanism.closure_residual(q)
             jeta = self.mechanism.closure_jacobian(q)
             m = self.leg_measures(q)[leg]
-            grad = np.array([(self.leg_measures(q + eps * e)[leg]
-                              - self.leg_measures(q - eps * e)[leg]) / (2 * eps)
-                             for e in np.eye(n)])
-            x, jx = self.task_coordinates(q), None
+            grad = np.zeros(n)  # the leg's measure depends on its own joints only
+            for i in self._legs[leg].joints:
+                e = np.zeros(n)
+                e[i] = eps
+                grad[i] = (self.leg_measures(q + e)[leg] - self.leg_measures(q - e)[leg]) / (2 * eps)
+            x = self.task_coordinates(q)
             self._kinematics(q)
             _, jx = self._task_now(q)
             a = np.vstack([jeta, grad[None]])

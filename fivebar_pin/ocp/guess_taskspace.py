@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from itertools import permutations
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from ..assembly import Assembler
 from ..errors import AssemblyError, ProblemError
@@ -42,6 +41,8 @@ from .transcription import CollocationNLP
 SAMPLES_PER_SEGMENT = 30
 ARC_BULGES = (0.0, 0.3, -0.3)  # sideways bulge of a segment / its chord length
 VIA_FRACTIONS = (0.5, 0.25, 0.75)  # where along the start-goal line a via point is sought
+VIA_TURNS_RAD = (0.0, 0.3, -0.3)  # platform rotation added to a via point's target (pose)
+VIA_SIDE = (0.0, 0.25, -0.25)  # sideways offset of a via target / the chord (point tasks)
 _TWO_PI = 2.0 * np.pi
 _MODE_TOL = 1e-3  # |leg measure| below this is "at the singular configuration"
 
@@ -94,15 +95,14 @@ def _segment_points(mk, a: np.ndarray, b: np.ndarray, bulge: float, s: np.ndarra
 
 
 class _PathBuilder:
-    def __init__(self, nlp: CollocationNLP, mk: ModeKinematics):
-        self.nlp, self.mk = nlp, mk
-        prob = nlp.problem
-        n = nlp.layout.n
-        self.n = n
-        self.q0, self.qg = np.array(prob.x_start[:n]), np.array(prob.x_goal[:n])
+    def __init__(self, mk: ModeKinematics, q_start: np.ndarray, q_goal: np.ndarray,
+                 horizon: float):
+        self.mk = mk
+        self.n = len(q_start)
+        self.horizon = horizon
+        self.q0, self.qg = np.array(q_start, float), np.array(q_goal, float)
         self.x0, self.xg = mk.task_coordinates(self.q0), mk.task_coordinates(self.qg)
         self.w0, self.wg = mk.working_modes(self.q0), mk.working_modes(self.qg)
-        self.assembler = Assembler(nlp.dynamics)
 
     # -- joints along a segment
     def _follow(self, xs: np.ndarray, q_start: np.ndarray, modes: tuple[int, ...],
@@ -138,7 +138,7 @@ class _PathBuilder:
 
     def joint_samples(self, waypoints: list[_Waypoint], bulge: float):
         """(times [s], q (K, nv)) of the whole path, segments timed by task distance."""
-        T = self.nlp.problem.horizon
+        T = self.horizon
         lengths = np.array([max(_task_distance(self.mk, a.x, b.x), 1e-6)
                             for a, b in zip(waypoints[:-1], waypoints[1:], strict=True)])
         bounds = np.concatenate([[0.0], np.cumsum(lengths) / lengths.sum() * T])
@@ -159,14 +159,46 @@ class _PathBuilder:
         return np.array(times), np.array(qs)
 
     # -- the family
-    def via_points(self, order: tuple[int, ...], fractions: tuple[float, ...]):
-        """Via configurations, leg ``order[i]`` singular near the line point fractions[i];
-        the other legs in their current modes, the assembly mode the start's."""
+    def _near(self, target: np.ndarray, q_ref: np.ndarray, modes) -> np.ndarray:
+        """A configuration at ``target`` with every leg in ``modes``: Newton from q_ref (one
+        seed), else the multi-seed inverse kinematics, else q_ref itself."""
+        q = q_ref.copy()
+        for k in range(len(self.mk.legs)):
+            q = self.mk._newton_leg(k, q, target, 1e-13)
+            if q is None:
+                break
+        if q is not None and self.mk.working_modes(q) == tuple(modes):
+            return q
+        try:
+            return self.mk.inverse_kinematics(target, tuple(modes), q_ref=q_ref)
+        except AssemblyError:
+            return q_ref
+
+    def offsets(self) -> list[np.ndarray]:
+        """Offsets added to the via targets: platform turns (pose tasks) or sideways shifts
+        normal to the start-goal chord (point tasks)."""
+        d = self.xg - self.x0
+        if self.mk.task_labels and self.mk.task_labels[-1].startswith("phi"):
+            return [np.r_[np.zeros(len(d) - 1), t] for t in VIA_TURNS_RAD]
+        n_t = len(d)
+        chord = np.linalg.norm(d) or getattr(self.mk, "length_m", 1.0) * 0.1
+        side = np.zeros(n_t)
+        side[int(np.argmin(np.abs(d)))] = 1.0
+        side -= (side @ d) * d / max(d @ d, 1e-30)
+        side /= np.linalg.norm(side)
+        return [f * chord * side for f in VIA_SIDE]
+
+    def via_points(self, order: tuple[int, ...], fractions: tuple[float, ...],
+                   offset: np.ndarray):
+        """Via configurations, leg ``order[i]`` singular near the line point fractions[i]
+        (plus ``offset``); the other legs in their current modes, the assembly mode the
+        start's."""
         pts, q_ref = [], self.q0
         modes = list(self.w0)
         a0 = self.mk.assembly_mode(self.q0)
         for leg, frac in zip(order, fractions, strict=True):
-            target = self.x0 + frac * (self.xg - self.x0)
+            target = self.x0 + frac * (self.xg - self.x0) + offset
+            q_ref = self._near(target, q_ref, modes)
             q_via = self.mk.leg_singular_configuration(target, leg, q_ref)
             name = self.mk.legs[leg].name
             if q_via is None:
@@ -196,23 +228,23 @@ class _PathBuilder:
             fraction_sets = [(f,) for f in VIA_FRACTIONS]
         else:
             k = len(flips)
-            fraction_sets = [tuple((i + 1) / (k + 1) for i in range(k)),
-                             tuple(0.5 for _ in range(k))]
+            fraction_sets = [tuple((i + 1) / (k + 1) for i in range(k))]
         for order in permutations(flips):
             for fr in fraction_sets:
-                names = ", ".join(f"{self.mk.legs[leg].name} at {f:.2f}"
-                                  for leg, f in zip(order, fr, strict=True))
-                try:
-                    vias = self.via_points(order, fr)
-                except AssemblyError as exc:
-                    yield f"via {names}", exc, 0.0
-                    continue
-                for bulge in (0.0,):
-                    yield f"via {names}", [start, *vias, goal], bulge
+                for j, offset in enumerate(self.offsets()):
+                    names = ", ".join(f"{self.mk.legs[leg].name} at {f:.2f}"
+                                      for leg, f in zip(order, fr, strict=True))
+                    label = f"via {names}" + (f" offset {j}" if j else "")
+                    try:
+                        vias = self.via_points(order, fr, offset)
+                    except AssemblyError as exc:
+                        yield label, exc, 0.0
+                        continue
+                    yield label, [start, *vias, goal], 0.0
 
 
 def grid_states(nlp: CollocationNLP, mk: ModeKinematics, assembler: Assembler, times,
-                q_spline: CubicSpline, act: np.ndarray):
+                q_spline, act: np.ndarray):
     """x, a, tau, lam at ``times`` from a spline through assembled joint samples.
 
     The actuated joints and their first two derivatives come from the spline; the passive
@@ -260,8 +292,35 @@ def _turns(mk: ModeKinematics, q_end: np.ndarray, q_goal: np.ndarray) -> str | N
                      f"{q_end[i]:.6g} rad, the goal asks {q_goal[i]:.6g} rad)" for i in bad)
 
 
-def taskspace_guess(nlp: CollocationNLP, modes: ModeKinematics | None = None) -> Guess:
+def natural_goal(mk: ModeKinematics, q_start: np.ndarray, q_goal: np.ndarray,
+                 horizon: float = 1.0) -> np.ndarray:
+    """``q_goal`` with its revolute joints moved by whole turns to where the first path of
+    the family that assembles arrives (the same configuration; the winding a mode-aware
+    path gives it). For task-space goals, whose joint angles the user did not choose;
+    ``q_goal`` unchanged when no path assembles or none arrives there."""
+    pb = _PathBuilder(mk, q_start, q_goal, horizon)
+    if 0 in pb.w0 or 0 in pb.wg or not mk.legs:
+        return np.array(q_goal, float)
+    for _, waypoints, bulge in pb.candidates():
+        if isinstance(waypoints, Exception):
+            continue
+        try:
+            _, q_s = pb.joint_samples(waypoints, bulge)
+        except AssemblyError:
+            continue
+        diff = q_goal - q_s[-1]
+        turns = np.round(diff / _TWO_PI)
+        if np.allclose(diff, _TWO_PI * turns, atol=1e-6):
+            return np.array(q_goal, float) - _TWO_PI * turns
+    return np.array(q_goal, float)
+
+
+def taskspace_guess(nlp: CollocationNLP, modes: ModeKinematics | None = None,
+                    only: str | None = None) -> Guess:
     """The least-objective member of the task-space family (module docstring).
+
+    ``only``: build just the family member with this label (e.g. ``"via leg1 at 0.50"``), to
+    compare seeds.
 
     Raises:
         AssemblyError: the mechanism has no legs, start and goal differ in assembly mode
@@ -272,18 +331,29 @@ def taskspace_guess(nlp: CollocationNLP, modes: ModeKinematics | None = None) ->
     mk = modes or mode_kinematics(nlp.problem.mechanism)
     if not mk.legs:
         raise AssemblyError(f"task-space guess: {getattr(mk, 'no_legs_reason', 'no legs')}")
-    pb = _PathBuilder(nlp, mk)
+    n = nlp.layout.n
+    pb = _PathBuilder(mk, nlp.problem.x_start[:n], nlp.problem.x_goal[:n], nlp.problem.horizon)
+    assembler = Assembler(nlp.dynamics)
     a0, ag = mk.assembly_mode(pb.q0), mk.assembly_mode(pb.qg)
     if a0 != ag:
         raise AssemblyError(f"start and goal differ in assembly mode ({a0:+d} -> {ag:+d}): "
                             "task-space paths keep the assembly mode")
     if 0 in pb.w0 or 0 in pb.wg:
         raise AssemblyError("start or goal is at a leg's serial singularity")
+    if hasattr(mk, "wrap_near"):  # the winding a mode-aware path gives the goal's configuration
+        q_nat = natural_goal(mk, pb.q0, mk.wrap_near(pb.qg, pb.q0), pb.horizon)
+        turns = _turns(mk, q_nat, pb.qg)
+        if turns:
+            raise ProblemError(
+                f"the goal asks joint {turns}: the same configuration, but wound by whole "
+                "turns; a switch that also winds joints is not planned: give the goal with "
+                "the angles the path arrives at")
     times_grid = _all_times(nlp)
-    n = pb.n
     family, best = [], None
     turn_reasons = []
     for label, waypoints, bulge in pb.candidates():
+        if only is not None and label != only:
+            continue
         if isinstance(waypoints, Exception):
             family.append(PathCandidate(label, False, None, str(waypoints)))
             continue
@@ -291,8 +361,10 @@ def taskspace_guess(nlp: CollocationNLP, modes: ModeKinematics | None = None) ->
             t_s, q_s = pb.joint_samples(waypoints, bulge)
             act = mk.mechanism.actuated_indices()
             keep = np.concatenate([[True], np.diff(t_s) > 1e-12])
+            from scipy.interpolate import CubicSpline  # here: scipy's import is slow
+
             spline = CubicSpline(t_s[keep], q_s[keep], bc_type="clamped")
-            x, a, tau, lam = grid_states(nlp, mk, pb.assembler, times_grid, spline, act)
+            x, a, tau, lam = grid_states(nlp, mk, assembler, times_grid, spline, act)
         except AssemblyError as exc:
             family.append(PathCandidate(label, False, None, str(exc).split(";")[0]))
             continue

@@ -1,0 +1,172 @@
+"""The 3-RRR (models/three_rrr.urdf): structure, statics against an independent virtual-work
+calculation, task-space goals on every branch, and small working-mode switches planned with
+the default (task-space) guess whose start and goal modes are the asked ones.
+
+Tolerances (measured in the comments):
+- holding torques vs virtual work (closed-form leg geometry in the (x, z) plane, central
+  differences with step 1e-6 m / rad): relative 1e-6 (measured ~1e-9);
+- closure at the reference configuration 1e-15 m (measured 7e-18).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fivebar_pin import cli
+from fivebar_pin.dynamics import SymbolicDynamics
+from fivebar_pin.errors import ProblemError
+from fivebar_pin.mechanism import Mechanism
+from fivebar_pin.modes import mode_kinematics
+from fivebar_pin.ocp.guess_taskspace import natural_goal
+from fivebar_pin.ocp.problem import SwitchProblem
+from fivebar_pin.ocp.transcription import TranscriptionSettings
+from fivebar_pin.planner import plan_switch
+
+REPO = Path(__file__).resolve().parents[1]
+URDF = REPO / "models" / "three_rrr.urdf"
+IN_PLANE_GRAVITY = (0.0, 0.0, -9.81)  # [m/s^2] along -z: a vertical variant for the statics
+
+
+def _generator():
+    spec = importlib.util.spec_from_file_location("make_models", REPO / "scripts" / "make_models.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+GEN = _generator()
+P = GEN.THREE_RRR
+
+
+@pytest.fixture(scope="module")
+def mech():
+    return Mechanism.from_urdf(URDF)
+
+
+def test_structure_and_reference(mech):
+    mk = mode_kinematics(mech)
+    assert mech.joint_names == ("A1", "B1", "C1", "A2", "B2", "A3", "B3")
+    assert mech.actuated_joints == ("A1", "A2", "A3")
+    assert mech.n_constraints == 4 and mech.is_planar
+    q0 = mech.reference_configuration()
+    assert np.max(np.abs(q0)) == 0.0 and np.max(np.abs(mech.closure_residual(q0))) < 1e-15
+    assert [leg.end for leg in mk.legs] == ["platform", "loop_C2", "loop_C3"]
+    assert mk.working_modes(q0) == (-1, -1, -1) and mk.assembly_mode(q0) == -1
+    assert np.allclose(mk.task_coordinates(q0), 0.0, atol=1e-15)
+    # horizontal: the default gravity (-y) is normal to the plane and loads no actuator
+    tau, _ = SymbolicDynamics(mech).static_torques(q0)
+    assert np.max(np.abs(tau)) < 1e-12
+
+
+def _closed_form(pose):
+    """Actuated angles [rad] and potential energy [J] at a platform pose (x, z, phi), every
+    elbow on the reference side (left of A_i -> C_i), from the generator's geometry alone."""
+    x, z, phi = pose
+    rot = np.array([[math.cos(phi), -math.sin(phi)], [math.sin(phi), math.cos(phi)]])
+    ref = GEN.three_rrr_geometry(P)
+    g = -IN_PLANE_GRAVITY[2]
+    l1, l2 = P["proximal"], P["distal"]
+    energy = P["platform_mass"] * g * z
+    theta = []
+    for i in (1, 2, 3):
+        a = ref[f"A{i}"]
+        c = np.array([x, z]) + rot @ ref[f"C{i}"]
+        b = GEN.circle_intersection(a, l1, c, l2, left=True)
+        b0 = ref[f"B{i}"]
+        theta.append(math.atan2(*(b - a)[::-1]) - math.atan2(*(b0 - a)[::-1]))
+        energy += GEN.bar_mass(l1) * g * (a[1] + b[1]) / 2 + GEN.bar_mass(l2) * g * (b[1] + c[1]) / 2
+    return np.array(theta), energy
+
+
+@pytest.mark.parametrize("pose", [(0.0, 0.0, 0.0), (0.012, -0.008, 0.15), (-0.02, 0.01, -0.25)])
+def test_statics_equal_virtual_work(pose):
+    """Holding torques from the constrained dynamics (KKT at rest) = (d theta / d x)^-T dV/dx
+    from the closed-form leg geometry: tau . d theta = dV for every admissible motion."""
+    mech = Mechanism.from_urdf(URDF, gravity=IN_PLANE_GRAVITY)
+    mk = mode_kinematics(mech)
+    q = mk.inverse_kinematics(np.array(pose), (-1, -1, -1), q_ref=mech.reference_configuration())
+    theta, _ = _closed_form(pose)
+    assert np.allclose(q[mech.actuated_indices()], theta, atol=1e-10)
+    eps = 1e-6
+    d_theta, d_v = np.zeros((3, 3)), np.zeros(3)
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = eps
+        tp, vp = _closed_form(np.array(pose) + e)
+        tm, vm = _closed_form(np.array(pose) - e)
+        d_theta[:, k] = (tp - tm) / (2 * eps)
+        d_v[k] = (vp - vm) / (2 * eps)
+    tau_virtual = np.linalg.solve(d_theta.T, d_v)
+    tau, _ = SymbolicDynamics(mech).static_torques(q)
+    assert np.allclose(tau, tau_virtual, rtol=1e-6, atol=1e-9 * np.max(np.abs(tau_virtual)))
+    assert np.max(np.abs(tau)) > 0.05  # a real load, not a trivially zero one
+
+
+def _problem(mech, pose, working, assembly=None, T=1.5):
+    mk = mode_kinematics(mech)
+    q0 = mech.reference_configuration()
+    qg = natural_goal(mk, q0, mk.inverse_kinematics(np.array(pose), working, assembly, q_ref=q0))
+    return SwitchProblem(mech, np.r_[q0, 0 * q0], np.r_[qg, 0 * qg], T)
+
+
+@pytest.mark.parametrize("pose, working", [((0.04, -0.02, 0.3), (1, -1, -1)),
+                                           ((0.02, -0.02, 0.0), (-1, 1, 1))])
+def test_working_mode_switch_lands_in_the_asked_modes(mech, pose, working):
+    """Default guess (task-space, through the flipping legs' singular configurations), a
+    small mesh (N = 25: at N = 12-20 the element energy balance is off by 1.5 %, rejected):
+    accepted; the modes at t = 0 and t = T are the start's and the asked ones, and each
+    flipping leg crosses its serial singularity an odd number of times, the others an even
+    number."""
+    problem = _problem(mech, pose, working)
+    result = plan_switch(problem, TranscriptionSettings(N=25), quiet=True)
+    assert result.accepted, result.rejection_reasons
+    assert result.summary["guess"]["case"] == "task"
+    mk = mode_kinematics(mech)
+    assert mk.working_modes(result.q[0]) == (-1, -1, -1)
+    assert mk.working_modes(result.q[-1]) == working
+    assert mk.assembly_mode(result.q[-1]) == mk.assembly_mode(result.q[0]) == -1
+    assert np.allclose(mk.task_coordinates(result.q[-1]), pose, atol=1e-9)
+    for k, leg in enumerate(mk.legs):
+        n = len(result.summary["crossings_s"][f"output_{leg.name}"])
+        assert n % 2 == (1 if working[k] != -1 else 0)
+    assert result.summary["crossings_s"]["input_assembly"] == []
+
+
+def test_goal_one_turn_away_is_refused_up_front(mech):
+    """Elbow B1 asked one turn (2 pi) from where the mode-aware path arrives: ProblemError
+    naming the joint and the angle to ask for, before any solve (seconds, not minutes)."""
+    problem = _problem(mech, (0.04, -0.02, 0.3), (1, -1, -1))
+    x_goal = np.array(problem.x_goal)
+    x_goal[mech.joint_names.index("B1")] += 2 * np.pi
+    turned = SwitchProblem(mech, problem.x_start, x_goal, problem.horizon)
+    t0 = time.perf_counter()
+    with pytest.raises(ProblemError, match=r"B1 by \+1 turn"):
+        plan_switch(turned, TranscriptionSettings(N=12), quiet=True)
+    assert time.perf_counter() - t0 < 60
+
+
+def test_cli_to_pose_and_bad_task_input(capsys, tmp_path):
+    code = cli.main(["switch", "--urdf", str(URDF), "--to-pose", "0.04", "-0.02", "0.3",
+                     "--working-mode", "1", "-1", "-1", "--N", "10", "--out", str(tmp_path),
+                     "--quiet", "--json"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    import json
+
+    s = json.loads(out)
+    assert s["labels"]["goal_modes"]["working"] == [1, -1, -1]
+    assert s["labels"]["start_modes"]["working"] == [-1, -1, -1]
+    for argv, words in (
+            (["--to-point", "0.01", "0.0"], "--to-pose"),
+            (["--to-pose", "0.04", "-0.02", "0.3", "--working-mode", "1", "1"], "one +1 or -1"),
+            (["--to-pose", "0.3", "0", "0"], "unreachable")):
+        code = cli.main(["switch", "--urdf", str(URDF), *argv, "--N", "10", "--out",
+                         str(tmp_path), "--quiet"])
+        err = capsys.readouterr().err
+        assert code == 2 and words in err and "Traceback" not in err
