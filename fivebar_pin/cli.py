@@ -191,7 +191,7 @@ def cmd_statics(args) -> int:
 # ---------------------------------------------------------------------- switch
 def cmd_switch(args) -> int:
     from .ocp.collocation import CollocationScheme
-    from .ocp.problem import SwitchProblem
+    from .ocp.problem import SwitchProblem, with_velocity
     from .ocp.solve import SolverOptions
     from .ocp.transcription import Method, TranscriptionSettings
     from .result import TrajectoryResult, result_path
@@ -216,6 +216,11 @@ def cmd_switch(args) -> int:
                                                      ProblemError))
         guess.check_mechanism(mech)
     start, goal, labels = resolve_targets(mech, args)
+    for key, given in (("from_velocity", args.from_velocity), ("to_velocity", args.to_velocity)):
+        if given is not None:  # boundary states in motion, put on the manifold (J v = 0)
+            x, labels[key] = with_velocity(mech, start if key == "from_velocity" else goal,
+                                           given, "--" + key.replace("_", "-"))
+            start, goal = (x, goal) if key == "from_velocity" else (start, x)
     problem = SwitchProblem(mech, start, goal, args.T, labels=labels,
                             torque_bound=args.torque_bound, velocity_bound=args.velocity_bound,
                             use_model_limits=not args.ignore_limits, objective=args.objective,
@@ -249,6 +254,8 @@ def cmd_switch(args) -> int:
 
 def _format_switch(s: dict, path: Path) -> str:
     lines = [
+        *([f"gravity     {s['gravity']['text']} ({s['gravity']['reason']})"]
+          if s.get("gravity") else []),
         f"status      {s['status']}  ({s['iterations']} iterations, build {s['time_build_s']:.2f} s,"
         f" guess {s['time_guess_s']:.2f} s, solve {s['time_solve_s']:.2f} s)",
         f"accepted    {s['accepted']}" + ("" if s["accepted"] else
@@ -556,6 +563,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--guess", default="auto", help="auto | linear | a saved result (.npz)")
     p.add_argument("--torque-bound", type=POSITIVE, help="|tau| bound [N m]")
     p.add_argument("--velocity-bound", type=POSITIVE, help="|v| bound [rad/s]")
+    p.add_argument("--from-velocity", nargs="+", type=FINITE, metavar="V",
+                   help="start in motion: nv joint rates (projected onto J v = 0) or the "
+                        "actuated rates [rad/s] (default: at rest)")
+    p.add_argument("--to-velocity", nargs="+", type=FINITE, metavar="V",
+                   help="goal in motion, as --from-velocity (default: at rest)")
     p.add_argument("--ignore-limits", action="store_true",
                    help="do not bound q, v, tau by the model's <limit>s (their use is still "
                         "reported)")

@@ -161,3 +161,46 @@ def test_local_parameters_are_tangent_bases(fivebar_example1):
         np.testing.assert_allclose(np.array(dfc(x[k])) @ U, 0.0, atol=1e-12)
     out = solve_nlp(nlp, w0, SolverOptions(progress=False))
     assert out.success, out.status
+
+
+@pytest.mark.parametrize("method", ["projection", "plain", "baumgarte", "local"])
+def test_boundary_states_in_motion_known_answer(parallelogram, method):
+    """Start and goal in motion: crank rates a = 0.5 and b = -0.3 rad/s (actuated rates; the
+    passive ones follow from J v = 0: v = theta_dot [1, -1, 1]). The optimum is still
+    u = I_eff (c0 + c1 t) with theta(t) = theta_0 + a t + c0 t^2/2 + c1 t^3/6,
+    3 c0 + c1 = 6 (Theta - a), 2 c0 + c1 = 2 (b - a) (T = 1 s), cost
+    I_eff^2 (c0^2 + c0 c1 + c1^2/3): a cubic again, exact for every transcription."""
+    from fivebar_pin.ocp.problem import with_velocity
+
+    a_rate, b_rate, half = 0.5, -0.3, THETA / 2
+    start, lab = with_velocity(parallelogram, np.r_[-half, half, -half, 0, 0, 0], [a_rate])
+    goal, _ = with_velocity(parallelogram, np.r_[half, -half, half, 0, 0, 0], [b_rate])
+    np.testing.assert_allclose(start[3:], a_rate * np.array([1, -1, 1]), atol=1e-12)
+    assert lab["how"].startswith("actuated rates")
+    c0 = 6 * (THETA - a_rate) - 2 * (b_rate - a_rate)
+    c1 = 2 * (b_rate - a_rate) - 2 * c0
+    cost = I_EFF**2 * (c0**2 + c0 * c1 + c1**2 / 3)
+    problem = SwitchProblem(parallelogram, start, goal, horizon=T)
+    result = plan_switch(problem, TranscriptionSettings(method=Method(method), N=5, Nc=3),
+                         guess="linear", quiet=True)
+    assert result.summary["accepted"], result.summary["rejection_reasons"]
+    assert result.summary["joule_energy_J"] == pytest.approx(cost, rel=1e-6)
+    np.testing.assert_allclose(result.tau_points[..., 0], I_EFF * (c0 + c1 * result.t_points),
+                               atol=1e-6)
+
+
+def test_joint_rates_are_projected_onto_the_manifold(parallelogram):
+    """nv joint rates off J v = 0 move to the nearest rates on it (minimum-norm change);
+    a wrong count is a ProblemError naming both accepted counts."""
+    from fivebar_pin.errors import ProblemError
+    from fivebar_pin.ocp.problem import with_velocity
+
+    x0 = np.zeros(6)
+    x, lab = with_velocity(parallelogram, x0, [1.0, 0.0, 0.0])
+    J = parallelogram.closure_jacobian(x0[:3])
+    assert np.max(np.abs(J @ x[3:])) < 1e-14
+    # the change is orthogonal to the allowed motions [1, -1, 1]
+    assert abs(np.dot(x[3:] - [1, 0, 0], [1, -1, 1])) < 1e-12
+    assert lab["change"] == pytest.approx(np.max(np.abs(x[3:] - [1, 0, 0])))
+    with pytest.raises(ProblemError, match="give 3 joint rates .* or 1 actuated rates"):
+        with_velocity(parallelogram, x0, [1.0, 2.0])

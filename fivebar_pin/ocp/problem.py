@@ -122,3 +122,45 @@ class SwitchProblem:
         eta = self.mechanism.closure_residual(q)
         jv = self.mechanism.closure_jacobian(q) @ v
         return float(max(np.max(np.abs(eta), initial=0.0), np.max(np.abs(jv), initial=0.0)))
+
+
+def with_velocity(mechanism: Mechanism, x: np.ndarray, velocity, what: str = "velocity"
+                  ) -> tuple[np.ndarray, dict]:
+    """A boundary state x = [q; v] with its velocity replaced, ON the manifold (J(q) v = 0).
+
+    ``velocity``: nv joint rates (Pinocchio order) [rad/s, m/s], moved to the nearest rate
+    with J v = 0 (the minimum-norm change v - J^+ J v); or, for a mechanism whose actuated
+    joints are its degrees of freedom, the n_actuated actuated rates, the passive ones
+    solved from J v = 0. Returns (state, label) where the label records what was given and
+    what is used. ProblemError for a wrong count or actuated rates that fix no motion.
+    """
+    n, m = mechanism.nv, mechanism.n_actuated
+    q = np.asarray(x, float)[:n]
+    given = np.asarray(velocity, float).ravel()
+    if not np.all(np.isfinite(given)):
+        raise ProblemError(f"{what}: NaN or inf in {given}")
+    J = mechanism.closure_jacobian(q)
+    dof = n - np.linalg.matrix_rank(J) if J.size else n
+    if given.size == n:
+        v = given - (np.linalg.pinv(J) @ (J @ given) if J.size else 0.0)
+        how = "joint rates projected onto J v = 0 (minimum-norm change)"
+    elif given.size == m and m == dof:
+        act = mechanism.actuated_indices()
+        passive = np.setdiff1d(np.arange(n), act)
+        v = np.zeros(n)
+        v[act] = given
+        if passive.size:
+            Jp = J[:, passive]
+            v[passive] = np.linalg.lstsq(Jp, -J[:, act] @ given, rcond=None)[0]
+            if np.linalg.matrix_rank(Jp) < passive.size:
+                raise ProblemError(f"{what}: the actuated rates do not fix the passive ones here "
+                                   "(an input singularity); give all nv joint rates")
+        how = "actuated rates, passive ones from J v = 0"
+    else:
+        raise ProblemError(f"{what}: give {n} joint rates (Pinocchio order "
+                           f"{', '.join(mechanism.joint_names)})"
+                           + (f" or {m} actuated rates ({', '.join(mechanism.actuated_joints)})"
+                              if m == dof else "") + f", got {given.size}")
+    label = {"given": given.tolist(), "used": v.tolist(), "how": how,
+             "change": float(np.max(np.abs(v - given))) if given.size == n else None}
+    return np.r_[q, v], label

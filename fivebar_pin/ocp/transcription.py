@@ -49,6 +49,7 @@ import casadi as ca
 import numpy as np
 
 from ..dynamics import SymbolicDynamics
+from ..gravity import describe as describe_gravity
 from ..verify import ACCEPT_JUMP
 from .budget import ResourceEstimate, check_budget, estimate
 from .collocation import Collocation, CollocationScheme, collocation
@@ -538,7 +539,10 @@ class CollocationNLP:
         if self.settings.method is Method.BAUMGARTE:
             method.update(alpha_per_s=self.settings.baumgarte_alpha,
                           beta_per_s2=self.settings.baumgarte_beta)
-        return {"transcription": method,
+        mech = self.problem.mechanism
+        gravity = {"vector_mps2": mech.gravity.tolist(), "text": describe_gravity(mech.gravity),
+                   "reason": getattr(mech, "gravity_reason", None) or "as given to the loader"}
+        return {"transcription": method, "gravity": gravity,
                 "objective": {"expression": str(self.objective),
                               "value": float(sum(weights[k] * v for k, v in terms.items())),
                               "terms": terms},
