@@ -82,10 +82,21 @@ def synthetic(version: int, N: int = 100, Nc: int = 4) -> TrajectoryResult:
                   tau_points=rng.normal(size=(N, Nc, m)), lam_points=rng.normal(size=(N, Nc, nc)),
                   mu=rng.normal(size=(N, 2 * nc)), x_tilde=rng.normal(size=(N, 2 * nv)),
                   w=rng.normal(size=20000))
-    summary = {"joint_names": ["A0", "C", "B0", "D"], "actuated_joints": ["A0", "B0"],
-               "mechanism": "fivebar", "version": version, "solved": True,
-               "checks_passed": True}
+    summary = {key: _placeholder(types) for key, types in
+               getattr(result_module, "SUMMARY_SCHEMA", {}).items()}  # what load requires
+    summary.update({"joint_names": ["A0", "C", "B0", "D"], "actuated_joints": ["A0", "B0"],
+                    "mechanism": "fivebar", "version": version, "solved": True,
+                    "checks_passed": True, "guess": {"case": "I"}})
     return TrajectoryResult(arrays, summary)
+
+
+def _placeholder(types: tuple):
+    """A value of the first of ``types`` (a summary field the loader checks)."""
+    for kind, value in ((bool, True), (str, "x"), (int, 0), (float, 0.0), (list, []),
+                        (dict, {})):
+        if kind in types:
+            return value
+    return None
 
 
 @pytest.fixture(scope="module")
@@ -323,3 +334,67 @@ def test_without_hard_links_saves_still_never_overwrite(tmp_path, versions, monk
     assert [p.name for p in paths] == ["res.npz", "res-2.npz", "res-3.npz"]
     assert [which_version(p, versions) for p in paths] == [0, 1, 0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res-2.npz", "res-3.npz", "res.npz"]
+
+
+def _dead_pid() -> int:
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+@pytest.mark.xfail(strict=True, reason="bug: without hard links, a writer that finds a dead "
+                   "writer's .NAME.npz.lock unlinks whatever lock is there by then, possibly a "
+                   "live writer's fresh one: two writers hold the name, both rename onto it, one "
+                   "result is lost and both saves return the same path")
+def test_without_hard_links_a_stale_lock_cannot_let_two_writers_take_one_name(
+        tmp_path, monkeypatch):
+    """Two writers (threads here, to interleave deterministically; processes in life) meet a
+    stale lock: B reads its dead owner, C removes it and takes the name, B removes C's lock
+    and takes the name too. (The hooks follow result._rename_if_free's lock protocol: a fix
+    with another protocol may need them moved.)"""
+    import threading
+
+    target = tmp_path / "res.npz"
+    lock = tmp_path / ".res.npz.lock"
+    lock.write_text(str(_dead_pid()))
+    b_read_owner, c_at_rename, b_done = threading.Event(), threading.Event(), threading.Event()
+    real_alive, real_replace = result_module._pid_alive, os.replace
+
+    def pid_alive(pid):
+        if threading.current_thread().name == "B" and not b_read_owner.is_set():
+            b_read_owner.set()  # B has read the dead owner: now C runs up to its rename
+            assert c_at_rename.wait(10)
+        return real_alive(pid)
+
+    def replace(src, dst, *args, **kwargs):
+        if threading.current_thread().name == "C" and Path(dst) == target:
+            c_at_rename.set()  # C holds the lock and found the name free
+            assert b_done.wait(10)  # B takes the name meanwhile
+        return real_replace(src, dst, *args, **kwargs)
+
+    def no_hard_links(src, dst, *args, **kwargs):
+        raise PermissionError(errno.EPERM, "Operation not permitted", str(dst))
+
+    monkeypatch.setattr(result_module, "_pid_alive", pid_alive)
+    monkeypatch.setattr(result_module.os, "replace", replace)
+    monkeypatch.setattr(result_module.os, "link", no_hard_links)
+    got = {}
+
+    def save(name, data):
+        try:
+            got[name] = result_module.place_file(target, data)
+        finally:
+            if name == "B":
+                b_done.set()
+
+    c = threading.Thread(target=save, args=("C", b"written by C"), name="C")
+    b = threading.Thread(target=save, args=("B", b"written by B"), name="B")
+    b.start()
+    assert b_read_owner.wait(10)
+    c.start()
+    b.join(20)
+    c.join(20)
+    monkeypatch.undo()
+    contents = sorted(p.read_bytes() for p in tmp_path.glob("res*.npz"))
+    assert got["B"] != got["C"], f"both saves returned {got['B']}"
+    assert contents == [b"written by B", b"written by C"], contents
