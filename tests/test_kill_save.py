@@ -29,7 +29,7 @@ from fivebar_pin import result as result_module
 from fivebar_pin.result import TrajectoryResult
 
 REPO = Path(__file__).resolve().parents[1]
-KILLS = 24  # per mode
+KILLS = 20  # per test
 MAX_DELAY_S = 0.25  # a kill lands within the first few saves of a saver
 
 ZYGOTE = r'''
@@ -46,9 +46,13 @@ for line in sys.stdin:
         pid = os.fork()
         if pid == 0:
             signal.signal(signal.SIGINT, signal.SIG_DFL)
+            if mode.endswith("-nolink"):  # a file system without hard links
+                def no_link(src, dst, *args, **kwargs):
+                    raise PermissionError(1, "Operation not permitted", str(dst))
+                os.link = no_link
             i = 0
             while True:
-                versions[i % 2].save(target, force=(mode == "force"))
+                versions[i % 2].save(target, force=mode.startswith("force"))
                 i += 1
         print(pid, flush=True)
     elif cmd == "reap":
@@ -164,9 +168,14 @@ def kill_at_random(zygote: Zygote, mode: str, target: Path, rng: random.Random) 
     return pid
 
 
-def leftovers(directory: Path, name: str, dead: set[int], results: re.Pattern) -> tuple[list, list]:
+LOCK = re.compile(r"\.(?P<name>.+\.npz)\.lock")  # without hard links: result._rename_if_free
+
+
+def leftovers(directory: Path, name: str, dead: set[int], results: re.Pattern,
+              locks: list | None = None) -> tuple[list, list]:
     """(results, temporaries) in ``directory``; AssertionError for anything else, or for a
-    temporary of a process that is not one of the killed ``dead``."""
+    temporary of a process that is not one of the killed ``dead``. Name locks (only without
+    hard links: pass a list to collect them) must hold a killed writer's pid, or nothing."""
     tmp = temp_re(name)
     found, temps = [], []
     for path in sorted(directory.iterdir()):
@@ -174,6 +183,11 @@ def leftovers(directory: Path, name: str, dead: set[int], results: re.Pattern) -
         if m:
             assert int(m["pid"]) in dead, f"{path}: a temporary of a live or unknown process"
             temps.append(path)
+        elif locks is not None and LOCK.fullmatch(path.name) and \
+                results.fullmatch(LOCK.fullmatch(path.name)["name"]):
+            owner = path.read_text().strip()
+            assert not owner or int(owner) in dead, f"{path}: the lock of a live process"
+            locks.append(path)
         else:
             assert results.fullmatch(path.name), f"stray or partial file {path.name}"
             found.append(path)
@@ -192,6 +206,8 @@ def sweep_by_next_save(directory: Path, target: Path, versions, temps_seen: set[
     versions[0][1].save(target, force=force)
     left = [p.name for p in directory.iterdir() if temp_re(name).fullmatch(p.name)]
     assert not left, f"stale temporaries survived the next save: {left}"
+    locks = [p.name for p in directory.iterdir() if LOCK.fullmatch(p.name)]
+    assert not locks, f"stale name locks survived the next save: {locks}"
 
 
 def test_sigkill_while_replacing_one_name(tmp_path, zygote, versions):
@@ -219,10 +235,14 @@ def test_sigkill_while_replacing_one_name(tmp_path, zygote, versions):
     sweep_by_next_save(directory, target, versions, temps_seen, force=True)
 
 
-def test_sigkill_while_adding_names(tmp_path, zygote, versions):
+@pytest.mark.parametrize("hard_links", [True, False], ids=["hard-links", "no-hard-links"])
+def test_sigkill_while_adding_names(tmp_path, zygote, versions, hard_links, monkeypatch):
     """Without force into one directory, killed at random: NAME.npz, NAME-2.npz, ... with no
-    gap, each whole and one of the two versions; nothing else but hidden temporaries."""
-    rng = random.Random(20250202)
+    gap, each whole and one of the two versions; nothing else but hidden temporaries (and,
+    without hard links, name locks of killed writers). The next save clears them all."""
+    rng = random.Random(20250202 + hard_links)
+    mode = "noforce" if hard_links else "noforce-nolink"
+    locks: list | None = None if hard_links else []
     directory = tmp_path / "out"
     directory.mkdir()
     target = directory / "res.npz"
@@ -232,9 +252,9 @@ def test_sigkill_while_adding_names(tmp_path, zygote, versions):
     checked: set[Path] = set()
     kills = 0
     while kills < KILLS or (not temps_seen and kills < 3 * KILLS):
-        dead.add(kill_at_random(zygote, "noforce", target, rng))
+        dead.add(kill_at_random(zygote, mode, target, rng))
         kills += 1
-        found, temps = leftovers(directory, "res.npz", dead, names)
+        found, temps = leftovers(directory, "res.npz", dead, names, locks)
         ks = sorted(int(names.fullmatch(p.name)["k"] or 1) for p in found)
         assert ks == list(range(1, len(ks) + 1)), f"names with a gap: {ks}"
         for path in set(found) - checked:
@@ -243,9 +263,15 @@ def test_sigkill_while_adding_names(tmp_path, zygote, versions):
         temps_seen |= {p.name for p in temps}
     for path in checked:  # no result was altered afterwards
         which_version(path, versions)
-    print(f"{kills} kills; {len(checked)} results; {len(temps_seen)} temporaries left behind")
+    print(f"{kills} kills; {len(checked)} results; {len(temps_seen)} temporaries"
+          + ("" if hard_links else f", {len(set(locks))} name locks") + " left behind")
     assert temps_seen, "no kill landed while a temporary existed: raise MAX_DELAY_S or KILLS"
+    if not hard_links:  # the next save in this process has no hard links either
+        def no_hard_links(src, dst, *args, **kwargs):
+            raise PermissionError(errno.EPERM, "Operation not permitted", str(dst))
+        monkeypatch.setattr(result_module.os, "link", no_hard_links)
     sweep_by_next_save(directory, target, versions, temps_seen, force=False)
+    monkeypatch.undo()
 
 
 def _savers(tmp_path, versions, mode: str, target: Path, count: int):
