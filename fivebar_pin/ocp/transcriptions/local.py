@@ -69,15 +69,14 @@ class Local(Transcription):
         ls = ctx.settings.length_scale
         fc_fun = ctx.dynamics.constraint_expr_fun()
         U0 = ca.reshape(ctx.param, 2 * n, ny)
-        if nc:
+        if nc:  # U_k^T = U0^T P(x_k), formed once per element (one symbolic solve)
             DF = ca.jacobian(fc_fun(ctx.xk), ctx.xk)
-            gram = DF @ DF.T
-
-            def tangential(r):  # U_k^T r = U0^T P(x_k) r
-                return U0.T @ (r - DF.T @ ca.solve(gram, DF @ r))
+            Ut = U0.T - (U0.T @ DF.T) @ ca.solve(DF @ DF.T, DF)
         else:
-            def tangential(r):
-                return U0.T @ r
+            Ut = U0.T
+
+        def tangential(r):
+            return Ut @ r
         rows = []
         for (X, *_), r in zip(ctx.points, ctx.collocation_residuals(), strict=True):
             rows += [tangential(r), fc_fun(X) / ls]
