@@ -1,5 +1,5 @@
 """Write the additional mechanism models: models/fourbar.urdf, models/fivebar_wide.urdf,
-models/rssr.urdf and models/three_rrr.urdf (URDF+ open trees cut at one joint, closed by a ``<loop_constraint>``).
+models/rssr.urdf, models/three_rrr.urdf and models/delta.urdf (URDF+ open trees cut at one joint, closed by a ``<loop_constraint>``).
 
 Conventions (those of scripts/make_fivebar_urdf.py and models/fivebar.urdf): SI units (m, kg,
 kg m^2); planar mechanisms in the vertical xy plane with z joint axes, gravity (0, -9.81, 0);
@@ -55,6 +55,19 @@ three_rrr (a planar 3-RRR parallel manipulator in the HORIZONTAL xz plane, as 3-
     is stretched when |C_i - A_i| = 0.17 m (5 cm beyond the reference 0.12 m), folded at
     0.01 m.
 
+delta (a spatial Delta robot, y up, gravity -y):
+    three legs at 90, 210 and 330 deg about the vertical y axis; each an actuated revolute
+    joint A_i about the horizontal tangent u_i of a circle of radius 0.12 m in the plane
+    y = 0 (the base radius minus the platform radius: a Delta's platform only translates, so
+    each parallelogram rod can be moved onto the platform centre, a standard equivalent
+    model), an arm A_iB_i of 0.10 m (30 deg below the horizontal at the reference, pointing
+    outwards), a universal joint at B_i (two revolute joints: first axis u_i, then w_i normal
+    to u_i and to the rod at the reference, a massless cross in between), and a rod B_iP of
+    0.22 m to the platform point P (0.1 kg point mass; the rods of a parallelogram lumped
+    into one). Leg 1 carries the platform; the rods of legs 2 and 3 are cut at P (two 3-row
+    point loops, ball joints). The universal joints' lock (the rod along u_i) is far out of
+    the workspace. Actuated: A1, A2, A3; output frame "end_effector" at P.
+
 Usage: python scripts/make_models.py [--out-dir models]
 """
 
@@ -90,6 +103,11 @@ THREE_RRR = {
     "angles_deg": (240.0, 0.0, 120.0),
     "proximal": 0.09, "distal": 0.08,
     "platform_mass": 1.0,  # [kg]
+}
+DELTA = {
+    "radius": 0.12, "angles_deg": (90.0, 210.0, 330.0),
+    "arm": 0.10, "rod": 0.22, "arm_down_deg": 30.0,
+    "platform_mass": 0.1,  # [kg]
 }
 RSSR = {
     "O2": (0.0, 0.0, 0.0), "O4": (0.04, 0.0, 0.06),
@@ -448,8 +466,66 @@ def three_rrr_urdf(p=THREE_RRR) -> str:
         + "</robot>\n")
 
 
+def delta_geometry(p=DELTA) -> dict:
+    """A_i, B_i (3D, m), axes u_i, w_i and the platform point P at the reference."""
+    out = {}
+    down = math.radians(p["arm_down_deg"])
+    y = np.array([0.0, 1.0, 0.0])
+    for i, ang in enumerate(p["angles_deg"], start=1):
+        a_ = math.radians(ang)
+        radial = np.array([math.cos(a_), 0.0, -math.sin(a_)])  # about +y, from +x
+        out[f"A{i}"] = p["radius"] * radial
+        out[f"u{i}"] = np.cross(y, radial)
+        out[f"B{i}"] = out[f"A{i}"] + p["arm"] * (math.cos(down) * radial - math.sin(down) * y)
+    b = out["B1"]
+    horizontal = math.hypot(b[0], b[2])
+    out["P"] = np.array([0.0, b[1] - math.sqrt(p["rod"] ** 2 - horizontal**2), 0.0])
+    for i in (1, 2, 3):
+        w = np.cross(out[f"u{i}"], out["P"] - out[f"B{i}"])
+        out[f"w{i}"] = w / np.linalg.norm(w)
+    return out
+
+
+def delta_urdf(p=DELTA) -> str:
+    g = delta_geometry(p)
+    ball = _sphere_visual((0, 0, 0), 0.008, "joint")
+    base = '  <link name="base_link">\n' + "".join(
+        _cylinder_visual(g[f"A{i}"] - 0.015 * g[f"u{i}"], g[f"A{i}"] + 0.015 * g[f"u{i}"],
+                         "joint", 0.008) for i in (1, 2, 3)) + "".join(
+        _cylinder_visual(g[f"A{i}"], g[f"A{i % 3 + 1}"], "joint", 0.003) for i in (1, 2, 3)
+    ) + "  </link>\n"
+    legs = ""
+    for i in (1, 2, 3):
+        a, b, pt = g[f"A{i}"], g[f"B{i}"], g["P"]
+        legs += (_joint(f"A{i}", "base_link", f"link_arm{i}", a, axis=g[f"u{i}"])
+                 + _bar_link(f"link_arm{i}", b - a, pin=False)
+                 + _joint(f"B{i}u", f"link_arm{i}", f"link_cross{i}", b - a, axis=g[f"u{i}"])
+                 + f'  <link name="link_cross{i}">\n{ball}  </link>\n'  # massless
+                 + _joint(f"B{i}w", f"link_cross{i}", f"link_rod{i}", (0, 0, 0), axis=g[f"w{i}"])
+                 + _bar_link(f"link_rod{i}", pt - b, pin=False))
+        if i == 1:
+            legs += (_joint("platform", "link_rod1", "link_platform", pt - b, kind="fixed")
+                     + f'  <link name="link_platform">\n'
+                     + _inertial(p["platform_mass"], (0, 0, 0), np.eye(3) * 1e-5)
+                     + _sphere_visual((0, 0, 0), 0.015, "payload") + "  </link>\n"
+                     + _joint("end_effector_joint", "link_platform", "end_effector", (0, 0, 0),
+                              kind="fixed")
+                     + '  <link name="end_effector"/>\n')
+    loops = "".join(_loop(f"loop_P{i}", "link_platform", (0, 0, 0), f"link_rod{i}",
+                          g["P"] - g[f"B{i}"]) for i in (2, 3))
+    return (
+        _header("delta", "spatial Delta robot (y up, gravity -y): base radius 0.12 m (platform\n"
+                "     radius folded in), arms 0.10 m, rods 0.22 m, universal joints at the\n"
+                "     elbows, a 0.1 kg platform point P; actuated A1, A2, A3; legs 2 and 3 cut\n"
+                "     at P (ball joints). Reference (q = 0): arms 30 deg below the horizontal.")
+        + base + legs + loops
+        + "".join(_transmission(f"A{i}") for i in (1, 2, 3))
+        + "</robot>\n")
+
+
 MODELS = {"fourbar.urdf": fourbar_urdf, "fivebar_wide.urdf": fivebar_wide_urdf,
-          "rssr.urdf": rssr_urdf, "three_rrr.urdf": three_rrr_urdf}
+          "rssr.urdf": rssr_urdf, "three_rrr.urdf": three_rrr_urdf,
+          "delta.urdf": delta_urdf}
 
 
 def main() -> None:
