@@ -7,7 +7,7 @@ dynamics of what it builds against Pinocchio's own model of the same file.
   ``constraintDynamics`` on the model Pinocchio builds from the same file, with the ball as
   Pinocchio's quaternion joint (the ZYX angles, rates and accelerations mapped by
   fivebar_pin.formats.spherical; springs, damping and the gear applied as generalized force
-  on Pinocchio's side). Tolerance 1e-9 relative to max(1, |a|) (measured about 1e-13).
+  on Pinocchio's side). Tolerance 1e-9 relative to max(1, |a|) (measured 1.1e-12).
 - Cassie (MuJoCo Menagerie, four connects, ball-jointed rods, springs, a free joint): the free
   joint refused without --fixed-base; with it and the ``home`` keyframe the statics close
   every loop (residual < 1e-9) with the ten motors' torques; Pinocchio's constraintDynamics
@@ -212,7 +212,7 @@ def test_rod_dynamics_against_pinocchio_quaternion_model(tmp_path):
         a_mapped = np.r_[a[0], e @ a[1:4] + e_dot @ v[1:4], a[4]]
         err = np.max(np.abs(a_mapped - a_p)) / max(1.0, np.max(np.abs(a_p)))
         worst = max(worst, err)
-    assert worst < 1e-7  # E-dot by differences limits it (measured ~1e-10)
+    assert worst < 1e-9  # measured 1.1e-12 (E-dot by central differences)
 
 
 def test_rod_idle_spin_is_not_reported_when_gravity_turns_it(tmp_path):
