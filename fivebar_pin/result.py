@@ -487,40 +487,23 @@ def _candidates(path: Path):
 
 
 def _rename_if_free(tmp: str, candidate: Path) -> bool:
-    """Without hard links: rename ``tmp`` onto ``candidate`` unless it exists, under a
-    hidden lock file ``.NAME.lock`` (O_EXCL, holding the writer's pid; a dead writer's lock
-    is removed) so that concurrent writers do not both take the name. The final name never
-    exists in part: it appears by the rename, whole. Returns False if the name is taken."""
-    lock = candidate.with_name(f".{candidate.name}.lock")
-    for _ in range(2):
-        try:
-            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)
-            break
-        except FileExistsError:
-            try:
-                owner = int(lock.read_text().strip() or "0")
-            except (OSError, ValueError):
-                owner = 0
-            if owner and _pid_alive(owner):
-                return False  # another writer is taking this name: try the next one
-            try:
-                lock.unlink()
-            except FileNotFoundError:
-                pass
-    else:
-        return False
+    """Without hard links: rename ``tmp`` onto ``candidate`` unless it exists, holding an
+    exclusive ``flock`` on the directory itself, so that concurrent writers never both take
+    the name. The kernel releases the lock when its holder dies: a killed writer leaves no
+    stale lock to break (breaking one would race with a live writer) and no lock file. The
+    final name never exists in part: it appears by the rename, whole. Returns False if the
+    name is taken."""
+    import fcntl
+
+    fd = os.open(candidate.parent, os.O_RDONLY)
     try:
-        os.write(fd, str(os.getpid()).encode())
-        os.close(fd)
+        fcntl.flock(fd, fcntl.LOCK_EX)  # a short critical section: wait for it
         if candidate.exists():
             return False
         os.replace(tmp, candidate)
         return True
     finally:
-        try:
-            lock.unlink()
-        except FileNotFoundError:
-            pass
+        os.close(fd)  # releases the lock
 
 
 def place_file(path: Path, data: bytes, replace: bool = False, max_names: int = 10000) -> Path:

@@ -171,6 +171,21 @@ def kill_at_random(zygote: Zygote, mode: str, target: Path, rng: random.Random) 
 LOCK = re.compile(r"\.(?P<name>.+\.npz)\.lock")  # without hard links: result._rename_if_free
 
 
+def lock_is_free(path: Path) -> bool:
+    """True unless some process holds the flock of a name-lock file (a killed holder's lock
+    is released by the kernel: the empty file may stay, never held)."""
+    import fcntl
+
+    fd = os.open(path, os.O_RDWR)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    finally:
+        os.close(fd)
+    return True
+
+
 def leftovers(directory: Path, name: str, dead: set[int], results: re.Pattern,
               locks: list | None = None) -> tuple[list, list]:
     """(results, temporaries) in ``directory``; AssertionError for anything else, or for a
@@ -185,8 +200,7 @@ def leftovers(directory: Path, name: str, dead: set[int], results: re.Pattern,
             temps.append(path)
         elif locks is not None and LOCK.fullmatch(path.name) and \
                 results.fullmatch(LOCK.fullmatch(path.name)["name"]):
-            owner = path.read_text().strip()
-            assert not owner or int(owner) in dead, f"{path}: the lock of a live process"
+            assert lock_is_free(path), f"{path}: held after its writers were killed"
             locks.append(path)
         else:
             assert results.fullmatch(path.name), f"stray or partial file {path.name}"
@@ -206,8 +220,8 @@ def sweep_by_next_save(directory: Path, target: Path, versions, temps_seen: set[
     versions[0][1].save(target, force=force)
     left = [p.name for p in directory.iterdir() if temp_re(name).fullmatch(p.name)]
     assert not left, f"stale temporaries survived the next save: {left}"
-    locks = [p.name for p in directory.iterdir() if LOCK.fullmatch(p.name)]
-    assert not locks, f"stale name locks survived the next save: {locks}"
+    held = [p.name for p in directory.iterdir() if LOCK.fullmatch(p.name) and not lock_is_free(p)]
+    assert not held, f"name locks still held after the next save: {held}"
 
 
 def test_sigkill_while_replacing_one_name(tmp_path, zygote, versions):
@@ -368,56 +382,43 @@ def _dead_pid() -> int:
     return proc.pid
 
 
-@pytest.mark.xfail(strict=True, reason="bug: without hard links, a writer that finds a dead "
-                   "writer's .NAME.npz.lock unlinks whatever lock is there by then, possibly a "
-                   "live writer's fresh one: two writers hold the name, both rename onto it, one "
-                   "result is lost and both saves return the same path")
-def test_without_hard_links_a_stale_lock_cannot_let_two_writers_take_one_name(
-        tmp_path, monkeypatch):
-    """Two writers (threads here, to interleave deterministically; processes in life) meet a
-    stale lock: B reads its dead owner, C removes it and takes the name, B removes C's lock
-    and takes the name too. (The hooks follow result._rename_if_free's lock protocol: a fix
-    with another protocol may need them moved.)"""
+def test_without_hard_links_two_writers_never_take_one_name(tmp_path, monkeypatch):
+    """Two writers (threads here, to interleave deterministically; processes in life), a dead
+    writer's old lock file already there: C takes the directory's flock and pauses just
+    before its rename; B, meanwhile, must wait for the lock (never broken: the kernel
+    releases a dead holder's flock) and then find the name taken. (A regression test of the earlier
+    pid-in-a-lock-file protocol, where B unlinked C's fresh lock and both took the name.)"""
     import threading
 
     target = tmp_path / "res.npz"
-    lock = tmp_path / ".res.npz.lock"
-    lock.write_text(str(_dead_pid()))
-    b_read_owner, c_at_rename, b_done = threading.Event(), threading.Event(), threading.Event()
-    real_alive, real_replace = result_module._pid_alive, os.replace
-
-    def pid_alive(pid):
-        if threading.current_thread().name == "B" and not b_read_owner.is_set():
-            b_read_owner.set()  # B has read the dead owner: now C runs up to its rename
-            assert c_at_rename.wait(10)
-        return real_alive(pid)
+    (tmp_path / ".res.npz.lock").write_text(str(_dead_pid()))  # the old protocol's leftover
+    c_at_rename, b_started = threading.Event(), threading.Event()
+    real_replace = os.replace
 
     def replace(src, dst, *args, **kwargs):
         if threading.current_thread().name == "C" and Path(dst) == target:
             c_at_rename.set()  # C holds the lock and found the name free
-            assert b_done.wait(10)  # B takes the name meanwhile
+            assert b_started.wait(10)
+            time.sleep(0.3)  # B runs meanwhile: it must block on the lock
         return real_replace(src, dst, *args, **kwargs)
 
     def no_hard_links(src, dst, *args, **kwargs):
         raise PermissionError(errno.EPERM, "Operation not permitted", str(dst))
 
-    monkeypatch.setattr(result_module, "_pid_alive", pid_alive)
     monkeypatch.setattr(result_module.os, "replace", replace)
     monkeypatch.setattr(result_module.os, "link", no_hard_links)
     got = {}
 
     def save(name, data):
-        try:
-            got[name] = result_module.place_file(target, data)
-        finally:
-            if name == "B":
-                b_done.set()
+        if name == "B":
+            b_started.set()
+        got[name] = result_module.place_file(target, data)
 
     c = threading.Thread(target=save, args=("C", b"written by C"), name="C")
     b = threading.Thread(target=save, args=("B", b"written by B"), name="B")
-    b.start()
-    assert b_read_owner.wait(10)
     c.start()
+    assert c_at_rename.wait(10)
+    b.start()
     b.join(20)
     c.join(20)
     monkeypatch.undo()
