@@ -181,7 +181,6 @@ def _numbers(low, high, count):
 
 def _friendly(action: argparse.Action, box: Path):
     """A strategy for the values (a list of strings) a user could plausibly give."""
-    opt = action.option_strings[-1]
     split = lambda choices: st.sampled_from(choices).map(str.split)  # noqa: E731
     special = {
         "--urdf": st.sampled_from(_MODELS).map(lambda m: [m]),
@@ -218,9 +217,12 @@ def _friendly(action: argparse.Action, box: Path):
         "--to-pose": st.one_of(split(["0.03 -0.11 0", "0 0 0"]), _numbers(-0.2, 0.2, 3)),
         "--ignore": split(["mimic", "coupling", "transmission", "nope"]),
         "--starts": split(["1"]),
+        "--lock": split(["C", "A0", "nope", "A0 B0"]),
+        "--keyframe": split(["home", "nope"]),
     }
-    if opt in special:
-        return special[opt]
+    for flag in action.option_strings:  # an alias (--model/--urdf) shares the values
+        if flag in special:
+            return special[flag]
     nargs = 1 if action.nargs is None else 2 if action.nargs in ("+", "*") else action.nargs
     if not isinstance(nargs, int):  # "?" or argparse.REMAINDER
         nargs = 1
