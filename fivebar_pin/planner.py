@@ -167,6 +167,12 @@ def _default_guess(nlp: CollocationNLP, quiet: bool) -> Guess:
     return automatic_guess(nlp)
 
 
+def _same_path(guess: Guess) -> Callable:
+    """nlp -> the task-space family member that ``guess`` was (rebuilt on nlp's grid)."""
+    chosen = min((c for c in guess.family if c.assembled), key=lambda c: c.objective_J)
+    return lambda nlp: taskspace_guess(nlp, only=chosen.label)
+
+
 class _Deadline:
     """What is left of a time limit [s] (None: no limit), as IPOPT's max_wall_time."""
 
@@ -237,7 +243,9 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
             result.
         coarse_to_fine: "auto": a Case II guess (which is not a trajectory: zero velocity and
             torque) on N >= 40 elements is first solved on N/10 elements, and that solution
-            warm-starts the full mesh; an int: that coarse N, for any guess; None: never.
+            warm-starts the full mesh; a task-space guess on N >= 30 elements likewise on
+            N/5 (at least 8; on the 3-RRR the coarse mesh finds the lower of two local minima
+            the direct solve can end in); an int: that coarse N, for any guess; None: never.
         time_limit_s: wall-clock limit [s] of the whole call (None: none); checked against
             the NLP's size estimate before it is built (ProblemError if even its first
             iterations would not fit), then given to IPOPT as max_wall_time.
@@ -291,12 +299,16 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
         opts = replace(opts, extra={**opts.extra, "mu_init": WARM_MU_INIT})
     if coarse_to_fine == "auto":
         n_coarse = max(settings.N // 10, 5) if g.case == "II" and settings.N >= 40 else None
+        if g.case == "task" and settings.N >= 30:  # the coarse mesh picks the better basin
+            n_coarse = max(settings.N // 5, 8)
     else:
         n_coarse = coarse_to_fine
     outcome, coarse_summary, strategy = None, None, "direct"
     if n_coarse:
         coarse_guess = "linear" if g.case == "II" else (
             "auto" if isinstance(guess, (Guess, TrajectoryResult)) or callable(guess) else guess)
+        if g.case == "task":
+            coarse_guess = _same_path(g)
         outcome, coarse_summary = _coarse_then_fine(problem, nlp, int(n_coarse), coarse_guess,
                                                     options, opts, quiet, deadline)
         strategy = f"coarse-to-fine (N = {n_coarse}, then {settings.N})"
