@@ -164,7 +164,9 @@ def compare(problem, methods=METHODS, settings: TranscriptionSettings | None = N
         row.update(solved=bool(sm["solved"]), accepted=bool(sm["accepted"]),
                    iterations=sm["iterations"], time_solve_s=sm["time_solve_s"],
                    time_build_s=sm["time_build_s"], objective=sm["objective"]["value"],
-                   status=sm["status"], reasons=list(sm["rejection_reasons"]))
+                   status=sm["status"], reasons=list(sm["rejection_reasons"]),
+                   strategy=sm["guess"].get("strategy"), r_p_m=sm["r_p_m"],
+                   max_projection_jump=sm["max_projection_jump"])
         row.update(evaluator.errors(result, s.scheme, method))
         row["time_total_s"] = time.perf_counter() - t0
         if not quiet:

@@ -153,8 +153,10 @@ def test_projection_rows_of_the_fivebar(fivebar_problem):
     plain = CollocationNLP(fivebar_problem, TranscriptionSettings(Method.PLAIN, N=3, Nc=4))
     assert proj.layout.n_mu == 4 and plain.layout.n_mu == 0
     assert proj.layout.nw - plain.layout.nw == 3 * 4
-    # per element: proj (8) + manifold (4) + jump (8) vs plain proj (8); last manifold dropped
-    assert proj.ng - plain.ng == 3 * (4 + 8) - 4
+    # per element: proj (8) + manifold (4) + jump (8) vs plain proj (8); last manifold dropped;
+    # plain holds x_N along the goal's tangent space only: 2 (nv - nc) = 4 goal rows
+    assert proj.ng - plain.ng == 3 * (4 + 8) - 4 - 4
+    assert plain.tangent_goal and not proj.tangent_goal
     assert proj.group_rows("manifold") == slice(proj.group_rows("proj").stop,
                                                 proj.group_rows("proj").stop + 4)
     with pytest.raises(KeyError):

@@ -204,3 +204,19 @@ def test_joint_rates_are_projected_onto_the_manifold(parallelogram):
     assert lab["change"] == pytest.approx(np.max(np.abs(x[3:] - [1, 0, 0])))
     with pytest.raises(ProblemError, match="give 3 joint rates .* or 1 actuated rates"):
         with_velocity(parallelogram, x0, [1.0, 2.0])
+
+
+@pytest.mark.parametrize("method", ["plain", "baumgarte"])
+def test_drifting_methods_hold_the_goal_along_its_tangent_space(fivebar_example1, method):
+    """Basic and Baumgarte cannot control their drift, so x_N is held only along the goal's
+    tangent space (Bordalba's nullspace goal): Z^T (x_N - x_goal) = 0 to the constraint
+    tolerance, while the normal part, the drift, is left free and is not zero (N = 20:
+    measured max |x_N - x_goal| 2.7e-5 for basic, 1.2e-5 with Baumgarte's gains)."""
+    nlp = CollocationNLP(fivebar_example1, TranscriptionSettings(Method(method), N=20, Nc=4))
+    assert nlp.tangent_goal and nlp._goal_basis.shape == (8, 4)
+    result = plan_switch(fivebar_example1, TranscriptionSettings(Method(method), N=20, Nc=4),
+                         quiet=True)
+    assert result.summary["solved"], result.summary["status"]
+    gap = result.x[-1] - fivebar_example1.x_goal
+    np.testing.assert_allclose(nlp._goal_basis.T @ gap, 0.0, atol=1e-10)
+    assert 1e-7 < np.max(np.abs(gap)) < 1e-4

@@ -249,6 +249,15 @@ class CollocationNLP:
                              2 * nv + 2 * nc if settings.project_points else 0,
                              1 if self.objective.free_time else 0, problem.horizon)
         self.n_param = self.transcription.n_param(nv, nc)
+        # basic and Baumgarte drift off the manifold, so a goal fixed in all 2 nv coordinates
+        # over-determines the NLP in the 2 nc normal directions (the drift there is not
+        # controllable): IPOPT then regularises at every iteration (Example 1, N = 100: 50
+        # iterations, lg(rg) up to 13, restorations). Bordalba (opt.nullspace_goal) fixes the
+        # goal only along the tangent space at x_goal, Z^T (x_N - x_goal) = 0, Z = null(DF).
+        self.tangent_goal = bool(self.transcription.tangent_goal and nc)
+        if self.tangent_goal:
+            DF = np.array(self.dynamics_constraint_jacobian_fun()(problem.x_goal))
+            self._goal_basis = np.linalg.svd(DF)[2][np.linalg.matrix_rank(DF):].T
         self.h = problem.horizon / settings.N  # [s] (the initial one when T is free)
         self.times_knots = np.linspace(0.0, problem.horizon, settings.N + 1)
         self.times_points = self.times_knots[:-1, None] + self.h * self.colloc.tau[None, :]
@@ -281,6 +290,8 @@ class CollocationNLP:
                              projected=projected, mu=mu, h=h, param=param, n=n, nc=nc,
                              colloc=col, dynamics=dyn, settings=self.settings)
         groups = self.transcription.groups(ctx)
+        if self.tangent_goal:  # Bordalba's "nullspace goal": only for the last element
+            groups["goal"] = ca.DM(self._goal_basis.T) @ (ctx.x_next - ca.DM(self.problem.x_goal))
         self._groups = {k: v.numel() for k, v in groups.items()}
         g = ca.vertcat(*groups.values())
         taus = [p[2] for p in pts]
@@ -361,6 +372,8 @@ class CollocationNLP:
         for group in self.transcription.last_element_drops:
             if group in self._groups:
                 keep[N - 1, self.group_rows(group)] = False  # x_N is fixed on the manifold
+        if "goal" in self._groups:
+            keep[: N - 1, self.group_rows("goal")] = False  # the goal rows of element N-1 only
         self._keep = keep
         flat_keep = keep.ravel()  # element-major, the order of vec(G) below
         row_of = -np.ones(N * nge, int)
@@ -447,6 +460,8 @@ class CollocationNLP:
         lbw, ubw = np.full(lay.nw, -np.inf), np.full(lay.nw, np.inf)
         lbw[lay.knot(0)] = ubw[lay.knot(0)] = prob.x_start
         lbw[lay.knot(s.N)] = ubw[lay.knot(s.N)] = prob.x_goal
+        if self.tangent_goal:  # x_N is held by the goal rows along the tangent space only
+            lbw[lay.knot(s.N)], ubw[lay.knot(s.N)] = -np.inf, np.inf
         n = lay.n
         lim = prob.limits  # model limits (unless ignored) and the scalar bounds, +-inf if none
         x_lo, x_hi = np.r_[lim.q_lower, -lim.v_max], np.r_[lim.q_upper, lim.v_max]

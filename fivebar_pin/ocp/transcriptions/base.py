@@ -119,6 +119,7 @@ class Transcription(ABC):
     jump_groups: ClassVar[tuple[str, ...]] = ()
     last_element_drops: ClassVar[tuple[str, ...]] = ()
     checks_jump: ClassVar[bool] = True  # verify |x_{k+1} - x~_{k+1}| (every method but basic)
+    tangent_goal: ClassVar[bool] = False  # x_N fixed along the goal's tangent space only
 
     def __init__(self, settings):
         self.settings = settings

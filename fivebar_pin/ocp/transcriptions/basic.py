@@ -15,6 +15,7 @@ from .base import ElementContext, Method, Transcription
 class Basic(Transcription):
     method = Method.PLAIN
     summary = "index-1 DAE, Eq. (17) continuity (Bordalba's basic): drifts"
+    tangent_goal = True  # Bordalba's nullspace goal (CollocationNLP)
     checks_jump = False  # x_{k+1} = x~_{k+1} is a constraint: there is no jump to check
 
     def groups(self, ctx: ElementContext) -> dict:

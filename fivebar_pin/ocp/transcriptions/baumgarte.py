@@ -20,6 +20,7 @@ from .base import ElementContext, Method, Transcription
 class Baumgarte(Transcription):
     method = Method.BAUMGARTE
     summary = "index-1 DAE with Baumgarte's stabilised closure (alpha, beta)"
+    tangent_goal = True  # Bordalba's nullspace goal (CollocationNLP)
 
     def groups(self, ctx: ElementContext) -> dict:
         fc_fun = ctx.dynamics.constraint_expr_fun()
