@@ -57,8 +57,9 @@ def _finite_floats(values, what: str) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- argument types
-def _number(kind: str):
-    """An argparse type: a finite float that is 'any', 'positive' or 'nonnegative'."""
+def _number(kind: str, max_abs: float | None = None):
+    """An argparse type: a finite float that is 'any', 'positive' or 'nonnegative' (and at
+    most ``max_abs`` in magnitude)."""
     def parse(text: str) -> float:
         try:
             value = float(text)
@@ -66,6 +67,8 @@ def _number(kind: str):
             raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
         if not math.isfinite(value):
             raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+        if max_abs is not None and abs(value) > max_abs:
+            raise argparse.ArgumentTypeError(f"must be within +-{max_abs:g}, got {text!r}")
         if kind == "positive" and not value > 0:
             raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
         if kind == "nonnegative" and not value >= 0:
@@ -91,6 +94,8 @@ def _integer(low: int, high: int | None = None):
 
 
 FINITE, POSITIVE, NONNEGATIVE = _number("any"), _number("positive"), _number("nonnegative")
+MAX_COORDINATE = 1e3  # [rad or m]: 160 turns; beyond, a value is a typo (and assembly's
+COORDINATE = _number("any", MAX_COORDINATE)  # continuation would take millions of steps)
 
 
 def _objective_scaling(text: str):
@@ -168,7 +173,8 @@ def cmd_statics(args) -> int:
     from .statics import has_examples
 
     mech = _mechanism(args)
-    if args.actuated_q is not None or not has_examples(mech):
+    generic = (args.actuated_q, args.branch, args.end_effector)
+    if any(a is not None for a in generic) or not has_examples(mech):
         q_act = None if args.actuated_q is None else _finite_floats(args.actuated_q, "--actuated-q")
         if q_act is not None and q_act.shape != (mech.n_actuated,):
             raise ProblemError(f"--actuated-q needs {mech.n_actuated} values (joints "
@@ -189,13 +195,24 @@ def cmd_statics(args) -> int:
 
 
 # ---------------------------------------------------------------------- switch
+def _targets(mech, args):
+    """(x_start, x_goal, labels) of switch_targets.resolve_targets; ProblemError when the goal
+    is the start (nothing to switch: every guess family degenerates there)."""
+    from .switch_targets import resolve_targets
+
+    start, goal, labels = resolve_targets(mech, args)
+    if np.allclose(start, goal, rtol=0.0, atol=1e-9):  # [rad, m, rad/s]
+        raise ProblemError("the goal is the start (the same configuration, at rest): nothing to "
+                           "switch; give another --to / --to-actuated / --to-point")
+    return start, goal, labels
+
+
 def cmd_switch(args) -> int:
     from .ocp.collocation import CollocationScheme
     from .ocp.problem import SwitchProblem, with_velocity
     from .ocp.solve import SolverOptions
     from .ocp.transcription import Method, TranscriptionSettings
     from .result import TrajectoryResult, result_path
-    from .switch_targets import resolve_targets
 
     out_dir = writable_directory(Path(args.out))  # before any work: never fail after a solve
     name = args.name or (f"example{args.example}" if args.example else "switch")
@@ -215,7 +232,7 @@ def cmd_switch(args) -> int:
         guess = TrajectoryResult.load(_readable_file(Path(guess), "result file (--guess)",
                                                      ProblemError))
         guess.check_mechanism(mech)
-    start, goal, labels = resolve_targets(mech, args)
+    start, goal, labels = _targets(mech, args)
     for key, given in (("from_velocity", args.from_velocity), ("to_velocity", args.to_velocity)):
         if given is not None:  # boundary states in motion, put on the manifold (J v = 0)
             x, labels[key] = with_velocity(mech, start if key == "from_velocity" else goal,
@@ -291,10 +308,20 @@ def _load_result(args, mech):
 
     result = TrajectoryResult.load(args.result)
     result.check_mechanism(mech)
-    if not result.accepted:
-        print(f"fivebar-pin {args.command}: warning: {args.result} is a REJECTED result ("
-              f"{'; '.join(result.rejection_reasons)})", file=sys.stderr)
+    if not result.accepted:  # said once the command has done its work (_flush_notes)
+        _note(args, f"{args.result} is a REJECTED result ({'; '.join(result.rejection_reasons)})")
     return result
+
+
+def _note(args, text: str) -> None:
+    """A warning for the user, printed when the command succeeds (not before an error line:
+    an error stays the only line on stderr)."""
+    args.__dict__.setdefault("_notes", []).append(text)
+
+
+def _flush_notes(args) -> None:
+    for text in args.__dict__.pop("_notes", []):
+        print(f"fivebar-pin {args.command}: warning: {_one_line(text)}", file=sys.stderr)
 
 
 def _rejected_label(result) -> str | None:
@@ -307,7 +334,6 @@ def cmd_compare(args) -> int:
     from .ocp.problem import SwitchProblem
     from .ocp.solve import SolverOptions
     from .ocp.transcription import TranscriptionSettings
-    from .switch_targets import resolve_targets
 
     try:
         settings = TranscriptionSettings(N=args.N, Nc=args.Nc,
@@ -318,7 +344,7 @@ def cmd_compare(args) -> int:
     except ValueError as exc:
         raise ProblemError(str(exc)) from None
     mech = _mechanism(args)
-    start, goal, labels = resolve_targets(mech, args)
+    start, goal, labels = _targets(mech, args)
     problem = SwitchProblem(mech, start, goal, args.T, labels=labels,
                             torque_bound=args.torque_bound, objective=args.objective,
                             use_model_limits=not args.ignore_limits, horizon_bounds=args.T_bounds)
@@ -357,10 +383,12 @@ def cmd_play(args) -> int:
         if html.is_dir():
             raise ProblemError(f"--html {html}: is a directory; give a file name")
         path = export_html(mech, result.t, result.q, html, **kw)
+        _flush_notes(args)
         print(f"wrote {path} (open it in a browser: it replays with no server)")
         return EXIT_OK
     vis, url = serve(mech, result.t, result.q, port=args.port, open_browser=not args.no_browser,
                      **kw)
+    _flush_notes(args)
     print(f"Meshcat viewer: {url}  (play/pause/scrub under Animations; Ctrl-C to stop)",
           flush=True)
     try:
@@ -491,7 +519,8 @@ class _Parser(argparse.ArgumentParser):
     """argparse with errors in one line (the usage is one --help away), exit code 2."""
 
     def error(self, message):
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        self.exit(EXIT_BAD_INPUT,
+                  f"{self.prog}: error: {_one_line(message)} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -506,9 +535,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("statics", help="static holding torques, energies, modes")
     _add_model_args(p)
-    p.add_argument("--actuated-q", nargs="+", type=FINITE, metavar="V",
+    p.add_argument("--actuated-q", nargs="+", type=COORDINATE, metavar="V",
                    help="actuated coordinates [rad or m]: assemble and report (any mechanism)")
-    p.add_argument("--branch", nargs="+", type=FINITE, metavar="Q",
+    p.add_argument("--branch", nargs="+", type=COORDINATE, metavar="Q",
                    help="configuration (Pinocchio order) Newton starts from: picks the assembly "
                         "branch (default: the reference configuration)")
     p.add_argument("--end-effector", metavar="FRAME", help="frame for output singularities")
@@ -524,17 +553,17 @@ def build_parser() -> argparse.ArgumentParser:
                         "other mechanisms: Pinocchio joint order); default: q_I = 0")
     p.add_argument("--to", dest="q_to", nargs="+", type=FINITE, metavar="Q",
                    help="goal configuration, same convention as --from")
-    p.add_argument("--from-actuated", nargs="+", type=FINITE, metavar="V",
+    p.add_argument("--from-actuated", nargs="+", type=COORDINATE, metavar="V",
                    help="start: actuated coordinates, passive ones assembled (see --branch)")
-    p.add_argument("--to-actuated", nargs="+", type=FINITE, metavar="V",
+    p.add_argument("--to-actuated", nargs="+", type=COORDINATE, metavar="V",
                    help="goal: actuated coordinates, passive ones assembled (see --branch)")
-    p.add_argument("--branch", nargs="+", type=FINITE, metavar="Q",
+    p.add_argument("--branch", nargs="+", type=COORDINATE, metavar="Q",
                    help="configuration (Pinocchio order) on the assembly branch to use for "
                         "--from-actuated/--to-actuated (default: reference, then start)")
-    p.add_argument("--to-point", nargs="+", type=FINITE, metavar="X",
+    p.add_argument("--to-point", nargs="+", type=COORDINATE, metavar="X",
                    help="goal output point X Y (planar) or X Y Z (spatial) [m], joints by leg "
                         "inverse kinematics on the asked modes (see --working-mode)")
-    p.add_argument("--to-pose", nargs=3, type=FINITE, metavar=("X", "Y", "PHI"),
+    p.add_argument("--to-pose", nargs=3, type=COORDINATE, metavar=("X", "Y", "PHI"),
                    help="planar platform goal: centre [m] and rotation from q = 0 [rad]")
     p.add_argument("--working-mode", nargs="+", type=int, choices=(-1, 1), metavar="S",
                    help="goal working mode per leg, +1/-1 (default: the start's)")
@@ -632,7 +661,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="start configuration (as for switch)")
     p.add_argument("--to", dest="q_to", nargs="+", type=FINITE, metavar="Q",
                    help="goal configuration (as for switch)")
-    p.add_argument("--to-actuated", nargs="+", type=FINITE, metavar="V",
+    p.add_argument("--to-actuated", nargs="+", type=COORDINATE, metavar="V",
                    help="goal: actuated coordinates, passive ones assembled")
     p.add_argument("--methods", nargs="+", choices=transcription_names(),
                    default=[m for m in transcription_names() if m != "basic"],
@@ -698,7 +727,7 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or a malformed command line (2, one line printed)
         return int(exc.code or 0) if isinstance(exc.code, int) or exc.code is None else 2
-    warnings.showwarning = _one_line_warning(args.command)
+    show_warning, warnings.showwarning = warnings.showwarning, _one_line_warning(args.command)
     previous = None
     if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
         try:  # SIGTERM unwinds like Ctrl-C (temporary files removed), exit 143
@@ -706,7 +735,9 @@ def main(argv=None) -> int:
         except ValueError:  # not the main thread
             previous = None
     try:
-        return args.func(args)
+        code = args.func(args)
+        _flush_notes(args)
+        return code
     except Interrupted as exc:
         print(f"fivebar-pin {args.command}: interrupted ({signal.Signals(exc.signum).name}); "
               "nothing was written", file=sys.stderr)
@@ -718,12 +749,12 @@ def main(argv=None) -> int:
     except SolveError as exc:
         if args.debug:
             raise
-        print(f"fivebar-pin {args.command}: error: {exc}", file=sys.stderr)
+        print(f"fivebar-pin {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_REJECTED
     except FivebarPinError as exc:
         if args.debug:
             raise
-        print(f"fivebar-pin {args.command}: error: {exc}", file=sys.stderr)
+        print(f"fivebar-pin {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except BrokenPipeError:
         _silence_stdout()
@@ -735,15 +766,18 @@ def main(argv=None) -> int:
             _silence_stdout()
             return EXIT_BROKEN_PIPE
         where = f" ({exc.filename})" if exc.filename else ""
-        print(f"fivebar-pin {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        print(f"fivebar-pin {args.command}: error: {_one_line(exc.strerror or exc)}"
+              f"{_one_line(where)}", file=sys.stderr)
         return EXIT_REJECTED
     except Exception as exc:  # a bug: say so, in one line, and how to see the traceback
         if args.debug:
             raise
         print(f"fivebar-pin {args.command}: internal error (a bug, please report it): "
-              f"{type(exc).__name__}: {exc} (--debug shows the traceback)", file=sys.stderr)
+              f"{type(exc).__name__}: {_one_line(exc)} (--debug shows the traceback)",
+              file=sys.stderr)
         return EXIT_REJECTED
     finally:
+        warnings.showwarning = show_warning
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
         try:
@@ -752,12 +786,17 @@ def main(argv=None) -> int:
             _silence_stdout()
 
 
+def _one_line(text) -> str:
+    """A message as one line: line breaks (e.g. inside a file name) shown as \\n."""
+    return str(text).replace("\r", "\\r").replace("\n", "\\n")
+
+
 def _one_line_warning(command: str):
     """warnings.showwarning for the command line: ``fivebar-pin CMD: warning: ...``."""
     def show(message, category, filename, lineno, file=None, line=None):
         stream = file or sys.stderr
         try:
-            print(f"fivebar-pin {command}: warning: {message}", file=stream)
+            print(f"fivebar-pin {command}: warning: {_one_line(message)}", file=stream)
         except (OSError, ValueError):
             pass
     return show

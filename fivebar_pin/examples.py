@@ -141,8 +141,9 @@ def fivebar_statics_report(mechanism: Mechanism) -> dict:
     report["W_IF_J"] = {"example1": report["example1_q_F"]["energy_J"] - e_i,
                         "example2": report["example2_q_F"]["energy_J"] - e_i}
     p_i = report["q_I"]["joule_power_W"]
-    report["holding_power_drop_percent"] = {
-        k: 100 * (1 - report[f"{k}_q_F"]["joule_power_W"] / p_i) for k in ("example1", "example2")}
+    report["holding_power_drop_percent"] = {  # None without a holding power (no gravity)
+        k: 100 * (1 - report[f"{k}_q_F"]["joule_power_W"] / p_i) if p_i > 0 else None
+        for k in ("example1", "example2")}
     report["paper_reported"] = {"tau_I_Nm": PAPER_REPORTED["tau_I_Nm"],
                                 "tau_F_example1_Nm": PAPER_REPORTED["tau_F_Nm"][1],
                                 "W_IF_J": {"example1": 0.062, "example2": 1.24},

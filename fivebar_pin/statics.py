@@ -219,5 +219,7 @@ def format_statics(report: dict) -> str:
     d = report["holding_power_drop_percent"]
     lines.append(f"W_IF: example 1 {w['example1']:.4f} J (paper 0.062), example 2 "
                  f"{w['example2']:.4f} J (paper 1.24)")
-    lines.append(f"holding Joule power drop, example 1: {d['example1']:.1f} % (paper 80 %)")
+    lines.append("holding Joule power drop, example 1: " + (
+        "none (no holding power at q_I)" if d["example1"] is None else f"{d['example1']:.1f} %")
+        + " (paper 80 %)")
     return "\n".join(lines)

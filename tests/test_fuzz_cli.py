@@ -308,19 +308,10 @@ def command_line(draw, command: str, box: Path) -> list[str]:
 
 
 # ---------------------------------------------------------------------- the contract
-# Bugs found by this fuzzing, each with its own strict-xfail regression test at the end of the
-# file: (command, stderr fragment) -> that test. A draw that reaches one is discarded, so the
-# fuzzing keeps looking for new ones. Remove an entry when its bug is fixed.
-KNOWN_BUGS = {
-    ("statics", "ZeroDivisionError"): "test_statics_without_gravity",
-    ("play", "is a REJECTED result"): "test_bad_input_with_a_rejected_result_is_one_line",
-    ("plot", "is a REJECTED result"): "test_bad_input_with_a_rejected_result_is_one_line",
-    ("robustness", "is a REJECTED result"): "test_bad_input_with_a_rejected_result_is_one_line",
-    ("switch", "OverflowError"): "test_switch_to_huge_actuated_coordinates",
-    ("switch", "Maximum allowed size exceeded"): "test_switch_to_huge_actuated_coordinates",
-    ("switch", "MemoryError"): "test_switch_to_huge_actuated_coordinates",
-    ("switch", "Case I arcs"): "test_switch_to_the_start_configuration",
-}
+# Open bugs found by this fuzzing, each with its own strict-xfail regression test at the end of
+# the file: (command, stderr fragment) -> that test. A draw that reaches one is discarded, so
+# the fuzzing keeps looking for new ones. Remove an entry when its bug is fixed.
+KNOWN_BUGS: dict = {}  # none open: the seven found so far are fixed (tests at the end)
 
 
 def _known_bug(argv, code, err, printed=()) -> str | None:
@@ -466,17 +457,12 @@ def run(capfd, *argv):
     return code, out, err
 
 
-@pytest.mark.xfail(strict=True, reason="bug: statics --gravity 0 0 0 divides by the zero holding "
-                   "power of q_I (statics.py fivebar_statics_report): internal error")
 def test_statics_without_gravity(capfd):
     code, out, err = run(capfd, "statics", "--gravity", 0, 0, 0)
     assert "internal error" not in err and "Traceback" not in err, err
     assert code in (0, 2), err
 
 
-@pytest.mark.xfail(strict=True, reason="bug: play/plot/robustness print the REJECTED warning "
-                   "before checking the rest of the input, so bad input with a rejected result "
-                   "gives exit 2 with two stderr lines (warning + error)")
 def test_bad_input_with_a_rejected_result_is_one_line(pool, tmp_path, capfd):
     code, out, err = run(capfd, "play", pool / "rejected.npz", "--html", tmp_path,
                          "--no-browser", "--no-wait")
@@ -484,9 +470,6 @@ def test_bad_input_with_a_rejected_result_is_one_line(pool, tmp_path, capfd):
     assert len(err.strip().splitlines()) == 1, err
 
 
-@pytest.mark.xfail(strict=True, reason="bug: an argument with a line break is printed raw in "
-                   "the error line (paths in ModelError/ResultFileError messages, argparse's "
-                   "'unrecognized arguments'), so the one error line becomes two")
 @pytest.mark.parametrize("argv", [["show", "a\nb.npz"], ["statics", "--urdf", "x\ny.urdf"],
                                   ["show", "r.npz", "extra\narg"]])
 def test_error_line_with_a_newline_in_an_argument(capfd, tmp_path, argv):
@@ -495,19 +478,12 @@ def test_error_line_with_a_newline_in_an_argument(capfd, tmp_path, argv):
     assert len(err.strip().splitlines()) == 1, err
 
 
-@pytest.mark.xfail(strict=True, reason="bug: statics on the paper's five-bar without "
-                   "--actuated-q ignores --end-effector (and --branch): a misspelt frame is "
-                   "accepted with exit 0 instead of 'no frame named ...' (exit 2)")
 def test_statics_rejects_an_unknown_end_effector(capfd):
     code, out, err = run(capfd, "statics", "--end-effector", "no_such_frame")
     assert code == 2, (code, err)
     assert "no_such_frame" in err
 
 
-@pytest.mark.xfail(strict=True, reason="bug: huge finite --to-actuated/--from-actuated values "
-                   "reach the continuation of Assembler (assembly.py: steps = ceil(|target - "
-                   "start| / 0.05)): OverflowError / 'Maximum allowed size exceeded' (and a "
-                   "huge allocation below that), an internal error instead of exit 2")
 @pytest.mark.parametrize("value", ["1e308", "1e20"])
 def test_switch_to_huge_actuated_coordinates(capfd, tmp_path, value):
     code, out, err = run(capfd, "switch", "--to-actuated", value, 0, "--max-iter", 0, "--N", 2,
@@ -516,10 +492,6 @@ def test_switch_to_huge_actuated_coordinates(capfd, tmp_path, value):
     assert code == 2, err
 
 
-@pytest.mark.xfail(strict=True, reason="bug: switch --to the start configuration (q_I = 0): "
-                   "the Case I guess divides by the zero chord (ocp/guess.py u = chord / d), "
-                   "RuntimeWarnings reach stderr beside the error line, and the error blames "
-                   "'none of the 70 Case I arcs' instead of saying that goal = start")
 def test_switch_to_the_start_configuration(capfd, tmp_path):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -534,10 +506,6 @@ def test_switch_to_the_start_configuration(capfd, tmp_path):
         assert "Case I arcs" not in err, err
 
 
-@pytest.mark.xfail(strict=True, reason="bug (minor): main() replaces warnings.showwarning "
-                   "for its one-line warnings and never restores it (unlike its SIGTERM "
-                   "handler): after main() returns, every warning of the host process is "
-                   "printed as 'fivebar-pin COMMAND: warning: ...'")
 def test_main_restores_warnings_showwarning(capfd, tmp_path):
     before = warnings.showwarning
     run(capfd, "show", tmp_path / "missing.npz")
