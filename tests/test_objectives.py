@@ -11,7 +11,7 @@ import pytest
 
 from fivebar_pin.errors import ProblemError
 from fivebar_pin.examples import example_configurations, load_fivebar
-from fivebar_pin.ocp.objectives import JOULE, Objective, objective_names, parse_objective
+from fivebar_pin.ocp.objectives import JOULE, objective_names, parse_objective
 from fivebar_pin.ocp.problem import SwitchProblem
 from fivebar_pin.ocp.solve import SolverOptions, solve_nlp
 from fivebar_pin.ocp.transcription import CollocationNLP, Method, TranscriptionSettings

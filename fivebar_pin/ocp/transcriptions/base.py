@@ -148,7 +148,7 @@ class Transcription(ABC):
         implicit = ctx.dynamics.implicit_dynamics_fun()
         n = ctx.n
         rows = []
-        for (X, a, tau, lam), Xd in zip(ctx.points, ctx.dyn_states, strict=True):
+        for (_, a, tau, lam), Xd in zip(ctx.points, ctx.dyn_states, strict=True):
             r_dyn, r_acc = implicit(Xd[:n], Xd[n:], a, tau, lam)
             if acceleration_rows is not None:
                 r_acc = acceleration_rows(Xd[:n], Xd[n:], r_acc)
