@@ -170,3 +170,35 @@ def test_cli_to_pose_and_bad_task_input(capsys, tmp_path):
                          str(tmp_path), "--quiet"])
         err = capsys.readouterr().err
         assert code == 2 and words in err and "Traceback" not in err
+
+
+def test_task_space_goals_have_the_asked_modes(mech):
+    """Property over 15 seeded random goals (pose within 4 cm / 0.4 rad, random working
+    modes): the goal either has exactly the asked working modes at the asked pose (labels
+    and the configuration itself), or it is refused as unreachable naming the leg."""
+    from argparse import Namespace
+
+    from fivebar_pin.switch_targets import resolve_targets
+
+    rng = np.random.default_rng(7)
+    mk = mode_kinematics(mech)
+    reached = refused = 0
+    for _ in range(15):
+        pose = rng.uniform([-0.04, -0.04, -0.4], [0.04, 0.04, 0.4])
+        working = [int(s) for s in rng.choice([-1, 1], 3)]
+        args = Namespace(example=None, q_from=None, q_to=None, to_point=None,
+                         to_pose=list(pose), working_mode=working, assembly_mode=None,
+                         output_mode=None)
+        try:
+            _, x_goal, labels = resolve_targets(mech, args)
+        except ProblemError as exc:
+            assert "unreachable" in str(exc) and "leg" in str(exc)
+            refused += 1
+            continue
+        q = x_goal[:mech.nv]
+        assert labels["goal_modes"]["working"] == working == list(mk.working_modes(q))
+        assert labels["start_modes"]["working"] == [-1, -1, -1]
+        assert np.allclose(mk.task_coordinates(q), pose, atol=1e-10)
+        assert np.max(np.abs(mech.closure_residual(q))) < 1e-11
+        reached += 1
+    assert reached >= 4 and refused >= 1, (reached, refused)

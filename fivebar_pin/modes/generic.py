@@ -172,7 +172,11 @@ class GenericModes(ModeKinematics):
             return ()
         if self._normal is None:
             return ("x [m]", "y [m]", "z [m]")
-        return ("x [m]", "y [m]") + (("phi [rad]",) if self._task_kind == "pose" else ())
+        names = []
+        for k, e in enumerate(self._basis.T):  # a world axis names its in-plane coordinate
+            i = int(np.argmax(np.abs(e)))
+            names.append(f"{'xyz'[i]} [m]" if e[i] > 1 - 1e-12 else f"e{k + 1} [m]")
+        return tuple(names) + (("phi [rad]",) if self._task_kind == "pose" else ())
 
     @property
     def is_planar(self) -> bool:

@@ -1,17 +1,21 @@
 """Static figures of a saved trajectory (paper Figs. 4-6), written as PNG and SVG.
 
-``plot_result`` writes ``<stem>_<figure>.png/.svg``: ``input_space`` and ``output_space``
-(Figs. 4-5: the region reachable in the output mode current at chosen instants, shaded, with
-the path and the configuration), ``torques`` (tau and, for the five-bar, det(dg/dTheta) and
-det(dg/dP) with the singularity crossings) and ``thermal`` (Fig. 6: Joule energy, optionally
-with disturbed PI runs). Regions are exact sign tests on a grid, vectorised with complex
-numbers: :func:`reachable_mask` (forward kinematics, both assembly branches) in the
-(phi, psi) plane and :func:`workspace_mask` (inverse kinematics) in the output plane. The
-output mode is the sign pair (s_A, s_B) of :func:`fivebar_pin.fivebar.output_mode_measures`.
+``plot_result`` writes ``<stem>_<figure>.png/.svg`` for any mechanism: ``torques`` (tau, and
+for a mechanism with legs the legs' serial measures and the input measure of its mode
+kinematics, with the singularity crossings marked), ``thermal`` (Fig. 6: Joule energy,
+optionally with disturbed PI runs) and, for a mechanism with legs, ``mode_regions``: at
+chosen instants, the task-space region where every leg reaches the platform in the working
+modes current at that instant, shaded by whether the assembly mode is the current one (a
+2-D plane for a planar mechanism at the platform's current rotation, a horizontal slice at
+the platform's current height for a spatial one), with the path and the crossings. A
+mechanism whose mode kinematics have closed-form figures (the paper's five-bar:
+:data:`CLOSED_FORM_FIGURES`) gets those too: ``input_space`` and ``output_space`` (Figs. 4-5)
+and its det measures in ``torques``.
 """
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 
 import numpy as np
@@ -20,76 +24,21 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from .. import fivebar as fb
-from ..errors import AssemblyError, ProblemError
+from ..errors import ProblemError
+from ..modes import mode_kinematics
 
 PAPER_INSTANTS_S = {1: (0.36, 0.735, 1.5), 2: (0.135, 0.885, 1.035, 1.5)}  # Figs. 4 and 5
 MODE_COLORS = {(1, 1): "tab:blue", (1, -1): "tab:orange", (-1, 1): "tab:green",
                (-1, -1): "tab:purple"}
 CROSSINGS = {"output_A0CP": ("crimson", "output singularity: A0-C-P aligned"),
              "output_B0DF": ("darkorange", "output singularity: B0-D-F aligned"),
-             "input_CFD": ("darkviolet", "input singularity: C, F, D collinear")}
+             "input_CFD": ("darkviolet", "input singularity: C, F, D collinear"),
+             "input_assembly": ("darkviolet", "input singularity (assembly mode changes)")}
+LEG_COLORS = ("crimson", "darkorange", "seagreen", "royalblue", "saddlebrown", "teal")
+#: mode-kinematics class name -> module (in this package) with its closed-form figures
+CLOSED_FORM_FIGURES = {"FiveBarModes": ".fivebar_figures"}
+REGION_GRID = 41  # grid points per axis of the generic mode regions
 GRID = 241  # grid points per axis of the shaded regions
-
-
-def _z(v) -> complex:
-    return complex(v[0], v[1])
-
-
-def _meet(c1, r1, c2, r2):
-    """Both intersections of circles (c1, r1), (c2, r2) (complex arrays; NaN where none)."""
-    dz = c2 - c1
-    d = np.abs(dz)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a = (r1 * r1 - r2 * r2 + d * d) / (2.0 * d)
-        h = np.sqrt(r1 * r1 - a * a)
-        u = dz / d
-    return c1 + (a + 1j * h) * u, c1 + (a - 1j * h) * u
-
-
-def _side(a, b):
-    """Sign of cross(a, b) for complex a, b (NaN stays NaN, so it matches no mode)."""
-    return np.sign((np.conj(a) * b).imag)
-
-
-def reachable_mask(phi, psi, output_mode, geometry: fb.FiveBarGeometry | None = None):
-    """Boolean array: the five-bar assembles at (phi, psi) [rad] in ``output_mode``.
-
-    Both forward-kinematics branches (the two intersections F of the circles about C and D)
-    are tested; a point is True if either has output-mode signs (s_A, s_B) equal to
-    ``output_mode`` (s_A = sign cross(C-A0, P-C), s_B = sign cross(D-B0, F-D)).
-    ``phi`` and ``psi`` broadcast (e.g. from ``np.meshgrid``).
-    """
-    g = geometry or fb.PAPER_GEOMETRY
-    phi, psi = np.broadcast_arrays(np.asarray(phi, float), np.asarray(psi, float))
-    c = _z(g.A0) + np.exp(1j * phi) * _z(g.C0 - g.A0)
-    d = _z(g.B0) + np.exp(1j * psi) * _z(g.D0 - g.B0)
-    ratio = _z(g.P0 - g.C0) / _z(g.F0 - g.C0)  # P - C = ratio (F - C) on the rigid triangle
-    mask = np.zeros(phi.shape, bool)
-    for f in _meet(c, g.l_CF, d, g.l_DF):
-        mask |= ((_side(c - _z(g.A0), (f - c) * ratio) == output_mode[0])
-                 & (_side(d - _z(g.B0), f - d) == output_mode[1]))
-    return mask
-
-
-def workspace_mask(x, y, output_mode, geometry: fb.FiveBarGeometry | None = None):
-    """Boolean array: end-effector point P = (x, y) [m] is reachable in ``output_mode``
-    (an inverse-kinematics solution with those output-mode signs exists)."""
-    g = geometry or fb.PAPER_GEOMETRY
-    x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
-    p = x + 1j * y
-    ratio = _z(g.F0 - g.C0) / _z(g.P0 - g.C0)
-    mask = np.zeros(p.shape, bool)
-    for c in _meet(_z(g.A0), g.l_A0C, p, g.l_CP):
-        keep = _side(c - _z(g.A0), p - c) == output_mode[0]
-        f = c + (p - c) * ratio
-        for d in _meet(_z(g.B0), g.l_B0D, f, g.l_DF):
-            mask |= keep & (_side(d - _z(g.B0), f - d) == output_mode[1])
-    return mask
-
-
-def _mode(q) -> tuple[int, int]:
-    return tuple(1 if m >= 0 else -1 for m in fb.output_mode_measures(q))
 
 
 def _mode_label(mode) -> str:
@@ -106,19 +55,6 @@ def _dense(result):
     t, q = t[order], q[order]
     keep = np.concatenate([[True], np.diff(t) > 1e-12])
     return t[keep], q[keep]
-
-
-def _paper(mech, q):
-    return fb.q_pinocchio_to_paper(np.asarray(q).T, mech.joint_names).T
-
-
-def _at(t_dense, qp_dense, t):
-    """Paper q at time t: interpolated through the dense points, projected onto eta = 0."""
-    q = np.array([np.interp(t, t_dense, qp_dense[:, i]) for i in range(4)])
-    try:
-        return fb.project_to_manifold(q)[0]
-    except AssemblyError:  # rank-deficient closure Jacobian: keep the interpolant
-        return q
 
 
 def _instants(result) -> list[float]:
@@ -149,92 +85,6 @@ def _shade(ax, mask, extent, color):
 
 
 # ------------------------------------------------------------------ figures
-def _space_figure(mech, result, space: str) -> Figure:
-    """Fig. 4/5 style panels in the input (phi, psi) or output (x, y) plane."""
-    g = fb.PAPER_GEOMETRY
-    t_d, qp_d = _dense(result)
-    qp_d = _paper(mech, qp_d)
-    guess = _paper(mech, result.arrays["guess_q"]) if "guess_q" in result.arrays else None
-    case = result.summary.get("guess", {}).get("case")
-    P_d = np.array([fb.end_effector(q) for q in qp_d])
-    crossings = [(lab, name, _at(t_d, qp_d, t)) for lab, name, t in _crossing_points(result)]
-    if space == "input":
-        path = qp_d[:, :2]
-        gpath = None if guess is None else guess[:, :2]
-        lims = [_window(path[:, 0]), _window(path[:, 1])]
-        xy = lambda q: q[:2]  # noqa: E731
-        labels = (r"$\phi$ (rotation of A$_0$C) [rad]", r"$\psi$ (rotation of B$_0$D) [rad]")
-    else:
-        path = P_d
-        gpath = None if guess is None else np.array([fb.end_effector(q) for q in guess])
-        r = g.l_A0C + g.l_CP
-        lims = [(-r, r), (-r, r)]
-        xy = fb.end_effector
-        labels = ("x [m]", "y [m]")
-    X, Y = np.meshgrid(*(np.linspace(*lim, GRID) for lim in lims))
-    extent = (*lims[0], *lims[1])
-    inst = _instants(result)
-    fig = Figure(figsize=(4.3 * len(inst), 5.2), layout="constrained")
-    axes = fig.subplots(1, len(inst), squeeze=False)[0]
-    seen = {}
-    for ax, t in zip(axes, inst, strict=True):
-        q = _at(t_d, qp_d, t)
-        mode = _mode(q)
-        col = MODE_COLORS[mode]
-        if space == "input":
-            mask = reachable_mask(X, Y, mode)
-            dist = np.abs(_z(g.A0) + np.exp(1j * X) * _z(g.C0 - g.A0)
-                          - _z(g.B0) - np.exp(1j * Y) * _z(g.D0 - g.B0))
-            ax.contour(X, Y, (dist - g.l_CF - g.l_DF) * (dist - abs(g.l_CF - g.l_DF)), [0.0],
-                       colors="0.35", linewidths=0.7, linestyles="--")
-        else:
-            mask = workspace_mask(X, Y, mode)
-            pts = fb.joint_positions(q)
-            tri = np.array([pts[k] for k in ("C", "F", "P", "C")])
-            ax.fill(tri[:, 0], tri[:, 1], color="0.6", alpha=0.5, zorder=4)
-            for a, b in (("A0", "C"), ("B0", "D"), ("D", "F"), ("C", "F"), ("F", "P"), ("P", "C")):
-                ax.plot(*np.c_[pts[a], pts[b]], color="0.3", lw=2.2, zorder=5)
-            ax.plot(*np.array([pts[k] for k in "CDF"]).T, "o", ms=4, mfc="w", mec="k", zorder=6)
-            ax.plot(*np.c_[pts["A0"], pts["B0"]], "^", ms=8, color="k", zorder=6)
-        _shade(ax, mask, extent, col)
-        seen[mode] = Patch(color=col, alpha=0.4,
-                           label=f"reachable in output mode {_mode_label(mode)}")
-        if gpath is not None:
-            ax.plot(*gpath.T, "--", color="0.4", lw=1.2, zorder=6)
-        ax.plot(*path.T, "-", color="k", lw=1.6, zorder=6)
-        ax.plot(*path[0], "o", mfc="none", mec="tab:green", mew=2, ms=11, zorder=7)
-        ax.plot(*path[-1], "*", color="tab:red", ms=12, zorder=7)
-        for lab, name, qc in crossings:
-            p = xy(qc)
-            ax.plot(*p, "D", ms=5, color=CROSSINGS.get(name, ("k",))[0], zorder=7)
-            ax.annotate(lab, p, xytext=(4, 4), textcoords="offset points", fontsize=8, zorder=8)
-        ax.plot(*xy(q), "o", ms=9, mfc="gold", mec="k", zorder=8)
-        ax.set(xlim=lims[0], ylim=lims[1], xlabel=labels[0], ylabel=labels[1],
-               title=f"t = {t:.3g} s, output mode {_mode_label(mode)}")
-    if guess is None:
-        glabel = "initial guess (not stored in this result)"
-    else:
-        glabel = "initial guess" + (" (Case II: off the loop closure)" if case == "II" else "")
-    handles = list(seen.values()) + [
-        Line2D([], [], color="k", lw=1.6, label="optimal trajectory"),
-        Line2D([], [], color="0.4", ls="--", lw=1.2 if guess is not None else 0, label=glabel),
-        Line2D([], [], ls="", marker="o", mfc="none", mec="tab:green", mew=2, ms=9,
-               label="start"),
-        Line2D([], [], ls="", marker="*", ms=12, color="tab:red", label="goal"),
-        Line2D([], [], ls="", marker="o", ms=9, mfc="gold", mec="k",
-               label="configuration at t" if space == "input" else "end effector / links at t")]
-    handles += [Line2D([], [], ls="", marker="D", color=CROSSINGS[n][0], label=f"{CROSSINGS[n][1]}"
-                       " (p$_i$)") for n in sorted({n for _, n, _ in crossings}) if n in CROSSINGS]
-    if space == "input":
-        handles.append(Line2D([], [], color="0.35", ls="--", lw=0.7,
-                              label="input singularities (assembly boundary)"))
-    fig.legend(handles=handles, loc="outside lower center", ncol=min(4, len(handles)),
-               fontsize=8)
-    kind = "input (actuator) space" if space == "input" else "output (Cartesian) space"
-    fig.suptitle(f"{_title(result)}: {kind}, regions of the current output mode shaded")
-    return fig
-
-
 def _title(result) -> str:
     ex = result.summary.get("labels", {}).get("example")
     name = f"Example {ex}" if ex else str(result.summary.get("mechanism", "result"))
@@ -242,10 +92,21 @@ def _title(result) -> str:
     return f"{name} (N = {n})" + ("" if result.accepted else " [REJECTED]")
 
 
+def crossing_style(name: str) -> tuple[str, str]:
+    """(colour, legend text) of a crossing's measure name (``output_<leg>``: that leg's
+    working mode changes; ``input_...``: the assembly mode changes)."""
+    if name in CROSSINGS:
+        return CROSSINGS[name]
+    if name.startswith("output_leg"):
+        k = int(name.removeprefix("output_leg") or 1) - 1
+        return LEG_COLORS[k % len(LEG_COLORS)], f"{name[7:]} stretched or folded (working mode)"
+    return "0.3", f"singularity crossing: {name}"
+
+
 def _mark_crossings(axes, result):
     handles = {}
     for lab, name, t in _crossing_points(result):
-        color, text = CROSSINGS.get(name, ("0.3", f"singularity crossing: {name}"))
+        color, text = crossing_style(name)
         for ax in axes:
             ax.axvline(t, color=color, ls=":", lw=1.2)
         axes[0].annotate(lab, (t, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -10),
@@ -254,8 +115,34 @@ def _mark_crossings(axes, result):
     return list(handles.values())
 
 
-def _torque_figure(mech, result, fivebar: bool) -> Figure:
-    rows = 3 if fivebar else 1
+def _closed_forms(mech):
+    """The closed-form figure module of the mechanism's mode kinematics, or None."""
+    mk = mode_kinematics(mech)
+    module = CLOSED_FORM_FIGURES.get(type(mk).__name__)
+    return None if module is None else importlib.import_module(module, __package__)
+
+
+def _generic_panels(mk):
+    """Measure panels from the mode kinematics: the legs' serial measures, the input one."""
+    def legs(q):
+        return mk.leg_measures(q)
+
+    return [(legs, "leg measures [1]", "output (serial) measures of the legs (zero: a leg "
+             "stretched or folded)", [leg.name for leg in mk.legs]),
+            (mk.input_measure, "input measure [1]", "input (parallel) measure (zero: the "
+             "assembly mode can change)", None)]
+
+
+def _torque_figure(mech, result) -> Figure:
+    closed = _closed_forms(mech)
+    mk = mode_kinematics(mech)
+    if closed is not None:
+        panels = [(f, lab, title, None) for f, lab, title in closed.measure_panels(mech)]
+    elif mk.legs:
+        panels = _generic_panels(mk)
+    else:
+        panels = []
+    rows = 1 + len(panels)
     fig = Figure(figsize=(8, 3.6 + 2.0 * (rows - 1)), layout="constrained")
     axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
     names = result.summary.get("actuated_joints") or mech.actuated_joints
@@ -267,25 +154,132 @@ def _torque_figure(mech, result, fivebar: bool) -> Figure:
                      color=line.get_color(), alpha=0.4)
     axes[0].plot([], [], ".", color="0.5", label="collocation points")
     axes[0].set(ylabel="torque [N m]", title=f"{_title(result)}: actuator torques"
-                + (" and singularity measures" if fivebar else ""))
-    if fivebar:
+                + (" and singularity measures" if panels else ""))
+    if panels:
         t_d, q_d = _dense(result)
-        qp = _paper(mech, q_d)
-        for ax, fun, lab in ((axes[1], fb.output_singularity_measure,
-                              r"det($\partial g/\partial\Theta$) [m$^4$/rad$^2$]"),
-                             (axes[2], fb.input_singularity_measure,
-                              r"det($\partial g/\partial P$) [m$^2$]")):
-            ax.plot(t_d, [fun(q) for q in qp], "-", color="k", lw=1.3)
+        for ax, (fun, lab, title, curves) in zip(axes[1:], panels, strict=True):
+            values = np.array([fun(q) for q in q_d])
+            if curves is None:
+                ax.plot(t_d, values, "-", color="k", lw=1.3)
+            else:
+                for k, name in enumerate(curves):
+                    ax.plot(t_d, values[:, k], "-", lw=1.3, label=name,
+                            color=LEG_COLORS[k % len(LEG_COLORS)])
+                ax.legend(fontsize=7, loc="best")
             ax.axhline(0.0, color="0.6", lw=0.8)
             ax.set_ylabel(lab)
             ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 2))
-        axes[1].set_title("output singularity measure (zero: a dyad aligned)", fontsize=9)
-        axes[2].set_title("input singularity measure (zero: C, F, D collinear)", fontsize=9)
+            ax.set_title(title, fontsize=9)
     axes[-1].set_xlabel("t [s]")
     h, _ = axes[0].get_legend_handles_labels()
     axes[0].legend(handles=h + _mark_crossings(axes, result), fontsize=7, loc="best")
     for ax in axes:
         ax.grid(alpha=0.3)
+    return fig
+
+
+def mode_region_masks(mk, q_ref: np.ndarray, axes: tuple[int, int], grid_a: np.ndarray,
+                      grid_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where every leg reaches the platform in ``q_ref``'s working modes, on a grid of two
+    task coordinates (indices ``axes``; the others as at ``q_ref``).
+
+    Returns (same, other): boolean (len(grid_b), len(grid_a)) arrays, True where the legs
+    reach in those working modes with ``q_ref``'s assembly mode / with the other one. Each
+    grid point is solved leg by leg by Newton from its solved neighbour (continuation row by
+    row), so a region is resolved to one grid cell; a point whose Newton fails is outside.
+    """
+    x_ref = mk.task_coordinates(q_ref)
+    modes, assembly = mk.working_modes(q_ref), mk.assembly_mode(q_ref)
+    same = np.zeros((len(grid_b), len(grid_a)), bool)
+    other = np.zeros_like(same)
+    ia = int(np.argmin(np.abs(grid_a - x_ref[axes[0]])))
+    ib = int(np.argmin(np.abs(grid_b - x_ref[axes[1]])))
+    solved: dict = {}
+
+    def solve(i, j, seed):
+        x = x_ref.copy()
+        x[axes[0]], x[axes[1]] = grid_a[i], grid_b[j]
+        q = seed
+        for k in range(len(mk.legs)):
+            q = mk._newton_leg(k, q, x, 1e-12, max_iter=25)
+            if q is None:
+                return None
+        if mk.working_modes(q) != modes:
+            return None
+        return q
+
+    order = [(ia, ib)]
+    solved[(ia, ib)] = q_ref
+    seen = {(ia, ib)}
+    while order:  # breadth-first from the reference point
+        i, j = order.pop(0)
+        q = solved[(i, j)]
+        if q is None:
+            continue
+        if mk.assembly_mode(q) == assembly:
+            same[j, i] = True
+        else:
+            other[j, i] = True
+        for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            n = (i + di, j + dj)
+            if 0 <= n[0] < len(grid_a) and 0 <= n[1] < len(grid_b) and n not in seen:
+                seen.add(n)
+                solved[n] = solve(*n, q)
+                order.append(n)
+    return same, other
+
+
+def _regions_figure(mech, result) -> Figure:
+    """Mode regions (see the module docstring) at the start, the middle and the end."""
+    mk = mode_kinematics(mech)
+    t_d, q_d = _dense(result)
+    path = np.array([mk.task_coordinates(q) for q in q_d])
+    if mk.is_planar:
+        axes_idx, labels = (0, 1), mk.task_labels[:2]
+    else:  # horizontal slices: the two task axes normal to gravity
+        down = int(np.argmax(np.abs(mech.gravity)))
+        axes_idx = tuple(i for i in range(3) if i != down)
+        labels = tuple(mk.task_labels[i] for i in axes_idx)
+    span = np.ptp(path[:, list(axes_idx)], axis=0).max()
+    half = max(1.5 * span, 0.5 * mk.length_m)
+    centre = path[:, list(axes_idx)].mean(axis=0)
+    grid_a = np.linspace(centre[0] - half, centre[0] + half, REGION_GRID)
+    grid_b = np.linspace(centre[1] - half, centre[1] + half, REGION_GRID)
+    extent = (grid_a[0], grid_a[-1], grid_b[0], grid_b[-1])
+    inst = list(np.linspace(0.0, float(result.t[-1]), 3))
+    fig = Figure(figsize=(4.3 * len(inst), 5.0), layout="constrained")
+    panels = fig.subplots(1, len(inst), squeeze=False)[0]
+    crossings = [(lab, name, t) for lab, name, t in _crossing_points(result)]
+    for ax, t in zip(panels, inst, strict=True):
+        q = q_d[int(np.argmin(np.abs(t_d - t)))]
+        same, other = mode_region_masks(mk, q, axes_idx, grid_a, grid_b)
+        lab = mk.labels(q)
+        _shade(ax, same, extent, "tab:blue")
+        _shade(ax, other, extent, "tab:orange")
+        ax.plot(path[:, axes_idx[0]], path[:, axes_idx[1]], "-", color="k", lw=1.5)
+        ax.plot(*path[0, list(axes_idx)], "o", mfc="none", mec="tab:green", mew=2, ms=10)
+        ax.plot(*path[-1, list(axes_idx)], "*", color="tab:red", ms=12)
+        for name_lab, name, tc in crossings:
+            pc = path[int(np.argmin(np.abs(t_d - tc)))]
+            ax.plot(pc[axes_idx[0]], pc[axes_idx[1]], "D", ms=5, color=crossing_style(name)[0])
+            ax.annotate(name_lab, (pc[axes_idx[0]], pc[axes_idx[1]]), xytext=(4, 4),
+                        textcoords="offset points", fontsize=8)
+        x_t = mk.task_coordinates(q)
+        ax.plot(x_t[axes_idx[0]], x_t[axes_idx[1]], "o", ms=9, mfc="gold", mec="k")
+        fixed = ", ".join(f"{mk.task_labels[i].split()[0]} = {x_t[i]:.3g}"
+                          for i in range(len(x_t)) if i not in axes_idx)
+        modes = "".join("+" if s > 0 else "-" for s in lab.working)
+        ax.set(xlim=extent[:2], ylim=extent[2:], xlabel=labels[0], ylabel=labels[1],
+               aspect="equal", title=f"t = {t:.3g} s, working modes {modes}"
+               + (f"\n(slice {fixed})" if fixed else ""))
+    handles = [Patch(color="tab:blue", alpha=0.4, label="reachable in the current working "
+                     "modes, current assembly mode"),
+               Patch(color="tab:orange", alpha=0.4, label="... other assembly mode"),
+               Line2D([], [], color="k", lw=1.5, label="platform path"),
+               Line2D([], [], ls="", marker="D", color="crimson",
+                      label="singularity crossings (p$_i$)")]
+    fig.legend(handles=handles, loc="outside lower center", ncol=2, fontsize=8)
+    fig.suptitle(f"{_title(result)}: mode regions in task space")
     return fig
 
 
@@ -352,8 +346,8 @@ def plot_result(mechanism, result, out_dir=None, robustness=None, stem: str | No
     A rejected result's titles say [REJECTED] and its figures get a red frame.
 
     Args:
-        mechanism: the Mechanism of the result (the five-bar gets input_space, output_space
-            and the det measures; any other mechanism torques and thermal only).
+        mechanism: the Mechanism of the result (closed-form figures if its mode kinematics
+            have them, mode_regions if it has legs, torques and thermal always).
         result: a TrajectoryResult (``guess_q`` / ``guess_tau`` are drawn if present).
         out_dir: directory; default the directory of ``result.path``.
         robustness: optional {name: TrackingRun or (t, E) or (t, E, T_ss)} runs for Fig. 6.
@@ -361,8 +355,6 @@ def plot_result(mechanism, result, out_dir=None, robustness=None, stem: str | No
     Returns:
         Paths written, PNG then SVG for each figure.
     """
-    from ..examples import is_paper_fivebar
-
     src = result.path
     if out_dir is None:
         if src is None:
@@ -373,12 +365,13 @@ def plot_result(mechanism, result, out_dir=None, robustness=None, stem: str | No
     if stem is None:
         stem = (Path(src).name.removesuffix(".npz") if src is not None
                 else str(result.summary.get("mechanism", "result")))
-    fivebar = is_paper_fivebar(mechanism)
+    closed = _closed_forms(mechanism)
     figures = []
-    if fivebar:
-        figures += [("input_space", lambda: _space_figure(mechanism, result, "input")),
-                    ("output_space", lambda: _space_figure(mechanism, result, "output"))]
-    figures += [("torques", lambda: _torque_figure(mechanism, result, fivebar)),
+    if closed is not None:
+        figures += closed.figures(mechanism, result)
+    elif mode_kinematics(mechanism).legs:
+        figures.append(("mode_regions", lambda: _regions_figure(mechanism, result)))
+    figures += [("torques", lambda: _torque_figure(mechanism, result)),
                 ("thermal", lambda: _thermal_figure(result, robustness))]
     paths = []
     for name, make in figures:
@@ -391,3 +384,11 @@ def plot_result(mechanism, result, out_dir=None, robustness=None, stem: str | No
             fig.savefig(path, dpi=110)
             paths.append(path)
     return paths
+
+
+def __getattr__(name: str):
+    """The five-bar's closed-form masks, under their earlier names (plots.reachable_mask,
+    plots.workspace_mask), imported on first use."""
+    if name in ("reachable_mask", "workspace_mask"):
+        return getattr(importlib.import_module(".fivebar_figures", __package__), name)
+    raise AttributeError(name)

@@ -1,0 +1,134 @@
+"""The Delta robot (models/delta.urdf): structure, holding torques against an independent
+virtual-work calculation (closed-form Delta inverse kinematics), leg measures at a serial
+singularity, and (slow) a planned working-mode switch landing in the asked modes.
+
+Tolerances (measured in the comments): holding torques vs virtual work, relative 1e-6
+(measured ~1e-9); closed-form vs generic inverse kinematics 1e-10 rad (measured ~1e-15).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fivebar_pin.dynamics import SymbolicDynamics
+from fivebar_pin.mechanism import Mechanism
+from fivebar_pin.modes import mode_kinematics
+from fivebar_pin.ocp.transcription import TranscriptionSettings
+from fivebar_pin.planner import plan_switch
+
+REPO = Path(__file__).resolve().parents[1]
+URDF = REPO / "models" / "delta.urdf"
+G = 9.81
+
+
+def _load(name: str, path: Path):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+GEN = _load("make_models", REPO / "scripts" / "make_models.py")
+P = GEN.DELTA
+
+
+@pytest.fixture(scope="module")
+def mech():
+    return Mechanism.from_urdf(URDF)
+
+
+def test_structure_and_reference(mech):
+    mk = mode_kinematics(mech)
+    assert mech.nv == 9 and mech.n_constraints == 6 and not mech.is_planar
+    assert mech.actuated_joints == ("A1", "A2", "A3")
+    q0 = mech.reference_configuration()
+    assert np.max(np.abs(mech.closure_residual(q0))) < 1e-15
+    assert [len(leg.joints) for leg in mk.legs] == [3, 3, 3]
+    assert mk.task_labels == ("x [m]", "y [m]", "z [m]")
+    assert np.allclose(mk.task_coordinates(q0), GEN.delta_geometry(P)["P"], atol=1e-15)
+    assert mk.working_modes(q0) == (-1, -1, -1) and mk.assembly_mode(q0) == 1
+    # the legs are alike: the same measure by symmetry
+    assert np.ptp(mk.leg_measures(q0)) < 1e-12
+
+
+def _arm_angles(point):
+    """Closed-form inverse kinematics: arm rotations about u_i from the reference [rad] with
+    |P - B_i| = rod, the branch of the reference; B_i and the potential energy [J]."""
+    g = GEN.delta_geometry(P)
+    y = np.array([0.0, 1.0, 0.0])
+    beta = math.radians(P["arm_down_deg"])
+    la, lb = P["arm"], P["rod"]
+    theta, energy = [], P["platform_mass"] * G * point[1]
+    for i in (1, 2, 3):
+        a = g[f"A{i}"]
+        r = (a - 0) / np.linalg.norm(a)
+        p = np.asarray(point) - a
+        k = (p @ p + la**2 - lb**2) / (2 * la)
+        big_r, delta = math.hypot(p @ r, p @ y), math.atan2(p @ y, p @ r)
+        phis = [s * math.acos(k / big_r) - delta for s in (1, -1)]
+        phi = min(phis, key=lambda f: abs(math.remainder(f - beta, 2 * math.pi)))
+        theta.append(math.remainder(phi - beta, 2 * math.pi))
+        b = a + la * (math.cos(phi) * r - math.sin(phi) * y)
+        energy += GEN.bar_mass(la) * G * (a[1] + b[1]) / 2
+        energy += GEN.bar_mass(lb) * G * (b[1] + point[1]) / 2
+    return np.array(theta), energy
+
+
+@pytest.mark.parametrize("point", [(0.0, -0.1256, 0.0), (0.02, -0.15, -0.01),
+                                   (-0.03, -0.17, 0.02)])
+def test_statics_equal_virtual_work(mech, point):
+    """tau . d theta = dV: tau = (d theta / d P)^-T grad V, both from the closed form."""
+    mk = mode_kinematics(mech)
+    q = mk.inverse_kinematics(np.array(point), (-1, -1, -1), q_ref=mech.reference_configuration())
+    theta, _ = _arm_angles(point)
+    assert np.allclose(q[mech.actuated_indices()], theta, atol=1e-10)
+    eps = 1e-6
+    d_theta, d_v = np.zeros((3, 3)), np.zeros(3)
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = eps
+        tp, vp = _arm_angles(np.array(point) + e)
+        tm, vm = _arm_angles(np.array(point) - e)
+        d_theta[:, k], d_v[k] = (tp - tm) / (2 * eps), (vp - vm) / (2 * eps)
+    tau_virtual = np.linalg.solve(d_theta.T, d_v)
+    tau, _ = SymbolicDynamics(mech).static_torques(q)
+    assert np.allclose(tau, tau_virtual, rtol=1e-6, atol=1e-9)
+    assert np.min(np.abs(tau)) > 0.05
+
+
+def test_leg_singular_configuration_has_the_rod_normal_to_the_elbow_velocity(mech):
+    """Leg 1's serial singularity: the rod B1P normal to the elbow's velocity u1 x (B1 - A1)."""
+    import pinocchio as pin
+
+    mk = mode_kinematics(mech)
+    q = mk.leg_singular_configuration(np.array([0.0, -0.15, -0.03]), 0,
+                                      mech.reference_configuration())
+    assert q is not None and abs(mk.leg_measures(q)[0]) < 1e-9
+    model = mech.model
+    data = model.createData()
+    pin.forwardKinematics(model, data, q)
+    a = data.oMi[model.getJointId("A1")].translation
+    b = data.oMi[model.getJointId("B1u")].translation
+    u = data.oMi[model.getJointId("A1")].rotation @ GEN.delta_geometry(P)["u1"]
+    point = mk.task_coordinates(q)
+    elbow_velocity = np.cross(u, b - a)
+    rod = point - b
+    assert abs(elbow_velocity @ rod) / (np.linalg.norm(elbow_velocity) * np.linalg.norm(rod)) < 1e-8
+
+
+@pytest.mark.slow
+def test_working_mode_switch_is_accepted_in_the_asked_modes(mech):
+    """scripts/delta_example.py's switch on a small mesh: accepted, leg 1 flipped, the others
+    and the assembly mode as at the start."""
+    example = _load("delta_example", REPO / "scripts" / "delta_example.py")
+    result = plan_switch(example.delta_problem(mech), TranscriptionSettings(N=20), quiet=True)
+    assert result.accepted, result.rejection_reasons
+    mk = mode_kinematics(mech)
+    assert mk.working_modes(result.q[-1]) == example.WORKING
+    assert mk.assembly_mode(result.q[-1]) == mk.assembly_mode(result.q[0])
+    assert len(result.summary["crossings_s"]["output_leg1"]) % 2 == 1
