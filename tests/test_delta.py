@@ -132,3 +132,21 @@ def test_working_mode_switch_is_accepted_in_the_asked_modes(mech):
     assert mk.working_modes(result.q[-1]) == example.WORKING
     assert mk.assembly_mode(result.q[-1]) == mk.assembly_mode(result.q[0])
     assert len(result.summary["crossings_s"]["output_leg1"]) % 2 == 1
+
+
+def test_generator_reproduces_the_shipped_model():
+    assert GEN.delta_urdf() == URDF.read_text()
+
+
+@pytest.mark.slow
+def test_example_script_saves_and_exports(tmp_path):
+    """scripts/delta_example.py on a small mesh: the result and the browser page."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, str(REPO / "scripts" / "delta_example.py"), "--N",
+                           "12", "--out", str(tmp_path)], capture_output=True, text=True,
+                          timeout=900, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (tmp_path / "delta_leg1.npz").exists()
+    assert (tmp_path / "delta_leg1.html").stat().st_size > 100_000

@@ -202,3 +202,19 @@ def test_task_space_goals_have_the_asked_modes(mech):
         assert np.max(np.abs(mech.closure_residual(q))) < 1e-11
         reached += 1
     assert reached >= 4 and refused >= 1, (reached, refused)
+
+
+def test_generator_reproduces_the_shipped_model():
+    assert GEN.three_rrr_urdf() == URDF.read_text()
+
+
+def test_example_script_refuses_the_turned_goal():
+    """scripts/three_rrr_example.py on its quickest case (CI's small setting)."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, str(REPO / "scripts" / "three_rrr_example.py"),
+                           "--N", "12", "--repeat", "1", "--cases", "turn"],
+                          capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "turn" in proc.stdout and "refused" in proc.stdout and "B1" in proc.stdout
