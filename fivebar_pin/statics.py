@@ -114,7 +114,7 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
 
 
 def spring_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None) -> dict:
-    """Statics of a mechanism with springs (:func:`fivebar_pin.assembly.static_equilibrium`):
+    """Statics of a mechanism with springs (``assembly.static_equilibrium``):
     the actuated coordinates held (default: the reference configuration's), every other
     coordinate settles where springs, gravity, motors and closure forces balance. ``tau`` are
     the actuator commands (joint torque = gear * tau, ``joint_torque``); closure forces along
