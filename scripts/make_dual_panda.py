@@ -221,12 +221,12 @@ def main(argv=None) -> int:
     path, q_ready = build(args.out)
     q = closed_start(path, q_ready)
     start = path.with_name("dual_panda_start.txt")
-    start.write_text(" ".join(f"{x:.15g}" for x in q) + "\n")
+    start.write_text(" ".join(f"{x:.15f}" for x in q) + "\n")  # no exponents: argparse
     from fivebar_pin.mechanism import Mechanism
 
     mech = Mechanism.from_urdf(path, gravity=(0.0, 0.0, -9.81))
     goal = path.with_name("dual_panda_goal.txt")
-    goal.write_text(" ".join(f"{x:.15g}" for x in lifted_and_turned(mech, q)) + "\n")
+    goal.write_text(" ".join(f"{x:.15f}" for x in lifted_and_turned(mech, q)) + "\n")
     print(f"wrote {path}, {start} (the ready pose moved {np.max(np.abs(q - q_ready)):.3f} rad "
           f"onto the weld) and {goal} (bar lifted 0.1 m and turned 30 deg)")
     return 0
