@@ -95,19 +95,23 @@ def test_batched_scan_whole_family_matches(nlp100):
     assert sum(c.assembled for c in family) == 11
 
 
-def test_batched_singularity_measure_matches_assembly():
-    """The stacked equilibration + SVD equals assembly.singularity_measure matrix by
-    matrix (1e-14), singular, scaled and non-finite matrices included."""
+def test_batched_singularity_measure_matches_assembly(fivebar):
+    """The stacked measure equals assembly.singularity_measure matrix by matrix (1e-14),
+    with the mechanism's closure scales, singular, badly scaled and non-finite matrices
+    included."""
     from fivebar_pin.assembly import singularity_measure
 
     rng = np.random.default_rng(3)
     mats = rng.normal(size=(30, 2, 2)) * np.logspace(-6, 6, 30)[:, None, None]
     mats[3] = [[1.0, 2.0], [2.0, 4.0]]  # singular
-    mats[4] = [[1e-9, 0.0], [0.0, 1.0]]  # badly scaled, regular
+    mats[4] = [[1e-9, 0.0], [0.0, 1.0]]  # badly scaled
     mats[5, 0, 0] = np.nan
-    got = G.singularity_measures(mats)
-    want = np.array([singularity_measure(m) for m in mats])
+    rows, cols = fivebar.closure_scales()
+    scales = (rows, cols[:2])
+    got = G.singularity_measures(mats, *scales)
+    want = np.array([singularity_measure(m, *scales) for m in mats])
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
+    assert got[3] < 1e-15 and got[5] == 0.0
 
 
 def test_case_one_guess_picks_the_same_arc(nlp100):

@@ -12,7 +12,7 @@ singularity, are rejected. Among the rest the least Eq. (14) objective wins.
 Case II: linear interpolation of q, zero velocity, acceleration and torque.
 
 Speed: the scan assembles every arc of the family at once (:class:`BatchAssembler`: one
-CasADi call per Newton iteration for all arcs, stacked LAPACK solves), with the same
+CasADi call per Newton iteration for all arcs, stacked LAPACK solves and SVDs), with the same
 per-arc decisions as :meth:`fivebar_pin.assembly.Assembler.newton` (tolerance, step limit,
 singularity test, messages); the winner's full transcription grid is assembled in one batch
 from the scan's samples and checked against a second batch from the next sample (the same
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..assembly import _EQUILIBRATION_STEPS, SINGULAR_RCOND, Assembler
+from ..assembly import SINGULAR_RCOND, Assembler
 from ..errors import AssemblyError
 from ..result import TrajectoryResult
 from .transcription import CollocationNLP
@@ -156,64 +156,21 @@ def _arc_states(nlp, assembler, theta_i, theta_f, gamma, times, continuation_ste
                                 continuation_steps)
 
 
-def singularity_measures(matrices: np.ndarray, steps: int = _EQUILIBRATION_STEPS,
-                         tol: float = 1e-12) -> np.ndarray:
-    """:func:`fivebar_pin.assembly.singularity_measure` of a stack of matrices (B, r, c).
-
-    The same alternating row/column equilibration, sweep by sweep and with the same stop
-    test per matrix (a matrix whose rows are within ``tol`` of unit norm stops sweeping),
-    then sigma_min / sigma_max of each; 0 for a matrix with a non-finite entry.
-    """
+def singularity_measures(matrices: np.ndarray, row_scale=None, col_scale=None) -> np.ndarray:
+    """:func:`fivebar_pin.assembly.singularity_measure` of a stack of matrices (B, r, c):
+    sigma_min / sigma_max of diag(row_scale) A diag(col_scale), one stacked SVD; 0 for a
+    matrix with a non-finite entry."""
     a = np.array(matrices, float)
+    if row_scale is not None:
+        a = a * np.asarray(row_scale, float)[None, :, None]
+    if col_scale is not None:
+        a = a * np.asarray(col_scale, float)[None, None, :]
     out = np.zeros(len(a))
     finite = np.all(np.isfinite(a), axis=(1, 2))
-    a = a[finite]
-    active = np.arange(len(a))
-    for _ in range(steps):
-        if active.size == 0:
-            break
-        x = a[active]
-        rows = np.linalg.norm(x, axis=2)
-        x /= np.where(rows > 0, rows, 1.0)[:, :, None]
-        cols = np.linalg.norm(x, axis=1)
-        x /= np.where(cols > 0, cols, 1.0)[:, None, :]
-        a[active] = x
-        rows = np.linalg.norm(x, axis=2)
-        done = np.all((np.abs(rows - 1.0) < tol) | (rows <= 0), axis=1)
-        active = active[~done]
-    sv = np.linalg.svd(a, compute_uv=False) if len(a) else np.zeros((0, 1))
-    top = sv[:, 0] if len(a) else np.zeros(0)
-    out[finite] = np.where(top > 0, sv[:, -1] / np.where(top > 0, top, 1.0), 0.0)
-    return out
-
-
-SCREEN_RCOND = 1e-4  # one-sweep estimate above which J_p is taken as regular (1e6 x margin)
-
-
-def _is_singular(matrices: np.ndarray) -> np.ndarray:
-    """:func:`fivebar_pin.assembly.is_singular` of a stack (B, r, c), screened.
-
-    The exact test equilibrates every matrix (up to 100 sweeps) before an SVD; in Newton
-    nearly every passive Jacobian is far from singular, so a one-sweep estimate (rows, then
-    columns scaled to unit norm; sigma_min / sigma_max) first clears those above
-    SCREEN_RCOND, a million times the threshold SINGULAR_RCOND, and only the rest get the
-    exact :func:`singularity_measures`.
-    """
-    a = np.array(matrices, float)
-    out = np.zeros(len(a), bool)
-    finite = np.all(np.isfinite(a), axis=(1, 2))
-    out[~finite] = True
-    x = a[finite]
-    if len(x):
-        rows = np.linalg.norm(x, axis=2)
-        x = x / np.where(rows > 0, rows, 1.0)[:, :, None]
-        cols = np.linalg.norm(x, axis=1)
-        x = x / np.where(cols > 0, cols, 1.0)[:, None, :]
-        sv = np.linalg.svd(x, compute_uv=False)
-        estimate = np.where(sv[:, 0] > 0, sv[:, -1] / np.where(sv[:, 0] > 0, sv[:, 0], 1.0), 0.0)
-        close = np.flatnonzero(finite)[estimate < SCREEN_RCOND]
-        if close.size:
-            out[close] = singularity_measures(a[close]) < SINGULAR_RCOND
+    if np.any(finite):
+        sv = np.linalg.svd(a[finite], compute_uv=False)
+        top = sv[:, 0]
+        out[finite] = np.where(top > 0, sv[:, -1] / np.where(top > 0, top, 1.0), 0.0)
     return out
 
 
@@ -221,8 +178,8 @@ class BatchAssembler:
     """Newton assembly of many configurations at once, with vectorised lifts.
 
     Each row is solved exactly as :meth:`fivebar_pin.assembly.Assembler.newton` solves it
-    (from its own start, tolerance on max |eta|, the equilibrated reciprocal-condition
-    singularity test, the Newton step limit), so a batch reaches the same configurations and the same
+    (from its own start, tolerance on max |eta|, the scaled reciprocal-condition
+    singularity test with the mechanism's closure scales, the Newton step limit), so a batch reaches the same configurations and the same
     failures (with the same messages) as a loop over rows; only the CasADi and LAPACK
     calls are shared: eta and J for every live row in one mapped call per iteration.
 
@@ -244,6 +201,8 @@ class BatchAssembler:
                                     {"cse": True})
         self._maps: dict = {}
         self._actuation: np.ndarray | None = None  # B (nv, m), found on first use
+        rows, cols = mech.closure_scales()  # the singularity test's, as Assembler's
+        self._scales = (rows, cols[self.passive])
 
     def _mapped(self, fun, size: int):
         key = (fun.name(), size)
@@ -330,7 +289,7 @@ class BatchAssembler:
                 fail(rows[flip], [f"crosses an input singularity at sample {k}" for k in ks[flip]])
             sing = np.zeros_like(conv)
             if jp.size:
-                sing[~conv] = _is_singular(jp[~conv])
+                sing[~conv] = singularity_measures(jp[~conv], *self._scales) < SINGULAR_RCOND
             fail(live[sing], [f"singular passive Jacobian at q = "
                               f"{np.array2string(cur[b], precision=4)} (input singularity); "
                               "cannot assemble there" for b in live[sing]])
