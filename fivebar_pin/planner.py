@@ -288,7 +288,8 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
     else:
         g = _default_guess(nlp, quiet)
     time_guess = time.perf_counter() - t0
-    _log(("guess: task-space path" if g.case == "task" else f"guess: Case {g.case}") + (f", arc of {np.rad2deg(g.arc_gamma_rad):.0f} deg"
+    _log(("guess: task-space path" if g.case == "task" else f"guess: Case {g.case}")
+         + (f", arc of {np.rad2deg(g.arc_gamma_rad):.0f} deg"
                                    if g.arc_gamma_rad is not None else "")
          + (f", objective {g.objective_J:.4f} J" if g.objective_J else "")
          + f" ({time_guess:.2f} s)", quiet)

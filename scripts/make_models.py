@@ -1,5 +1,6 @@
 """Write the additional mechanism models: models/fourbar.urdf, models/fivebar_wide.urdf,
-models/rssr.urdf, models/three_rrr.urdf and models/delta.urdf (URDF+ open trees cut at one joint, closed by a ``<loop_constraint>``).
+models/rssr.urdf, models/three_rrr.urdf and models/delta.urdf (URDF+ open trees cut at one or
+more joints, closed by ``<loop_constraint>`` elements).
 
 Conventions (those of scripts/make_fivebar_urdf.py and models/fivebar.urdf): SI units (m, kg,
 kg m^2); planar mechanisms in the vertical xy plane with z joint axes, gravity (0, -9.81, 0);
@@ -505,7 +506,7 @@ def delta_urdf(p=DELTA) -> str:
                  + _bar_link(f"link_rod{i}", pt - b, pin=False))
         if i == 1:
             legs += (_joint("platform", "link_rod1", "link_platform", pt - b, kind="fixed")
-                     + f'  <link name="link_platform">\n'
+                     + '  <link name="link_platform">\n'
                      + _inertial(p["platform_mass"], (0, 0, 0), np.eye(3) * 1e-5)
                      + _sphere_visual((0, 0, 0), 0.015, "payload") + "  </link>\n"
                      + _joint("end_effector_joint", "link_platform", "end_effector", (0, 0, 0),

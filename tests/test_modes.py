@@ -135,7 +135,7 @@ def test_generic_inverse_kinematics_matches_the_fivebar_closed_form(five):
     """All four output modes at Example 1's P: the same configurations modulo 2 pi."""
     mech, generic, closed = five
     q_ref = closed.default_start()
-    for qp, q in _fivebar_configurations(mech, 6):
+    for qp, _ in _fivebar_configurations(mech, 6):
         p = fb.end_effector(qp)
         for mode in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
             try:
