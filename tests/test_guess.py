@@ -112,6 +112,17 @@ def test_batched_singularity_measure_matches_assembly(fivebar):
     want = np.array([singularity_measure(m, *scales) for m in mats])
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
     assert got[3] < 1e-15 and got[5] == 0.0
+    # the determinant bound that skips the SVD decides exactly as the measure does,
+    # including matrices just below and above the threshold
+    from fivebar_pin.dynamics import SymbolicDynamics
+
+    batch = G.BatchAssembler(SymbolicDynamics(fivebar))
+    near = np.array([[[1.0, 1.0], [1.0, 1.0 + e]] for e in np.logspace(-13, -7, 25)])
+    stack = np.concatenate([mats[np.isfinite(mats).all(axis=(1, 2))], near])
+    decided = batch._singular(stack, np.linalg.det(stack))
+    exact = G.singularity_measures(stack, *batch._scales) < 1e-10
+    np.testing.assert_array_equal(decided, exact)
+    assert 0 < exact[-25:].sum() < 25  # both sides of the threshold are in the test
 
 
 def test_case_one_guess_picks_the_same_arc(nlp100):

@@ -76,7 +76,7 @@ class Engine:
                 return
             n = self.workers or os.cpu_count() or 1
             kwargs = dict(n_workers=n, threads_per_worker=1, processes=self.processes,
-                          dashboard_address=None)
+                          dashboard_address=":0")
             if self.processes:
                 kwargs["env"] = dict(WORKER_ENV)
             cluster = LocalCluster(**kwargs)

@@ -204,6 +204,25 @@ class BatchAssembler:
         rows, cols = mech.closure_scales()  # the singularity test's, as Assembler's
         self._scales = (rows, cols[self.passive])
 
+    def _singular(self, jp: np.ndarray, det: np.ndarray) -> np.ndarray:
+        """Assembler's test (scaled sigma_min / sigma_max < SINGULAR_RCOND) for a stack of
+        square J_p. A row passes at once when |det A_s| / |A_s|_F^n >= SINGULAR_RCOND, a lower
+        bound of sigma_min / sigma_max (sigma_max <= |A_s|_F, sigma_min >= |det| /
+        sigma_max^(n-1)); only the others get the SVD."""
+        rows, cols = self._scales
+        n = jp.shape[1]
+        if n != jp.shape[2]:
+            return singularity_measures(jp, rows, cols) < SINGULAR_RCOND
+        scaled_det = np.abs(det) * abs(np.prod(rows) * np.prod(cols))
+        frob = np.sqrt(np.einsum("bij,bij->b", jp * rows[None, :, None] * cols[None, None, :],
+                                 jp * rows[None, :, None] * cols[None, None, :]))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            clear = np.isfinite(det) & (scaled_det >= SINGULAR_RCOND * frob**n) & (frob > 0)
+        out = np.zeros(len(jp), bool)
+        if not np.all(clear):
+            out[~clear] = singularity_measures(jp[~clear], rows, cols) < SINGULAR_RCOND
+        return out
+
     def _mapped(self, fun, size: int):
         key = (fun.name(), size)
         if key not in self._maps:
@@ -289,7 +308,7 @@ class BatchAssembler:
                 fail(rows[flip], [f"crosses an input singularity at sample {k}" for k in ks[flip]])
             sing = np.zeros_like(conv)
             if jp.size:
-                sing[~conv] = singularity_measures(jp[~conv], *self._scales) < SINGULAR_RCOND
+                sing[~conv] = self._singular(jp[~conv], d[~conv])
             fail(live[sing], [f"singular passive Jacobian at q = "
                               f"{np.array2string(cur[b], precision=4)} (input singularity); "
                               "cannot assemble there" for b in live[sing]])
