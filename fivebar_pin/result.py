@@ -272,9 +272,16 @@ class TrajectoryResult:
         scheme = CollocationScheme(settings.get("scheme", "radau"))
         col = collocation(scheme, self.arrays["tau_points"].shape[1])
         a = self.arrays
+        from .ocp.transcriptions import TRANSCRIPTIONS, Method
+
+        try:
+            method = Method(settings.get("method", "projection"))
+        except ValueError:
+            raise ResultFileError(f"{self.path or 'result'}: unknown transcription "
+                                  f"{settings.get('method')!r}") from None
         verifier = Verifier(SymbolicDynamics(mechanism), col.tau, col.w)
         return verifier.verify(a["t"], a["q"], a["v"], a["tau"], a["X_points"], a["tau_points"],
-                               a["x_tilde"], check_jump=settings.get("method") != "plain")
+                               a["x_tilde"], check_jump=TRANSCRIPTIONS[method].checks_jump)
 
     def check_mechanism(self, mechanism) -> None:
         """ResultFileError unless this result was computed for ``mechanism``: the same joints,

@@ -571,7 +571,9 @@ def same_input_mode(nlp: CollocationNLP) -> bool:
 
 
 def automatic_guess(nlp: CollocationNLP) -> Guess:
-    """Case I when start and goal share an input mode (and two actuators), else Case II."""
-    if same_input_mode(nlp) and nlp.layout.m == 2:
+    """Case I when start and goal share an input mode (two actuators, J_p square), else
+    Case II (also for redundant actuation: no input mode there)."""
+    lay = nlp.layout
+    if lay.m == 2 and lay.m + lay.nc == lay.n and same_input_mode(nlp):
         return case_one_guess(nlp)
     return case_two_guess(nlp)
