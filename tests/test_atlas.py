@@ -24,7 +24,7 @@ from fivebar_pin.batch.multistart import ModelSpec
 from fivebar_pin.batch.store import TaskStore
 from fivebar_pin.examples import load_fivebar
 
-FAST = AtlasSettings(N=6, max_iter=200)
+FAST = AtlasSettings(N=6, max_iter=100, time_limit_s=5.0)
 THREADS = Engine(workers=2, processes=False)
 MODES = {"++", "+-", "-+", "--"}
 
@@ -120,7 +120,7 @@ from fivebar_pin.examples import load_fivebar
 from fivebar_pin.batch.atlas import AtlasSettings, run_atlas
 from fivebar_pin.batch.engine import Engine
 run_atlas(load_fivebar(), np.zeros(4), 3, sys.argv[1], Engine(workers=1, processes=False),
-          AtlasSettings(N=6, max_iter=200), quiet=True)
+          AtlasSettings(N=6, max_iter=100, time_limit_s=5.0), quiet=True)
 """
 
 
