@@ -10,7 +10,8 @@ CASSIE = REPO / "models" / "third_party" / "agility_cassie" / "cassie.xml"
 # A spatial crank - rod - rocker: the crank (hinge about z, a motor with gear 3, damping,
 # armature) carries a rod on a ball joint; the rod's far end is <connect>ed to a rocker
 # (hinge about y, a spring and damping) that is a second top-level body (so the file is
-# wrapped for Pinocchio; its tip moves along the rod at qpos0, so the loop is regular there). The rod's centre of mass is off its axis, so its spin is a
+# wrapped for Pinocchio; its tip moves along the rod at qpos0, so the loop is regular there). The
+# rod's centre of mass is off its axis, so its spin is a
 # pendulum, not a free spin. Non-default gravity.
 ROD = """<mujoco model="rod">
   <compiler angle="radian"/>

@@ -792,7 +792,7 @@ def _expanded_per_joint(spec: MjcfSpec, expanded) -> list[tuple[str, ...]]:
     it = iter(expanded)
     current = None
     remaining: list[str] = []
-    for j in spec.joints:
+    for _ in spec.joints:
         if not remaining:
             current = next(it)
             remaining = list(current.names) if current.kind == "composite" else []

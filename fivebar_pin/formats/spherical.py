@@ -191,7 +191,8 @@ def expand_model(model: pin.Model, weld: dict[int, pin.SE3] | None = None,
             ids = []
             for k, (suffix, jm) in enumerate(zip(BALL_SUFFIXES, (pin.JointModelRZ(),
                                                                  pin.JointModelRY(),
-                                                                 pin.JointModelRX()))):
+                                                                 pin.JointModelRX()),
+                                                 strict=True)):
                 lo, hi = (-bound, bound) if k == 1 else (-UNBOUNDED, UNBOUNDED)
                 ids.append(add(parent if k == 0 else ids[-1], jm,
                                placement if k == 0 else pin.SE3.Identity(), name + suffix, lo, hi))
@@ -204,7 +205,7 @@ def expand_model(model: pin.Model, weld: dict[int, pin.SE3] | None = None,
             parts = list(comp.joints)
             comp_names = _component_names(name, len(parts), composite_names)
             current, pose = parent, placement
-            for k, (part, part_pose) in enumerate(zip(parts, comp.jointPlacements)):
+            for k, (part, part_pose) in enumerate(zip(parts, comp.jointPlacements, strict=True)):
                 if part.shortname() not in _ONE_DOF:
                     raise ModelError(f"joint \"{comp_names[k]}\" ({part.shortname()}) inside a "
                                      "multi-joint body has no 1-dof form here")
