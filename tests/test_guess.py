@@ -69,7 +69,7 @@ def _compare_with_reference(nlp, gammas_deg):
     family, configurations = G.scan_arcs(nlp, batch, gammas, coarse)
     reference = _reference_family(nlp, gammas, coarse)
     assert len(family) == len(reference) == len(gammas)
-    for cand, (ok, obj, reason) in zip(family, reference):
+    for cand, (ok, obj, reason) in zip(family, reference, strict=True):
         assert cand.assembled == ok, np.rad2deg(cand.gamma_rad)
         assert cand.reason == reason
         if ok:

@@ -289,7 +289,7 @@ def write_figures(atlas: dict, out_dir: str | Path, stem: str = "atlas") -> list
                               ("switch_energy_J", "J", "switch energy from the start"),
                               ("payback_s", "s", "payback time")):
         fig, axes = plt.subplots(1, len(modes), figsize=(3.2 * len(modes), 3.2), squeeze=False)
-        for ax, mode in zip(axes[0], modes):
+        for ax, mode in zip(axes[0], modes, strict=True):
             im = ax.imshow(_grid_values(atlas, what, mode), origin="lower", extent=extent,
                            cmap="viridis")
             ax.set_title(f"mode {mode}")
@@ -368,7 +368,7 @@ def cmd_atlas(args) -> int:
         print(f"atlas       {args.grid} x {args.grid} cells: {stats['computed']} computed, "
               f"{stats['reused']} from the store, {stats['failed']} failed, "
               f"{stats['wall_s']:.1f} s")
-        print(f"best mode   " + ", ".join(f"{m}: {k} cells" for m, k in sorted(best.items())))
+        print("best mode   " + ", ".join(f"{m}: {k} cells" for m, k in sorted(best.items())))
         print(f"figures     {out / 'atlas.html'} ({len(figures) - 1} heat maps)")
         if store:
             print(f"store       {store / 'cells'}")

@@ -120,7 +120,7 @@ def run_tasks(fn: Callable[[object], dict], tasks: dict[str, object], store: Tas
         with engine.connect() as client:
             futures = client.map(fn, [tasks[k] for k in todo],
                                  key=[f"{prefix}-{k}" for k in todo], pure=True, retries=0)
-            by_future = {f.key: k for f, k in zip(futures, todo)}
+            by_future = {f.key: k for f, k in zip(futures, todo, strict=True)}
             try:
                 for future in as_completed(futures):
                     key = by_future[future.key]

@@ -179,9 +179,10 @@ class BatchAssembler:
 
     Each row is solved exactly as :meth:`fivebar_pin.assembly.Assembler.newton` solves it
     (from its own start, tolerance on max |eta|, the scaled reciprocal-condition
-    singularity test with the mechanism's closure scales, the Newton step limit), so a batch reaches the same configurations and the same
-    failures (with the same messages) as a loop over rows; only the CasADi and LAPACK
-    calls are shared: eta and J for every live row in one mapped call per iteration.
+    singularity test with the mechanism's closure scales, the Newton step limit), so a
+    batch reaches the same configurations and the same failures (with the same messages)
+    as a loop over rows; only the CasADi and LAPACK calls are shared: eta and J for every
+    live row in one mapped call per iteration.
 
     Args:
         dynamics: the mechanism's symbolic functions.
@@ -290,7 +291,7 @@ class BatchAssembler:
         live = np.arange(B)
 
         def fail(rows, messages):
-            for b, msg in zip(rows, messages):
+            for b, msg in zip(rows, messages, strict=True):
                 reasons[b] = msg
                 failed_at[b] = sample[b]
 
@@ -322,7 +323,7 @@ class BatchAssembler:
                     f"{np.array2string(cur[b], precision=4)}: the independent coordinates "
                     f"{np.array2string(th[b, sample[b]], precision=4)} are not reachable on "
                     f"this branch (|eta| = {np.linalg.norm(eta_last[b]):.3g} m)"
-                    for b, st in zip(rows_go[big], step[big])])
+                    for b, st in zip(rows_go[big], step[big], strict=True)])
                 moved = rows_go[~big]
                 cur[np.ix_(moved, pas)] -= step[~big]
                 it[moved] += 1
@@ -455,7 +456,7 @@ def scan_arcs(nlp: CollocationNLP, batch: BatchAssembler, gammas, times):
         V, A = batch.lift(Qf, Jf, flat(theta_d), flat(theta_dd))
         tau, _ = batch.torques(Qf, V, A, Jf)
         tau = tau.reshape(len(ok_a), K, -1)
-        for b, tb in zip(ok, tau):
+        for b, tb in zip(ok, tau, strict=True):
             objective[b] = float(prob.joule_coefficient
                                  * np.trapezoid(np.sum(tb**2, axis=1), times))
     for b, gamma in enumerate(gammas):
