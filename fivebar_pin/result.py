@@ -27,6 +27,7 @@ x_tilde            (N, 2nv)        unprojected end states of Eq. (18)
 q_paper            (N+1, 4)        five-bar only: the paper's absolute angles
 w                  (nw,)           the raw NLP decision vector (exact warm start)
 lam_g              (ng,)           IPOPT's constraint multipliers
+lam_x              (nw,)           IPOPT's bound multipliers (warm starts, replan)
 guess_q, guess_tau (N+1, nv/m)     the initial guess at the knots
 X_points_unprojected, nu           with projected collocation states only: the states
                    (N, Nc, ...)    before projection and their multipliers
