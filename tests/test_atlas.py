@@ -25,7 +25,7 @@ from fivebar_pin.batch.store import TaskStore
 from fivebar_pin.examples import load_fivebar
 
 FAST = AtlasSettings(N=6, max_iter=100, time_limit_s=5.0)
-THREADS = Engine(workers=2, processes=False)
+THREADS = Engine(workers=1, processes=False)  # in-process: one worker thread (CasADi)
 MODES = {"++", "+-", "-+", "--"}
 
 

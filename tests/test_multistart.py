@@ -81,7 +81,7 @@ def test_multistart_keeps_the_least_accepted_and_reuses_its_store(fivebar, tmp_p
     same store recomputes nothing (both starts read back)."""
     problem = _example(fivebar, 1)
     settings = TranscriptionSettings(N=10)
-    result = multistart(problem, settings, 2, Engine(workers=2, **THREADS), tmp_path,
+    result = multistart(problem, settings, 2, Engine(workers=1, **THREADS), tmp_path,
                         quiet=True)
     ms = result.summary["multistart"]
     assert [s["label"] for s in ms["starts"]] == ["auto", "auto@A0-2pi"]
@@ -92,7 +92,7 @@ def test_multistart_keeps_the_least_accepted_and_reuses_its_store(fivebar, tmp_p
     assert ms["best"] == best["label"]
     assert result.accepted
     assert result.summary["joule_energy_J"] == pytest.approx(best["joule_energy_J"], rel=1e-12)
-    again = multistart(problem, settings, 2, Engine(workers=2, **THREADS), tmp_path,
+    again = multistart(problem, settings, 2, Engine(workers=1, **THREADS), tmp_path,
                        quiet=True)
     assert again.summary["multistart"]["reused"] == 2
     assert again.summary["multistart"]["computed"] == 0

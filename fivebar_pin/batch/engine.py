@@ -45,7 +45,10 @@ class Engine:
         workers: LocalCluster worker count (default: os.cpu_count()).
         address: a running scheduler's address (``tcp://host:8786``); then ``workers`` and
             ``processes`` are ignored.
-        processes: worker processes (True) or threads in this process (False: tests).
+        processes: worker processes (True) or a worker thread in this process (False:
+            tests). In-process, ONE worker runs whatever ``workers`` says: CasADi's symbolic
+            construction is not thread-safe (two threads building an NLP at once segfault, as
+            a clean CI run showed), so in-process tasks run one at a time.
         allowed_failures: reschedulings of a task whose worker died, then it is failed.
         client: an existing ``distributed.Client`` to use as it is (not closed here).
     """
@@ -74,7 +77,7 @@ class Engine:
                 finally:
                     client.close()
                 return
-            n = self.workers or os.cpu_count() or 1
+            n = (self.workers or os.cpu_count() or 1) if self.processes else 1
             kwargs = dict(n_workers=n, threads_per_worker=1, processes=self.processes,
                           dashboard_address=":0")
             if self.processes:
