@@ -133,6 +133,8 @@ class _Progress(ca.Callback):
         name = ca.nlpsol_out(i)
         if name in ("f",):
             return ca.Sparsity.scalar()
+        if self._stream is None:  # only the stop check: no copies of x, g and multipliers
+            return ca.Sparsity(0, 0)  # (they cost 7.5 ms an iteration on Example 1)
         if name in ("x", "lam_x"):
             return ca.Sparsity.dense(self._nw)
         if name in ("g", "lam_g"):
