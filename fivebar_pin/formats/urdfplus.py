@@ -286,16 +286,22 @@ def _unit_axis(elem: ET.Element | None, where: str) -> tuple[float, float, float
     return tuple(float(x) for x in xyz / norm)  # type: ignore[return-value]
 
 
-def _read_loop(doc: XmlDocument, elem: ET.Element, links: set[str]) -> LoopSpec:
+def _named_and_typed(doc: XmlDocument, elem: ET.Element, types, kind_noun: str,
+                     what: str) -> tuple[str, str, str]:
+    """(name, where, type) of a closure element that needs a name and a known type."""
     name = elem.get("name")
     where = doc.where(elem)
     if not name:
-        raise ModelError(f"{where}: a <loop> needs a name")
+        raise ModelError(f"{where}: a <{local_name(elem.tag)}> needs a name")
     kind = elem.get("type")
-    if kind not in LOOP_TYPES:
-        raise ModelError(f"{where}: type={kind!r} is not supported (supported loop joint "
-                         f"types: {', '.join(LOOP_TYPES)}); refusing rather than dropping "
-                         "the closure")
+    if kind not in types:
+        raise ModelError(f"{where}: type={kind!r} is not supported (supported {kind_noun} "
+                         f"types: {', '.join(types)}); refusing rather than dropping the {what}")
+    return name, where, kind
+
+
+def _read_loop(doc: XmlDocument, elem: ET.Element, links: set[str]) -> LoopSpec:
+    name, where, kind = _named_and_typed(doc, elem, LOOP_TYPES, "loop joint", "closure")
     _only_children(doc, elem, ("predecessor", "successor", "axis"), where)
     pred, pred_xyz, pred_rpy = _loop_frame(doc, elem, "predecessor", where, links)
     succ, succ_xyz, succ_rpy = _loop_frame(doc, elem, "successor", where, links)
@@ -321,15 +327,7 @@ def _read_loop_constraint(doc: XmlDocument, elem: ET.Element, links: set[str]) -
 
 
 def _read_coupling(doc: XmlDocument, elem: ET.Element, links: set[str]) -> CouplingSpec:
-    name = elem.get("name")
-    where = doc.where(elem)
-    if not name:
-        raise ModelError(f"{where}: a <coupling> needs a name")
-    kind = elem.get("type")
-    if kind not in COUPLING_TYPES:
-        raise ModelError(f"{where}: type={kind!r} is not supported (supported coupling "
-                         f"types: {', '.join(COUPLING_TYPES)}); refusing rather than dropping "
-                         "the coupling")
+    name, where, kind = _named_and_typed(doc, elem, COUPLING_TYPES, "coupling", "coupling")
     _only_children(doc, elem, ("predecessor", "successor", "ratio"), where)
     pred = _required_link(elem, "predecessor", where, links)
     succ = _required_link(elem, "successor", where, links)
