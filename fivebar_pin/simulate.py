@@ -301,6 +301,8 @@ def robustness_study(mechanism: Mechanism, result: TrajectoryResult, gains: PIGa
     rms = np.sqrt(np.mean(np.asarray(result.tau) ** 2, axis=0))
     if kw.get("symbolic") is None:
         kw["symbolic"] = SymbolicDynamics(mechanism)
+    if kw.get("dynamics", "auto") == "auto":  # decided once for the 2^m runs
+        kw["dynamics"] = "pinocchio" if pinocchio_expresses(mechanism) else "casadi"
     runs = {}
     for name, signs in sign_patterns(len(rms)).items():
         run = simulate_tracking(mechanism, result, fraction * np.array(signs) * rms, gains,
@@ -319,5 +321,4 @@ def robustness_study(mechanism: Mechanism, result: TrajectoryResult, gains: PIGa
             "optimal_thermal_loss_J": e_opt, "optimal_thermal_loss_source": source,
             "tau_rms_Nm": rms.tolist(), "gains": asdict(gains), "joint_damping": joint_damping,
             "disturbance_fraction": fraction,
-            "dynamics": kw.get("dynamics", "auto") if kw.get("dynamics", "auto") != "auto" else
-            ("pinocchio" if pinocchio_expresses(mechanism) else "casadi")}
+            "dynamics": kw["dynamics"]}
