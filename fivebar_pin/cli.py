@@ -49,14 +49,8 @@ def _print_json(obj) -> None:
     print(json.dumps(obj, indent=2, default=json_default))
 
 
-def _finite_floats(values, what: str) -> np.ndarray:
-    arr = np.asarray(values, float)
-    if not np.all(np.isfinite(arr)):
-        raise ProblemError(f"{what}: NaN or inf in {values}")
-    return arr
-
-
 # ---------------------------------------------------------------------- argument types
+# (every number is checked here, by its argparse type: finite, ranged; commands get no NaN)
 def _number(kind: str, max_abs: float | None = None):
     """An argparse type: a finite float that is 'any', 'positive' or 'nonnegative' (and at
     most ``max_abs`` in magnitude)."""
@@ -157,7 +151,7 @@ def _mechanism(args):
 
     path = Path(args.urdf) if getattr(args, "urdf", None) else FIVEBAR_URDF
     _readable_file(path, "model file")
-    gravity = _finite_floats(args.gravity, "--gravity") if getattr(args, "gravity", None) else None
+    gravity = np.asarray(args.gravity, float) if getattr(args, "gravity", None) else None
     kw = {"gravity": gravity} if gravity is not None else {}
     for key in ("fixed_base", "keyframe", "lock"):  # given only when set: URDF files unchanged
         if getattr(args, key, None):
@@ -175,11 +169,11 @@ def cmd_statics(args) -> int:
     mech = _mechanism(args)
     generic = (args.actuated_q, args.branch, args.end_effector)
     if any(a is not None for a in generic) or not has_examples(mech):
-        q_act = None if args.actuated_q is None else _finite_floats(args.actuated_q, "--actuated-q")
+        q_act = None if args.actuated_q is None else np.asarray(args.actuated_q, float)
         if q_act is not None and q_act.shape != (mech.n_actuated,):
             raise ProblemError(f"--actuated-q needs {mech.n_actuated} values (joints "
                                f"{', '.join(mech.actuated_joints)}), got {q_act.size}")
-        q_start = None if args.branch is None else _finite_floats(args.branch, "--branch")
+        q_start = None if args.branch is None else np.asarray(args.branch, float)
         if q_start is not None and q_start.shape != (mech.nv,):
             raise ProblemError(f"--branch needs {mech.nv} values (Pinocchio order "
                                f"{', '.join(mech.joint_names)})")
