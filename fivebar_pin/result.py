@@ -521,13 +521,11 @@ def place_file(path: Path, data: bytes, replace: bool = False, max_names: int = 
     ``path``, ``NAME-2.npz``, ``NAME-3.npz``, ... is taken with a hard link (which fails if
     the name exists, so concurrent writers never overwrite each other). Returns the path.
     """
+    if replace:
+        atomic_write(path, lambda f: f.write(data))
+        return path
     tmp = _write_temporary(path, lambda f: f.write(data))
     try:
-        if replace:
-            os.replace(tmp, path)
-            tmp = None
-            _fsync_dir(path.parent)
-            return path
         for candidate in itertools.islice(_candidates(path), max_names):
             try:
                 os.link(tmp, candidate)
@@ -547,7 +545,7 @@ def place_file(path: Path, data: bytes, replace: bool = False, max_names: int = 
 
 def atomic_write(path: Path, write) -> None:
     """Write ``path`` through ``write(binary_file)`` into a temp file beside it, then rename
-    onto ``path`` (replacing it). For exports (HTML pages, figures), not results."""
+    onto ``path`` (replacing it): exports (HTML pages), and results saved with force."""
     path = Path(path)
     tmp = _write_temporary(path, write)
     try:
@@ -556,3 +554,4 @@ def atomic_write(path: Path, write) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    _fsync_dir(path.parent)
