@@ -17,9 +17,12 @@ Conventions (SI throughout):
 - A coupling (:class:`CouplingConstraint`, a gear) is a linear row ``c . q`` [rad]:
   q_successor - ratio q_predecessor = 0, holding at q = 0.
 - The closure residual eta stacks the loops (file order), then the couplings.
-- Gravity [m/s^2] is a world-frame vector; the project's default is ``(0, -9.81, 0)``
-  (mechanisms drawn in the vertical xy plane). Pinocchio's own default, -z, would make every
-  gravity torque of a planar xy mechanism silently zero.
+- Gravity [m/s^2] is a world-frame vector. Without an explicit one, the loaders take the
+  file's (:func:`fivebar_pin.gravity.default_gravity`, issue 13 item 4): URDF z up (ROS REP
+  103), so a spatial mechanism and one planar in a vertical plane get ``(0, 0, -9.81)``; a
+  planar mechanism drawn in the xy plane (the paper's five-bar, y up) gets ``(0, -9.81, 0)``
+  (-z would be normal to its plane and make every gravity torque silently zero); MJCF: the
+  file's ``<option gravity>``. :attr:`Mechanism.gravity_reason` says which, or "as given".
 """
 
 from __future__ import annotations
@@ -37,11 +40,14 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import ModelError
+from .gravity import GravityChoice, default_gravity, describe
 from .formats.mjcf import MjcfSpec, build_mjcf_model, read_mjcf
 from .formats.specs import LoopSpec, LoopType
 from .urdfplus import UrdfPlus, read_urdfplus
 
-DEFAULT_GRAVITY = (0.0, -9.81, 0.0)  # [m/s^2], world frame
+# [m/s^2], world frame: the gravity of a planar URDF drawn in the xy plane (the paper's
+# five-bar). Not every URDF's default any more: see fivebar_pin.gravity.default_gravity.
+DEFAULT_GRAVITY = (0.0, -9.81, 0.0)
 DEFAULT_COINCIDENCE_TOL = 1e-6  # [m], the <loop_constraint> check at q = 0
 _REVOLUTE_AXES = {"JointModelRX": (1, 0, 0), "JointModelRY": (0, 1, 0), "JointModelRZ": (0, 0, 1)}
 _PRISMATIC_AXES = {"JointModelPX": (1, 0, 0), "JointModelPY": (0, 1, 0), "JointModelPZ": (0, 0, 1)}
@@ -305,6 +311,21 @@ def _plane_normal(model: pin.Model, data: pin.Data) -> np.ndarray | None:
     return normal / np.linalg.norm(normal)
 
 
+def _gravity_choice(default: GravityChoice, gravity, path) -> GravityChoice:
+    """The gravity [m/s^2] a loader uses: ``gravity`` when given ("as given", with the file's
+    default named beside it), else the file's ``default``."""
+    if gravity is None:
+        return default
+    g = np.asarray(gravity, float)
+    if g.shape != (3,) or not np.all(np.isfinite(g)):
+        raise ModelError(f"{path}: gravity must be 3 finite numbers [m/s^2], got {gravity!r}")
+    vector = (float(g[0]), float(g[1]), float(g[2]))
+    if np.array_equal(g, np.asarray(default.vector, float)):
+        return GravityChoice(vector, f"as given, also the file's default: {default.reason}")
+    return GravityChoice(vector, f"as given; the file's default would be "
+                                 f"{describe(default.vector)}: {default.reason}")
+
+
 def in_plane_basis(normal: np.ndarray) -> np.ndarray:
     """Two orthonormal world directions normal to ``normal``; x and y for a z normal."""
     seed = np.eye(3)[int(np.argmin(np.abs(normal)))]
@@ -459,7 +480,8 @@ def _build_model(spec: UrdfPlus, path, gravity) -> pin.Model:
     if printed:  # accepted with a complaint: say it rather than drop it
         warnings.warn(f"{path}: urdfdom: {printed}", UserWarning, stacklevel=3)
     model.name = spec.robot_name
-    model.gravity.linear[:] = np.asarray(gravity, float)
+    if gravity is not None:
+        model.gravity.linear[:] = np.asarray(gravity, float)
     for jid in range(1, model.njoints):
         try:
             joint_axis(model.joints[jid])
@@ -516,6 +538,8 @@ class Mechanism:
         self._reference: tuple[np.ndarray, float] | None = None
         self.name = name
         self.source = source
+        # why this gravity (fivebar_pin.gravity; set by the loaders, None: built directly)
+        self.gravity_reason: str | None = None
         self.loops = tuple(loops)
         self.couplings = tuple(couplings)
         self.joint_names = tuple(self._model.names[1:])
@@ -552,13 +576,13 @@ class Mechanism:
         """Load any supported model file, the reader picked by its root element (``<robot>``:
         URDF+, :meth:`from_urdf`; ``<mujoco>``: MJCF, :meth:`from_mjcf`), else by its suffix.
 
-        ``gravity`` None: the format's default (URDF: :data:`DEFAULT_GRAVITY`; MJCF: the file's
+        ``gravity`` [m/s^2] None: the file's default (:func:`~fivebar_pin.gravity.
+        default_gravity`: URDF -z, or -y when planar in the xy plane; MJCF the file's
         ``<option gravity>``). Other keyword arguments go to the reader's constructor.
         """
         if _root_tag(path) == "mujoco":
             return cls.from_mjcf(path, actuated=actuated, gravity=gravity, **kwargs)
-        return cls.from_urdf(path, actuated=actuated,
-                             gravity=DEFAULT_GRAVITY if gravity is None else gravity, **kwargs)
+        return cls.from_urdf(path, actuated=actuated, gravity=gravity, **kwargs)
 
     @classmethod
     def from_mjcf(cls, path: str | Path, actuated: Sequence[str] | None = None,
@@ -573,7 +597,9 @@ class Mechanism:
         Args:
             actuated: actuated joints (default: the ``<motor>`` joints, with their gears; a
                 named joint without a motor has gear 1).
-            gravity: world gravity [m/s^2]; None: the file's (``MjcfSpec.gravity``).
+            gravity: world gravity [m/s^2]; None: the file's (``MjcfSpec.gravity``: its
+                ``<option gravity>``, zero when its ``<flag gravity="disable">``, else
+                MuJoCo's default 0 0 -9.81). :attr:`gravity_reason` says which.
             keyframe: a ``<key>`` name or index: the configuration the reference configuration
                 is assembled from, and the pose a welded free joint keeps; default qpos0.
             fixed_base: weld free joints to the world (else they are refused).
@@ -588,7 +614,9 @@ class Mechanism:
         built = build_mjcf_model(spec, fixed_base=fixed_base, keyframe=keyframe)
         model = built.model
         model.name = spec.model_name
-        model.gravity.linear[:] = np.asarray(spec.gravity if gravity is None else gravity, float)
+        choice = _gravity_choice(default_gravity("mjcf", mjcf_gravity=spec.gravity,
+                                                 mjcf_source=spec.gravity_source), gravity, path)
+        model.gravity.linear[:] = np.asarray(choice.vector, float)
         for joint, value in built.friction:
             warnings.warn(f"{path}: joint \"{joint}\": frictionloss={value:g} (Coulomb friction) "
                           "is not modelled and is ignored", FrictionWarning, stacklevel=2)
@@ -612,11 +640,11 @@ class Mechanism:
                 raise ModelError(f"{path}: {exc}") from None
 
         mech = make(model, passive, np.array(built.q_home))
-        return mech._locked(lock, make, path)
+        return mech._locked(lock, make, path)._with_gravity_reason(choice.reason)
 
     @classmethod
     def from_urdf(cls, path: str | Path, actuated: Sequence[str] | None = None,
-                  gravity: Sequence[float] = DEFAULT_GRAVITY,
+                  gravity: Sequence[float] | None = None,
                   q_check: np.ndarray | None = None, coincidence_tol: float | None = None,
                   ignore: Sequence[str] = (), strict_inertia: bool = False,
                   fixed_base: bool = False, lock: Sequence[str] = (), **mjcf_options,
@@ -643,7 +671,11 @@ class Mechanism:
             path: the URDF+ file.
             actuated: actuated joint names; default: the joints named by ``<transmission>``,
                 else the joints flagged independent.
-            gravity: world-frame gravity [m/s^2].
+            gravity: world-frame gravity [m/s^2]; None: the file's default
+                (:func:`~fivebar_pin.gravity.default_gravity`, decided on the tree as the file
+                draws it, before ``lock``): planar in the xy plane (every revolute axis along
+                z): (0, -9.81, 0); otherwise (spatial, or planar in a vertical plane) REP 103's
+                z up: (0, 0, -9.81). :attr:`gravity_reason` says which, or "as given".
             q_check, coincidence_tol: the optional closure check above.
             ignore: tags the reader drops knowingly (:func:`~fivebar_pin.formats.read_urdfplus`).
             strict_inertia: refuse a link whose principal moments violate the triangle
@@ -658,14 +690,16 @@ class Mechanism:
         """
         if _root_tag(path) == "mujoco":
             return cls.from_mjcf(path, actuated=actuated, ignore=ignore, fixed_base=fixed_base,
-                                 lock=lock, gravity=None if gravity is DEFAULT_GRAVITY
-                                 else gravity, **mjcf_options)
+                                 lock=lock, gravity=gravity, **mjcf_options)
         if mjcf_options:
             raise ModelError(f"{path}: {', '.join(sorted(mjcf_options))}: options of MJCF "
                              "files only")
         spec = read_urdfplus(path, ignore=ignore, strict_inertia=strict_inertia,
                              fixed_base=fixed_base)
-        model = _build_model(spec, path, gravity)
+        model = _build_model(spec, path, None)
+        choice = _gravity_choice(default_gravity("urdf", _plane_normal(model, model.createData())),
+                                 gravity, path)
+        model.gravity.linear[:] = np.asarray(choice.vector, float)
         for jid in range(1, model.njoints):
             idx = model.joints[jid].idx_v
             if model.friction[idx] != 0.0:
@@ -691,7 +725,11 @@ class Mechanism:
         mech = make(model, passive, None)
         _warn_inertia(spec, mech.is_planar)
         mech._check_closed(spec, q_check, coincidence_tol)
-        return mech._locked(lock, make, path)
+        return mech._locked(lock, make, path)._with_gravity_reason(choice.reason)
+
+    def _with_gravity_reason(self, reason: str) -> "Mechanism":
+        self.gravity_reason = reason
+        return self
 
     def _locked(self, lock: Sequence[str], make, path) -> "Mechanism":
         """This mechanism, assembled (its reference configuration checked), with the joints

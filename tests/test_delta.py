@@ -24,6 +24,7 @@ from fivebar_pin.planner import plan_switch
 REPO = Path(__file__).resolve().parents[1]
 URDF = REPO / "models" / "delta.urdf"
 G = 9.81
+GRAVITY = np.array([0.0, 0.0, -G])  # [m/s^2] the file's default: spatial URDF, REP 103 z up
 
 
 def _load(name: str, path: Path):
@@ -44,6 +45,7 @@ def mech():
 
 def test_structure_and_reference(mech):
     mk = mode_kinematics(mech)
+    np.testing.assert_array_equal(mech.gravity, GRAVITY)
     assert mech.nv == 9 and mech.n_constraints == 6 and not mech.is_planar
     assert mech.actuated_joints == ("A1", "A2", "A3")
     q0 = mech.reference_configuration()
@@ -58,12 +60,13 @@ def test_structure_and_reference(mech):
 
 def _arm_angles(point):
     """Closed-form inverse kinematics: arm rotations about u_i from the reference [rad] with
-    |P - B_i| = rod, the branch of the reference; B_i and the potential energy [J]."""
+    |P - B_i| = rod, the branch of the reference; B_i and the potential energy [J] in
+    :data:`GRAVITY`, V = -sum m g . c (c: centres of mass)."""
     g = GEN.delta_geometry(P)
     y = np.array([0.0, 1.0, 0.0])
     beta = math.radians(P["arm_down_deg"])
     la, lb = P["arm"], P["rod"]
-    theta, energy = [], P["platform_mass"] * G * point[1]
+    theta, energy = [], -P["platform_mass"] * GRAVITY @ point
     for i in (1, 2, 3):
         a = g[f"A{i}"]
         r = (a - 0) / np.linalg.norm(a)
@@ -74,8 +77,8 @@ def _arm_angles(point):
         phi = min(phis, key=lambda f: abs(math.remainder(f - beta, 2 * math.pi)))
         theta.append(math.remainder(phi - beta, 2 * math.pi))
         b = a + la * (math.cos(phi) * r - math.sin(phi) * y)
-        energy += GEN.bar_mass(la) * G * (a[1] + b[1]) / 2
-        energy += GEN.bar_mass(lb) * G * (b[1] + point[1]) / 2
+        energy -= GEN.bar_mass(la) * GRAVITY @ (a + b) / 2
+        energy -= GEN.bar_mass(lb) * GRAVITY @ (b + point) / 2
     return np.array(theta), energy
 
 

@@ -151,7 +151,10 @@ def test_loads_and_closes_at_reference(name):
     assert mech.n_constraints == rows and mech.is_planar == (rows == 2)
     assert np.max(np.abs(mech.closure_residual(q0))) < 1e-12
     assert np.max(np.abs(np.array(dyn.closure_fun()(q0)))) < 1e-12
-    assert np.allclose(mech.gravity, [0.0, -9.81, 0.0])
+    # the file's gravity (fivebar_pin.gravity): these planar models are drawn in the xy plane
+    # (-y); the spatial RSSR takes REP 103's z up (-z)
+    assert mech.plane_normal is None or abs(abs(mech.plane_normal[2]) - 1) < 1e-12
+    assert np.allclose(mech.gravity, [0.0, -9.81, 0.0] if mech.is_planar else [0.0, 0.0, -9.81])
     if actuated is not None:
         assert mech.actuated_joints == tuple(actuated)
 

@@ -30,7 +30,7 @@ from fivebar_pin.planner import plan_switch
 
 REPO = Path(__file__).resolve().parents[1]
 URDF = REPO / "models" / "three_rrr.urdf"
-IN_PLANE_GRAVITY = (0.0, 0.0, -9.81)  # [m/s^2] along -z: a vertical variant for the statics
+IN_PLANE_GRAVITY = (0.0, 0.0, -9.81)  # [m/s^2] along -z, in the plane: the file's default
 
 
 def _generator():
@@ -59,8 +59,12 @@ def test_structure_and_reference(mech):
     assert [leg.end for leg in mk.legs] == ["platform", "loop_C2", "loop_C3"]
     assert mk.working_modes(q0) == (-1, -1, -1) and mk.assembly_mode(q0) == -1
     assert np.allclose(mk.task_coordinates(q0), 0.0, atol=1e-15)
-    # horizontal: the default gravity (-y) is normal to the plane and loads no actuator
-    tau, _ = SymbolicDynamics(mech).static_torques(q0)
+    # the file's gravity: planar in the xz plane, vertical under REP 103's z up -> -z, in the
+    # plane (fivebar_pin.gravity); mounted horizontally (gravity -y, normal to the plane) no
+    # actuator is loaded
+    np.testing.assert_array_equal(mech.gravity, IN_PLANE_GRAVITY)
+    flat = Mechanism.from_urdf(URDF, gravity=(0.0, -9.81, 0.0))
+    tau, _ = SymbolicDynamics(flat).static_torques(q0)
     assert np.max(np.abs(tau)) < 1e-12
 
 
