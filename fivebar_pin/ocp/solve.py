@@ -224,6 +224,10 @@ def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = Solv
         # takes iterations to remove (Example 1, N = 20: 21 iterations instead of 14 without
         # bounds; mu-based: 17; N = 100: 10, as without bounds 11). docs/performance.md
         "ipopt.bound_mult_init_method": "mu-based",
+        # CasADi's nlp_grad (the adjoint of the whole NLP, for lam_p and a recomputed f, g)
+        # is never used here (p holds constants), and it needs an `nlp` that CasADi can
+        # differentiate: compiled element functions (.element_cache) have no derivatives
+        "no_nlp_grad": True, "calc_lam_p": False,
     }
     scale = objective_scale(nlp, options.objective_scaling)
     if scale is not None:
@@ -236,7 +240,7 @@ def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = Solv
     opts["iteration_callback"] = callback
     opts.update({f"ipopt.{k}": v for k, v in options.extra.items()})
     keep_freed_memory()
-    solver = ca.nlpsol("ipopt", "ipopt", nlp.nlp, opts)
+    solver = ca.nlpsol("ipopt", "ipopt", nlp.solver_nlp, opts)
     w0 = np.clip(np.asarray(w0, float), nlp.lbw, nlp.ubw)
     start = time.perf_counter()
     with _stop_on_signals(callback):

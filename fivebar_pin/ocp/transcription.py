@@ -43,15 +43,18 @@ is handed these as the ``jac_g``, ``grad_f`` and ``hess_lag`` functions of ``nlp
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from ..dynamics import SymbolicDynamics
+from ..fingerprint import mechanism_fingerprint
 from ..gravity import describe as describe_gravity
 from ..verify import ACCEPT_JUMP
 from .budget import ResourceEstimate, check_budget, estimate
+from . import element_cache
 from .collocation import Collocation, CollocationScheme, collocation
 from .limits import limits_report
 from .problem import SwitchProblem
@@ -231,13 +234,22 @@ class CollocationNLP:
     ``resources``, the memory and time estimate of :mod:`.budget`. Before anything of size N
     is built, that estimate is checked (:func:`.budget.check_budget`: ProblemError if the NLP
     would not fit in memory, or ``time_limit_s`` [s] could not hold its first iterations).
+
+    ``element_cache``: where the compiled element functions are cached (:mod:`.element_cache`):
+    "auto" (default: ``$FIVEBAR_PIN_CACHE``, ``off`` to disable, else
+    ``~/.cache/fivebar_pin/elements``), a directory, or None (symbolic elements, no compiler:
+    then ``nlp`` is differentiable by CasADi's AD; with compiled elements it is not, and
+    :func:`.solve.solve_nlp` does not need it to be). ``compiled`` is the cache entry in use
+    (None: symbolic element functions).
     """
 
     def __init__(self, problem: SwitchProblem, settings: TranscriptionSettings,
                  dynamics: SymbolicDynamics | None = None, time_limit_s: float | None = None,
-                 check_resources: bool = True):
+                 check_resources: bool = True,
+                 element_cache: str | os.PathLike | None = "auto"):
         self.problem = problem
         self.settings = settings
+        self._cache_option = element_cache
         mech = problem.mechanism
         self.dynamics = dynamics or SymbolicDynamics(mech)
         self.colloc: Collocation = collocation(settings.scheme, settings.Nc)
@@ -271,6 +283,99 @@ class CollocationNLP:
 
     # ------------------------------------------------------------------ one element
     def _element_functions(self):
+        """The element functions: loaded compiled from the cache (no symbolic derivation),
+        else derived symbolically (and compiled into the cache when it is enabled)."""
+        lay = self.layout
+        terms = self.objective.instances()
+        self.compiled: element_cache.CompiledElements | None = None
+        directory = self._cache_directory()
+        key = None
+        if directory is not None:
+            key = element_cache.key_of(self._element_key_material())
+            entry = element_cache.load(directory, key)
+            if entry is not None:
+                self._use_compiled(entry)
+        if self.compiled is None:
+            self._symbolic_element_functions(terms)
+            if directory is not None:
+                entry = element_cache.store(directory, key, self._symbolic_functions(),
+                                            self._element_record())
+                if entry is not None and self._same_as_symbolic(entry):
+                    self._use_compiled(entry)
+        self._knot_functions(terms, h_of=lambda zk: zk[2 * lay.m] / lay.N if lay.n_time
+                             else self.h)
+
+    def _cache_directory(self) -> Path | None:
+        option = self._cache_option
+        if option is None:
+            return None
+        if isinstance(option, str) and option == "auto":
+            return element_cache.cache_dir()
+        return Path(option)
+
+    def _element_key_material(self) -> dict:
+        """Everything the element's expressions depend on (besides the code, which
+        :func:`.element_cache.key_of` adds): mechanism, settings, h, objective, goal rows."""
+        prob, dyn = self.problem, self.dynamics
+        material = {
+            "mechanism": mechanism_fingerprint(dyn.mechanism),
+            "dynamics": f"{type(dyn).__module__}.{type(dyn).__qualname__}",
+            "transcription": f"{type(self.transcription).__module__}."
+                             f"{type(self.transcription).__qualname__}",
+            "settings": {f.name: repr(getattr(self.settings, f.name))
+                         for f in fields(self.settings)},
+            "h_s": float(self.h).hex(), "n_time": self.layout.n_time,
+            "n_param": int(self.n_param),
+            "objective": [[name, float(w).hex()] for name, w in self.objective.terms],
+            "joule_coefficient": float(prob.joule_coefficient).hex(),
+            "tangent_goal": bool(self.tangent_goal),
+        }
+        if self.tangent_goal:  # the goal rows hold x_goal and the tangent basis as numbers
+            material["goal"] = np.asarray(prob.x_goal, float).tobytes().hex()
+            material["goal_basis"] = np.ascontiguousarray(self._goal_basis).tobytes().hex()
+        return material
+
+    def _symbolic_functions(self) -> list:
+        return [self._f_g, self._f_cost, self._f_jac, self._f_grad, self._f_hess,
+                self._f_x_tilde]
+
+    def _element_record(self) -> dict:
+        """What a cache hit needs instead of the symbolic build."""
+        return {"groups": [[k, int(v)] for k, v in self._groups.items()],
+                "ng_element": int(self.ng_element),
+                "sparsity": {"jac": self._sp_jac.serialize(), "hess": self._sp_hess.serialize(),
+                             "grad": self._sp_grad.serialize()}}
+
+    def _use_compiled(self, entry: "element_cache.CompiledElements") -> None:
+        meta, f = entry.meta, entry.functions
+        self._f_g, self._f_cost = f["element_g"], f["element_cost"]
+        self._f_jac, self._f_grad = f["element_jac"], f["element_grad"]
+        self._f_hess, self._f_x_tilde = f["element_hess"], f["element_x_tilde"]
+        self._groups = {k: int(v) for k, v in meta["groups"]}
+        self.ng_element = int(meta["ng_element"])
+        sp = {k: ca.Sparsity.deserialize(v) for k, v in meta["sparsity"].items()}
+        self._sp_jac, self._sp_hess, self._sp_grad = sp["jac"], sp["hess"], sp["grad"]
+        self.compiled = entry
+
+    def _same_as_symbolic(self, entry: "element_cache.CompiledElements") -> bool:
+        """A freshly compiled library against the symbolic functions at one random point
+        (all six functions, relative 1e-12): a compiler that miscompiles is not used."""
+        rng = np.random.default_rng(0)
+        for sym in self._symbolic_functions():
+            comp = entry.functions[sym.name()]
+            args = [rng.uniform(-1.0, 1.0, sym.nnz_in(i)) for i in range(sym.n_in())]
+            for a, b in zip(sym.call(args), comp.call(args), strict=True):
+                a, b = np.array(a, float).ravel(), np.array(b, float).ravel()
+                if not np.allclose(a, b, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(a).max(
+                        initial=0.0))):
+                    element_cache._warn(
+                        f"compiled {sym.name()} ({entry.path}) differs from the symbolic "
+                        f"function by {np.abs(a - b).max():.3g}: element functions stay "
+                        "symbolic")
+                    return False
+        return True
+
+    def _symbolic_element_functions(self, terms):
         lay, dyn, col = self.layout, self.dynamics, self.colloc
         n, m, nc, nx = lay.n, lay.m, lay.nc, lay.nx
         z = ca.SX.sym("z", lay.nz + lay.n_time)
@@ -296,7 +401,6 @@ class CollocationNLP:
         g = ca.vertcat(*groups.values())
         taus = [p[2] for p in pts]
         c = self.problem.joule_coefficient
-        terms = self.objective.instances()
         cost = sum((t.element(taus, h, col, c) if w == 1.0 else w * t.element(taus, h, col, c))
                    for t, w in terms)  # Eq. (14) for the default objective
         sigma = ca.SX.sym("sigma")
@@ -317,7 +421,6 @@ class CollocationNLP:
         self._f_hess = ca.Function("element_hess", zp + [sigma, lam_g], [_nonzeros(hess)], cse)
         self._f_x_tilde = ca.Function("element_x_tilde", [z], [ctx.x_tilde()], cse)
         self.ng_element = g.numel()
-        self._knot_functions(terms, h_of=lambda zk: zk[2 * m] / lay.N if lay.n_time else self.h)
 
     def _knot_functions(self, terms, h_of):
         """Objective terms across a knot: tau_{k-1,Nc} and tau_{k,1} (+ T), k = 1..N-1."""
@@ -386,15 +489,12 @@ class CollocationNLP:
         p = ca.MX.sym("p", N * self.n_param)
         lam_f = ca.MX.sym("lam_f")
         lam_g = ca.MX.sym("lam_g", self.ng)
-        Z = ca.reshape(w[index.ravel(order="F").tolist()], nze, N)
-        P = [ca.reshape(p, self.n_param, N)] if self.n_param else []
+        Z, P = self._element_arguments(w, p)
 
         def mapped(fun, *args, count=N):
             return fun.map(count, "thread", _THREADS)(*args)
 
-        G = ca.vec(mapped(self._f_g, Z, *P))
-        g = G[np.flatnonzero(flat_keep).tolist()]
-        f = ca.sum2(mapped(self._f_cost, Z))
+        f, g = self._objective_and_constraints(self._f_g, self._f_cost, w, Z, P)
 
         def scatter(parts, nrow):
             """parts: (local sparsity, values (vec of K blocks), K, rows_fn, column index
@@ -436,7 +536,6 @@ class CollocationNLP:
             kidx = self._knot_index()
             K = N - 1
             ZK = ca.reshape(w[kidx.ravel(order="F").tolist()], kidx.shape[0], K)
-            f = f + ca.sum2(mapped(self._f_knot, ZK, count=K))
             krows = self._sp_knot_grad.get_triplet()[0]
             ksp = ca.Sparsity.triplet(1, kidx.shape[0], [0] * len(krows), list(krows))
             grad_parts.append((ksp, ca.vec(mapped(self._f_knot_grad, ZK, count=K)), K,
@@ -446,13 +545,56 @@ class CollocationNLP:
                                              count=K)), K, lambda k, r: kidx[r, k], kidx))
         grad, _ = scatter(grad_parts, 1)
         hess, self.hess_sparsity = scatter(hess_parts, lay.nw)
-        self.nlp = ca.Function("nlp", [w, p], [f, g], ["x", "p"], ["f", "g"])
+        # IPOPT's f and g (compiled elements when available; CasADi cannot differentiate
+        # them then: `nlp` below is the differentiable one)
+        self.solver_nlp = ca.Function("nlp", [w, p], [f, g], ["x", "p"], ["f", "g"])
+        self._nlp_symbolic = None if self.compiled is not None else self.solver_nlp
         self.jac_g = ca.Function("nlp_jac_g", [w, p], [g, jac], ["x", "p"], ["g", "jac_g_x"])
         self.grad_f = ca.Function("nlp_grad_f", [w, p], [f, grad], ["x", "p"],
                                   ["f", "grad_f_x"])
         self.hess_lag = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [hess],
                                     ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
         self._Z_fun = ca.Function("x_tilde_all", [w], [mapped(self._f_x_tilde, Z)])
+
+    def _element_arguments(self, w, p):
+        """MX element variables Z (nz [+1], N) and parameters [P] of w, p."""
+        index = self._element_index()
+        N = self.settings.N
+        Z = ca.reshape(w[index.ravel(order="F").tolist()], index.shape[0], N)
+        return Z, ([ca.reshape(p, self.n_param, N)] if self.n_param else [])
+
+    def _objective_and_constraints(self, f_g, f_cost, w, Z, P):
+        """MX f and g of the whole NLP from the element functions ``f_g`` and ``f_cost``
+        (the kept rows of every element; the knot terms added to f)."""
+        N = self.settings.N
+        G = ca.vec(f_g.map(N, "thread", _THREADS)(Z, *P))
+        g = G[np.flatnonzero(self._keep.ravel()).tolist()]
+        f = ca.sum2(f_cost.map(N, "thread", _THREADS)(Z))
+        if self._f_knot is not None:
+            kidx = self._knot_index()
+            ZK = ca.reshape(w[kidx.ravel(order="F").tolist()], kidx.shape[0], N - 1)
+            f = f + ca.sum2(self._f_knot.map(N - 1, "thread", _THREADS)(ZK))
+        return f, g
+
+    @property
+    def nlp(self) -> ca.Function:
+        """(x, p) -> (f, g), differentiable by CasADi's AD (symbolic element functions: with
+        compiled ones they are derived here on first use, about 0.2 s). IPOPT is given
+        ``solver_nlp`` (the same values, from the compiled functions when present)."""
+        if self._nlp_symbolic is None:
+            saved = {a: getattr(self, a) for a in _ELEMENT_ATTRS}
+            try:
+                self._symbolic_element_functions(self.objective.instances())
+                f_g, f_cost = self._f_g, self._f_cost
+            finally:
+                for a, v in saved.items():
+                    setattr(self, a, v)
+            w = ca.MX.sym("w", self.layout.nw)
+            p = ca.MX.sym("p", self.settings.N * self.n_param)
+            f, g = self._objective_and_constraints(f_g, f_cost, w,
+                                                   *self._element_arguments(w, p))
+            self._nlp_symbolic = ca.Function("nlp", [w, p], [f, g], ["x", "p"], ["f", "g"])
+        return self._nlp_symbolic
 
     # ------------------------------------------------------------------ bounds
     def _bounds(self):
@@ -567,6 +709,11 @@ class CollocationNLP:
     def x_tilde(self, w: np.ndarray) -> np.ndarray:
         """(N, 2n): the unprojected quadrature end states x~_{k+1} of Eq. (18)."""
         return np.array(self._Z_fun(w)).T
+
+
+#: what _symbolic_element_functions sets (restored after the lazy symbolic `nlp`)
+_ELEMENT_ATTRS = ("_f_g", "_f_cost", "_f_jac", "_f_grad", "_f_hess", "_f_x_tilde", "_groups",
+                  "ng_element", "_sp_jac", "_sp_hess", "_sp_grad")
 
 
 def _nonzeros(expr):

@@ -1,0 +1,248 @@
+"""Compiled element functions, cached on disk (docs/performance.md, "Compiled elements").
+
+IPOPT evaluates the per-element constraint, Jacobian, Lagrangian-Hessian, gradient and cost
+functions of :class:`~fivebar_pin.ocp.transcription.CollocationNLP` every iteration. CasADi's
+SX virtual machine runs them about 3x slower than the same expressions compiled to C; and
+deriving them symbolically is most of the NLP build. So the first build of an element
+generates C for them (``casadi.CodeGenerator``), compiles it with gcc into a shared library,
+and stores it with a small JSON record (group sizes, sparsity patterns, SHA-256 of the C
+source and of the library); later builds of the same element load the library
+(``casadi.external``) and skip the symbolic derivation.
+
+The key (SHA-256) covers everything the element's expressions depend on: the mechanism's
+fingerprint (:mod:`fivebar_pin.fingerprint`), a hash of the package's Python sources (any
+change to dynamics.py, the transcriptions, the objectives, ... gives a new key, so a stale
+library is never loaded), the transcription settings (method, scheme, N, Nc, length scale,
+...), the element length h [s], the objective and its Joule coefficient, the goal rows of
+tangent-space goals, the CasADi version and the compiler flags.
+
+Where: ``$FIVEBAR_PIN_CACHE`` (a directory; ``off`` disables the cache), else
+``$XDG_CACHE_HOME/fivebar_pin/elements``, else ``~/.cache/fivebar_pin/elements``. Each key
+is one directory ``<key>/`` holding ``elements.so`` and ``meta.json``, built in a temporary
+directory and renamed into place (atomic: concurrent workers that compile the same key at
+once keep the first complete one). A library whose SHA-256 does not match its record, or
+whose functions do not have the recorded shapes, is never loaded: it is moved aside and
+rebuilt, with a warning. No compiler, or a failed compile: one warning naming the compiler
+and its first error line, and the symbolic functions (slower, same result).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+
+ENV = "FIVEBAR_PIN_CACHE"
+#: bump when the layout of a cache entry or the meaning of its record changes
+FORMAT = 1
+#: gcc flags. -O1 against -O2/-O3/-O0 (docs/performance.md): -O1 compiles in about 2.2 s and
+#: runs the element Hessian 3.5x faster than CasADi's virtual machine; -O2/-O3 take 2.8-2.9 s
+#: and are not faster; -O0 compiles in 0.7 s and is about 30 % slower than -O1.
+CFLAGS = ("-O1", "-shared", "-fPIC")
+LIBRARY, RECORD = "elements.so", "meta.json"
+
+#: compiles done by this process (the tests' evidence that a cache hit does not compile)
+compile_count = 0
+
+
+class ElementCacheWarning(RuntimeWarning):
+    """The element cache could not be used (no compiler, failed compile, bad entry)."""
+
+
+def cache_dir() -> Path | None:
+    """The cache directory, or None when ``FIVEBAR_PIN_CACHE=off`` (read at every call)."""
+    value = os.environ.get(ENV, "").strip()
+    if value.lower() in ("off", "0", "no", "false", "none"):
+        return None
+    if value:
+        return Path(value).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME", "").strip() or str(Path.home() / ".cache")
+    return Path(base) / "fivebar_pin" / "elements"
+
+
+@functools.cache
+def code_version() -> str:
+    """SHA-256 over the package's Python sources (path and bytes of every .py file).
+
+    Deliberately broad: any module may take part in writing the element's expressions (the
+    dynamics, the transcriptions, the objectives, a mechanism's springs), and a library
+    compiled from other code must never be loaded. An edit anywhere costs one recompile.
+    """
+    root = Path(__file__).resolve().parents[1]  # the fivebar_pin package
+    h = hashlib.sha256(b"fivebar_pin sources")
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode() + b"\0")
+        h.update(path.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def compiler() -> str | None:
+    """The C compiler: ``$FIVEBAR_PIN_CC``, else gcc, else cc (None: not found)."""
+    name = os.environ.get("FIVEBAR_PIN_CC", "").strip()
+    if name:
+        return shutil.which(name)
+    return shutil.which("gcc") or shutil.which("cc")
+
+
+def key_of(material: dict) -> str:
+    """SHA-256 of the key material (+ format, CasADi version, code version, flags)."""
+    full = {**material, "format": FORMAT, "casadi": ca.__version__, "code": code_version(),
+            "cflags": list(CFLAGS)}
+    return hashlib.sha256(json.dumps(full, sort_keys=True).encode()).hexdigest()
+
+
+def _sha256_file(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@dataclass(frozen=True, eq=False)
+class CompiledElements:
+    """A loaded cache entry: the functions by name and the record (``meta``)."""
+
+    path: Path
+    functions: dict
+    meta: dict
+
+
+def _warn(msg: str) -> None:
+    warnings.warn(msg, ElementCacheWarning, stacklevel=4)
+
+
+def _check_functions(functions: dict, meta: dict) -> str | None:
+    """Why the loaded functions do not match the record (None: they do)."""
+    shapes = meta["shapes"]
+    for name, (nnz_in, nnz_out) in shapes.items():
+        f = functions.get(name)
+        if f is None:
+            return f"function {name} missing"
+        got = ([f.nnz_in(i) for i in range(f.n_in())], [f.nnz_out(i) for i in range(f.n_out())])
+        if got != (nnz_in, nnz_out):
+            return f"function {name} has nonzeros in/out {got}, the record {nnz_in, nnz_out}"
+    return None
+
+
+def load(directory: Path, key: str) -> CompiledElements | None:
+    """The entry ``key`` if present and intact; None if absent. A damaged entry (unreadable
+    record, library SHA-256 mismatch, functions of other shapes) is moved aside with a
+    warning and None returned (the caller rebuilds it)."""
+    entry = Path(directory) / key
+    record = entry / RECORD
+    if not record.is_file():
+        return None
+    problem = None
+    try:
+        meta = json.loads(record.read_text())
+        library = entry / LIBRARY
+        if meta.get("key") != key or meta.get("format") != FORMAT:
+            problem = "its record is for another key or format"
+        elif not library.is_file():
+            problem = f"{LIBRARY} is missing"
+        elif _sha256_file(library) != meta.get("so_sha256"):
+            problem = f"{LIBRARY} does not match its recorded SHA-256 (truncated or modified)"
+        else:
+            importer = ca.Importer(str(library), "dll")
+            functions = {name: ca.external(name, importer) for name in meta["shapes"]}
+            problem = _check_functions(functions, meta)
+            if problem is None:
+                return CompiledElements(entry, functions, meta)
+    except (OSError, ValueError, KeyError, TypeError, RuntimeError) as exc:
+        problem = f"it cannot be read ({type(exc).__name__}: {str(exc).splitlines()[0]})"
+    _warn(f"element cache entry {entry} is damaged: {problem}; rebuilding it")
+    _discard(entry)
+    return None
+
+
+def _discard(entry: Path) -> None:
+    """Move a damaged entry aside (so that no other process loads it) and delete it."""
+    aside = entry.with_name(f"{entry.name}.bad-{os.getpid()}-{time.monotonic_ns()}")
+    try:
+        os.rename(entry, aside)
+    except OSError:
+        return
+    shutil.rmtree(aside, ignore_errors=True)
+
+
+def store(directory: Path, key: str, functions: list, meta: dict) -> CompiledElements | None:
+    """Generate C for ``functions``, compile, write the entry ``key`` atomically, load it.
+
+    ``meta``: what the caller needs on a hit (JSON-serialisable); the record adds the
+    library's and the source's SHA-256, the functions' shapes, flags and compile time.
+    None (with one warning) when there is no compiler, the compile fails or the directory
+    cannot be written: the caller keeps its symbolic functions.
+    """
+    global compile_count
+    cc = compiler()
+    if cc is None:
+        _warn("no C compiler (gcc or cc) found: element functions stay symbolic (slower "
+              f"IPOPT iterations); install gcc or set {ENV}=off to silence this")
+        return None
+    directory = Path(directory)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f"{key[:16]}.tmp-", dir=directory))
+    except OSError as exc:
+        _warn(f"element cache {directory} is not writable ({exc}): element functions stay "
+              "symbolic")
+        return None
+    try:
+        t0 = time.perf_counter()
+        source = tmp / "elements.c"
+        cg = ca.CodeGenerator(source.name, {"with_header": False})
+        for f in functions:
+            cg.add(f)
+        cg.generate(f"{tmp}{os.sep}")  # a prefix: no chdir (other threads may be running)
+        t_gen = time.perf_counter() - t0
+        cmd = [cc, *CFLAGS, source.name, "-o", LIBRARY, "-lm"]
+        compile_count += 1
+        proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
+        t_cc = time.perf_counter() - t0 - t_gen
+        if proc.returncode != 0:
+            lines = [ln for ln in (proc.stderr or proc.stdout).splitlines() if ln.strip()]
+            first = next((ln for ln in lines if "error" in ln.lower()), lines[0] if lines
+                         else f"exit status {proc.returncode}")
+            log = directory / "last-compile-error.log"
+            with contextlib.suppress(OSError):
+                log.write_text(f"{' '.join(cmd)}\n{proc.stdout}\n{proc.stderr}")
+            _warn(f"compiling the element functions failed ({' '.join(cmd)}): {first.strip()} "
+                  f"(full output in {log}); element functions stay symbolic")
+            return None
+        record = {**meta, "key": key, "format": FORMAT, "casadi": ca.__version__,
+                  "compiler": cc, "cflags": list(CFLAGS),
+                  "c_sha256": _sha256_file(source), "so_sha256": _sha256_file(tmp / LIBRARY),
+                  "time_generate_s": t_gen, "time_compile_s": t_cc,
+                  "shapes": {f.name(): ([f.nnz_in(i) for i in range(f.n_in())],
+                                        [f.nnz_out(i) for i in range(f.n_out())])
+                             for f in functions}}
+        source.unlink()
+        (tmp / RECORD).write_text(json.dumps(record, indent=1))
+        entry = directory / key
+        try:
+            os.rename(tmp, entry)  # atomic; fails if another process was first
+        except OSError:
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            tmp = None
+        return load(directory, key)
+    except (OSError, RuntimeError) as exc:
+        _warn(f"element cache: {type(exc).__name__}: {str(exc).splitlines()[0]}; element "
+              "functions stay symbolic")
+        return None
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+__all__ = ["CFLAGS", "CompiledElements", "ElementCacheWarning", "ENV", "cache_dir",
+           "code_version", "compiler", "key_of", "load", "store"]
