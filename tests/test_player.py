@@ -10,6 +10,7 @@ import shutil
 import socket
 import subprocess
 import urllib.request
+import warnings
 import webbrowser
 
 import numpy as np
@@ -197,3 +198,119 @@ def test_chromium_renders(which, request, tmp_path):
     assert found["blue"] > 1000
     if which == "fivebar":
         assert found["orange"] > 2000 and found["magenta"] > 50 and found["cyan"] > 50
+
+
+# ---------------------------------------------------------------------- mesh visuals
+def write_tetrahedron_stl(path) -> None:
+    """A binary STL tetrahedron with vertices 0, e_x, e_y, e_z [m] (4 facets)."""
+    import struct
+
+    faces = [((0, 0, 0), (0, 1, 0), (1, 0, 0)), ((0, 0, 0), (1, 0, 0), (0, 0, 1)),
+             ((0, 0, 0), (0, 0, 1), (0, 1, 0)), ((1, 0, 0), (0, 1, 0), (0, 0, 1))]
+    with open(path, "wb") as f:
+        f.write(b"\0" * 80 + struct.pack("<I", len(faces)))
+        for face in faces:
+            f.write(struct.pack("<12f", 0, 0, 0, *(c for v in face for c in v)) + b"\0\0")
+
+
+MESH_ROBOT = """<?xml version="1.0"?>
+<robot name="meshbot">
+  <link name="base"><visual><geometry><mesh filename="{base}"/></geometry></visual></link>
+  <link name="arm">
+    <inertial><origin xyz="0.1 0 0"/><mass value="0.5"/>
+      <inertia ixx="1e-3" iyy="1e-3" izz="1e-3" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><geometry><mesh filename="{arm}" scale="0.2 0.05 0.05"/></geometry>
+      <material name="red"><color rgba="1 0 0 1"/></material></visual>
+  </link>
+  <joint name="shoulder" type="revolute"><parent link="base"/><child link="arm"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="10" velocity="10"/></joint>
+  <transmission name="t"><joint name="shoulder"/><actuator name="m"/></transmission>
+</robot>
+"""
+
+
+def mesh_robot(tmp_path, base="meshes/base.obj", arm="meshes/arm.stl"):
+    """A one-joint arm whose visuals are an OBJ triangle (base) and a scaled STL tetrahedron
+    (arm), the files in tmp_path/meshes; the URDF's mesh filenames as given."""
+    (tmp_path / "meshes").mkdir(exist_ok=True)
+    (tmp_path / "meshes" / "base.obj").write_text("v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nf 1 2 3\n")
+    write_tetrahedron_stl(tmp_path / "meshes" / "arm.stl")
+    path = tmp_path / "meshbot.urdf"
+    path.write_text(MESH_ROBOT.format(base=base, arm=arm))
+    return path
+
+
+def meshfiles(cmds) -> dict[str, str]:
+    """set_object path -> mesh format of every object whose geometry is a mesh file."""
+    out = {}
+    for c in cmds:
+        if c["type"] == "set_object":
+            for g in c["object"].get("geometries", []):
+                if g.get("type") == "_meshfile":
+                    out[c["path"]] = g["format"]
+    return out
+
+
+def test_play_html_draws_the_mesh_files(tmp_path, capsys):
+    """``play --html`` of a solved switch: the STL and OBJ visuals are in the page as mesh
+    files, the STL's ``scale`` in its shape transform; no fallback message."""
+    from fivebar_pin import cli
+
+    urdf = mesh_robot(tmp_path)
+    out = tmp_path / "out"
+    assert cli.main(["switch", "--urdf", str(urdf), "--from", "0", "--to", "0.5", "--N", "5",
+                     "--T", "1", "--out", str(out), "--quiet"]) == 0
+    page = tmp_path / "page.html"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", player.MeshFallbackWarning)
+        assert cli.main(["play", str(out / "switch.npz"), "--urdf", str(urdf), "--html",
+                         str(page)]) == 0
+    err = capsys.readouterr().err
+    assert "mesh" not in err, err
+    cmds = commands(page.read_text(encoding="utf-8"))
+    found = meshfiles(cmds)
+    assert sorted(found.values()) == ["obj", "stl"], found
+    arm = next(p for p, f in found.items() if f == "stl")
+    scale = [c["matrix"] for c in cmds if c["type"] == "set_transform" and c["path"] == arm]
+    np.testing.assert_allclose(np.diag(np.reshape(scale[0], (4, 4)))[:3], [0.2, 0.05, 0.05])
+
+
+def test_missing_meshes_fall_back_to_simple_shapes_with_one_message(tmp_path):
+    """Two of the files missing (a package:// one and a relative one): both named in ONE
+    MeshFallbackWarning with what is drawn instead; the arm gets a sphere at its origin and
+    a cylinder to its centre of mass (0.1 m), nothing crashes, the found mesh is still drawn."""
+    urdf = mesh_robot(tmp_path, base="package://nowhere/meshes/base.obj", arm="meshes/gone.stl")
+    mech = Mechanism.from_urdf(urdf)
+    for sub in ("page", "page2"):
+        (tmp_path / sub).mkdir()
+    with pytest.warns(player.MeshFallbackWarning) as record:
+        cmds = export(mech, tmp_path / "page" / "p.html")
+    ours = [w for w in record if w.category is player.MeshFallbackWarning]
+    assert len(ours) == 1  # (meshcat's ResourceWarnings may be recorded beside it)
+    text = str(ours[0].message)
+    for words in ("2 mesh files not found", "package://nowhere/meshes/base.obj (link base)",
+                  "meshes/gone.stl (link arm)", "simple grey shapes", "pip install"):
+        assert words in text, text
+    paths = object_paths(cmds)
+    assert meshfiles(cmds) == {}
+    assert sum("/stand_ins/arm/" in p for p in paths) == 2  # sphere + cylinder to the COM
+    assert sum("/stand_ins/base/" in p for p in paths) == 1  # sphere (its joint is at 0)
+    # one found, one missing: the found one is drawn as a mesh
+    urdf = mesh_robot(tmp_path, arm="meshes/gone.stl")
+    with pytest.warns(player.MeshFallbackWarning, match="1 mesh file not found"):
+        cmds = export(Mechanism.from_urdf(urdf), tmp_path / "page2" / "p.html")
+    assert list(meshfiles(cmds).values()) == ["obj"]
+
+
+def test_package_uris_resolve_through_the_package_dirs(tmp_path, monkeypatch):
+    mesh_robot(tmp_path)
+    pkg = tmp_path / "ros" / "mypkg"
+    (pkg / "meshes").mkdir(parents=True)
+    write_tetrahedron_stl(pkg / "meshes" / "arm.stl")
+    monkeypatch.setenv("ROS_PACKAGE_PATH", str(tmp_path / "ros"))
+    assert player.resolve_mesh("package://mypkg/meshes/arm.stl") == pkg / "meshes" / "arm.stl"
+    assert player.resolve_mesh("package://otherpkg/meshes/arm.stl") is None
+    assert player.resolve_mesh("meshes/arm.stl", tmp_path / "meshbot.urdf") == \
+        tmp_path / "meshes" / "arm.stl"
+    assert player.resolve_mesh(f"file://{tmp_path}/meshes/arm.stl") == \
+        tmp_path / "meshes" / "arm.stl"

@@ -4,10 +4,17 @@ Units and frames: the URDF world frame (a planar mechanism moves in its xy plane
 [m], times [s], ``q`` [rad] in Pinocchio's joint order (``Mechanism.joint_names``). The camera
 looks along -z at the mechanism (+x right, +y up); grid and axes are hidden; background white.
 
-Geometry: the URDF ``<visual>`` primitives (cylinder, sphere, box; no meshes) in their URDF
-colours. A file without visuals gets fallback geometry: a dark sphere per joint, a blue
-cylinder from each joint to each child joint and to each loop point on its link, and a red
-line between the two points of each loop constraint (zero length when the loop is closed).
+Geometry: the URDF ``<visual>`` primitives (cylinder, sphere, box) and meshes (.stl, .dae,
+.obj, with their ``scale``) in their URDF colours. A mesh ``filename`` is looked up as written
+(absolute or ``file://``), relative to the model file's directory, and for ``package://NAME/
+REST`` in the package directories (:func:`package_dirs`: ``$ROS_PACKAGE_PATH``,
+example-robot-data's share directory when the optional extra ``panda`` is installed, the model
+file's directory and its parents). A mesh that is not found is drawn as simple shapes (a grey
+cylinder from its link's origin to each child joint's origin, or to its centre of mass, and a
+sphere at the origin), said once in a :class:`MeshFallbackWarning` naming every missing file.
+A file without visuals gets fallback geometry: a dark sphere per joint, a blue cylinder from
+each joint to each child joint and to each loop point on its link, and a red line between the
+two points of each loop constraint (zero length when the loop is closed).
 
 Legend: black line = end-effector path; small spheres at the end effector at the marker
 times: magenta = output singularity crossing (kind "output"), cyan = input singularity
@@ -20,12 +27,14 @@ import atexit
 import contextlib
 import html as html_lib
 import io
+import os
 import re
 import subprocess
 import sys
 import tempfile
 import warnings
 import webbrowser
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 with warnings.catch_warnings():  # meshcat 0.3.2 imports the deprecated zmq.eventloop.ioloop
@@ -43,6 +52,116 @@ from ..result import atomic_write
 MARKER_COLORS = {"output": 0xFF00FF, "input": 0x00FFFF}  # magenta, cyan
 _FOV_DEG = 30.0  # vertical field of view (Meshcat's default 75 distorts a close object)
 _Y_TO_Z = mtf.rotation_matrix(np.pi / 2, [1, 0, 0])  # Meshcat cylinders lie along y, coal's z
+MESH_FORMATS = {".stl": mg.StlMeshGeometry, ".dae": mg.DaeMeshGeometry,
+                ".obj": mg.ObjMeshGeometry}
+_STAND_IN = 0xA6A6AD  # grey: the simple shapes drawn for a mesh that was not found
+
+
+class MeshFallbackWarning(UserWarning):
+    """Mesh files of the model were not found: simple shapes are drawn in their place."""
+
+
+def package_dirs(model_path=None) -> list[Path]:
+    """Directories a ``package://NAME/REST`` mesh URI is looked up in (``DIR/NAME/REST``, or
+    ``DIR/REST`` when DIR itself is named NAME): ``$ROS_PACKAGE_PATH``, example-robot-data's
+    share directory (``cmeel.prefix/share`` in site-packages: the optional extra ``panda``),
+    then the model file's directory and its parents."""
+    import site
+
+    dirs = [Path(d) for d in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if d]
+    roots = list(site.getsitepackages()) + [site.getusersitepackages()]
+    dirs += [Path(r) / "cmeel.prefix" / "share" for r in roots]
+    if model_path is not None:
+        here = Path(model_path).resolve().parent
+        dirs += [here, *here.parents]
+    return [d for d in dict.fromkeys(dirs) if d.is_dir()]
+
+
+def resolve_mesh(filename: str, model_path=None, dirs=None) -> Path | None:
+    """The mesh file a URDF ``filename`` names, or None if it is not found."""
+    if filename.startswith("package://"):
+        name, _, rest = filename[len("package://"):].partition("/")
+        for d in package_dirs(model_path) if dirs is None else dirs:
+            for candidate in ((d / rest,) if d.name == name else ()) + (d / name / rest,):
+                if candidate.is_file():
+                    return candidate.resolve()
+        return None
+    path = Path(filename[len("file://"):] if filename.startswith("file://") else filename)
+    if not path.is_absolute() and model_path is not None:
+        path = Path(model_path).resolve().parent / path
+    return path.resolve() if path.is_file() else None
+
+
+def _mesh_visuals(tree_xml: str, model_path):
+    """The URDF with every found mesh's filename made absolute and every missing mesh's
+    ``<visual>`` dropped; the dropped ones as {link: [filename, ...]} and, for those links,
+    the points [m] (link frame) the stand-ins reach: the child joint origins, else the
+    centre of mass."""
+    root = ET.fromstring(tree_xml)
+    dirs, missing = package_dirs(model_path), {}
+    for link in root.findall("link"):
+        for visual in link.findall("visual"):
+            mesh = visual.find("geometry/mesh")
+            if mesh is None:
+                continue
+            found = resolve_mesh(mesh.get("filename", ""), model_path, dirs)
+            if found is not None and found.suffix.lower() in MESH_FORMATS:
+                mesh.set("filename", str(found))
+            else:
+                missing.setdefault(link.get("name"), []).append(
+                    mesh.get("filename", "") + ("" if found is None else " (format not drawn)"))
+                link.remove(visual)
+    children = {name: [] for name in missing}
+    for joint in root.findall("joint"):
+        parent = joint.find("parent")
+        if parent is not None and parent.get("link") in children:
+            origin = joint.find("origin")
+            xyz = (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()
+            children[parent.get("link")].append(np.array([float(v) for v in xyz]))
+    for link in root.findall("link"):
+        origin = link.find("inertial/origin")
+        if link.get("name") in children and not children[link.get("name")] and \
+                origin is not None:
+            children[link.get("name")].append(
+                np.array([float(v) for v in origin.get("xyz", "0 0 0").split()]))
+    return (ET.tostring(root, encoding="unicode") if missing or "<mesh" in tree_xml
+            else tree_xml), missing, children
+
+
+def _stand_ins(model, missing, children, where) -> list:
+    """Simple shapes for the links whose meshes were not found, and the one warning."""
+    size = max([np.linalg.norm(model.jointPlacements[j].translation)
+                for j in range(1, model.njoints)] + [1e-3])
+    mat = mg.MeshPhongMaterial(color=_STAND_IN)
+    items = []
+    for link, points in children.items():
+        if not model.existFrame(link):
+            continue
+        frame = model.frames[model.getFrameId(link)]
+        jid, base = frame.parentJoint, frame.placement
+        items.append((f"stand_ins/{link}/origin", jid, base, mg.Mesh(mg.Sphere(0.04 * size), mat),
+                      np.eye(4), [[0, 0, 0]]))
+        for k, p in enumerate(points):
+            n = float(np.linalg.norm(p))
+            if n > 1e-9:
+                items.append((f"stand_ins/{link}/to_child_{k}", jid,
+                              base * pin.SE3(_align_y(p), p / 2),
+                              mg.Mesh(mg.Cylinder(n, 0.025 * size), mat), np.eye(4),
+                              [[0, -n / 2, 0], [0, n / 2, 0]]))
+    by_file: dict[str, list[str]] = {}
+    for link, files in missing.items():
+        for f in files:
+            by_file.setdefault(f, []).append(link)
+    listed = "; ".join(f"{f} (link{'s' if len(links) > 1 else ''} {', '.join(links)})"
+                       for f, links in by_file.items())
+    warnings.warn(f"{where}: {len(by_file)} mesh file{'s' if len(by_file) > 1 else ''} not "
+                  f"found: {listed}; drawn instead as simple grey shapes (a cylinder from each "
+                  "such link's origin to its child joints, or to its centre of mass, and a "
+                  "sphere at its origin). For "
+                  "example-robot-data's meshes install the extra: pip install -e '.[panda]'; "
+                  "other package:// meshes: set ROS_PACKAGE_PATH", MeshFallbackWarning,
+                  stacklevel=4)
+    return items
 
 
 def _hex(rgb) -> int:
@@ -68,20 +187,37 @@ def _shape(geom):
         return mg.Mesh(mg.Sphere(g.radius), mat), np.eye(4), [[-g.radius] * 3, [g.radius] * 3]
     if kind == "Box":
         return mg.Mesh(mg.Box(2 * g.halfSide), mat), np.eye(4), [-g.halfSide, g.halfSide]
+    suffix = Path(geom.meshPath).suffix.lower() if geom.meshPath else ""
+    if suffix in MESH_FORMATS and Path(geom.meshPath).is_file():
+        try:
+            mesh = MESH_FORMATS[suffix].from_file(geom.meshPath)
+        except (OSError, UnicodeDecodeError) as exc:
+            raise FivebarPinError(f"visual \"{geom.name}\": mesh {geom.meshPath}: "
+                                  f"{exc}") from None
+        g.computeLocalAABB()  # coal loaded the vertices already scaled: the extent points
+        lo, hi = np.array(g.aabb_local.min_), np.array(g.aabb_local.max_)
+        corners = [[(lo, hi)[i >> k & 1][k] for k in range(3)] for i in range(8)]
+        return mg.Mesh(mesh, mat), np.diag([*np.asarray(geom.meshScale, float), 1.0]), corners
     raise FivebarPinError(f"visual \"{geom.name}\": {kind} ({geom.meshPath!r}) is not supported "
-                          "(the player draws URDF cylinders, spheres and boxes)")
+                          "(the player draws URDF cylinders, spheres, boxes and .stl, .dae, "
+                          ".obj meshes)")
 
 
 def _items(mechanism, model):
     """Scene items: (path, joint id, placement in the joint frame, object, offset, points)."""
     if mechanism.source is None:
         raise FivebarPinError(f"{mechanism.name}: no URDF source to take the geometry from")
+    where = mechanism.source.path or mechanism.name
     try:
-        gm = pin.buildGeomFromUrdfString(model, mechanism.source.tree_xml, pin.GeometryType.VISUAL)
-    except (ValueError, RuntimeError) as exc:
-        raise FivebarPinError(f"{mechanism.source.path}: visual geometry: {exc}") from None
+        xml, missing, children = _mesh_visuals(mechanism.source.tree_xml,
+                                               mechanism.source.path or None)
+        gm = pin.buildGeomFromUrdfString(model, xml, pin.GeometryType.VISUAL)
+    except (ValueError, RuntimeError, ET.ParseError) as exc:
+        raise FivebarPinError(f"{where}: visual geometry: {exc}") from None
     items = [(f"visuals/{geom.name}", geom.parentJoint, geom.placement, *_shape(geom))
              for geom in gm.geometryObjects]
+    if missing:
+        items += _stand_ins(model, missing, children, where)
     if items:
         return items
     segments = [(model.parents[c], model.jointPlacements[c].translation, model.names[c])
@@ -110,7 +246,8 @@ class _Scene:
         self.model = mechanism.model
         self.data = self.model.createData()
         self.root, self.items = vis[mechanism.name], _items(mechanism, self.model)
-        self.loops = () if self.items[0][0].startswith("visuals/") else mechanism.loops
+        self.loops = () if self.items[0][0].startswith(("visuals/", "stand_ins/")) \
+            else mechanism.loops
         self.root.delete()
         for node in ("/Grid", "/Axes"):
             vis[node].set_property("visible", False)
