@@ -128,6 +128,144 @@ class SymbolicDynamics:
             poses.append(poses[self._model.parents[jid]] * self._joint_pose(jid, q))
         return poses
 
+    def _world_motions(self, q, v, a=None) -> list[dict]:
+        """Every joint frame's world pose, velocity and (with ``a``) acceleration.
+
+        One forward pass (Featherstone, RBDA ch. 3.5; Pinocchio's ``forwardKinematics(q, v,
+        a)`` and ``getFrameClassicalAcceleration``), all in world coordinates: rotation R,
+        origin p [m]; angular velocity w [rad/s], origin velocity pd [m/s]; angular
+        acceleration al [rad/s^2], classical origin acceleration pdd [m/s^2]. For joint i with
+        parent p, r = p_i - p_p and world axis z = R_i s:
+            w_i = w_p + z qd,  al_i = al_p + z qdd + w_p x z qd                 (revolute)
+            pd_i = pd_p + w_p x r (+ z qd),
+            pdd_i = pdd_p + al_p x r + w_p x (w_p x r) (+ 2 w_p x z qd + z qdd) (prismatic).
+        A few dozen SX operations a joint, where the derivatives of eta(q) (d eta/dq v, and
+        d(J v)/dq v for the acceleration rows) cost thousands for a long chain
+        (docs/performance.md, the dual-Panda).
+        """
+        model = self._model
+        zero = ca.SX.zeros(3)
+        out = [{"R": ca.SX.eye(3), "p": zero, "w": zero, "pd": zero, "al": zero, "pdd": zero}]
+        for jid in range(1, model.njoints):
+            par = out[model.parents[jid]]
+            ax = self._axes[jid - 1]
+            idx = model.joints[jid].idx_v
+            qi, vi = q[model.joints[jid].idx_q], v[idx]
+            placement = model.jointPlacements[jid]
+            r_pl = par["R"] @ ca.DM(placement.rotation)
+            z = r_pl @ ca.DM(np.asarray(ax.axis))  # the axis in world (R_J keeps it)
+            r = par["R"] @ ca.DM(placement.translation)
+            w_p = par["w"]
+            me = {"w": w_p, "al": par["al"]}
+            if ax.revolute:
+                me["R"] = r_pl @ _rotation(np.asarray(ax.axis), qi)
+                me["w"] = w_p + z * vi
+            else:
+                me["R"] = r_pl
+                r = r + z * qi
+            me["p"] = par["p"] + r
+            wr = ca.cross(w_p, r)
+            me["pd"] = par["pd"] + wr + (0 if ax.revolute else z * vi)
+            if a is not None:
+                ai = a[idx]
+                pdd = par["pdd"] + ca.cross(par["al"], r) + ca.cross(w_p, wr)
+                if ax.revolute:
+                    me["al"] = par["al"] + z * ai + ca.cross(w_p, z * vi)
+                else:
+                    pdd = pdd + 2 * ca.cross(w_p, z * vi) + z * ai
+                me["pdd"] = pdd
+            out.append(me)
+        return out
+
+    @staticmethod
+    def _frame_motion(joint: dict, placement: pin.SE3, with_acceleration: bool) -> dict:
+        """A frame fixed in a joint (``placement`` in it): the same quantities at its origin."""
+        rot = joint["R"] @ ca.DM(placement.rotation)
+        r = joint["R"] @ ca.DM(placement.translation)
+        w = joint["w"]
+        wr = ca.cross(w, r)
+        out = {"R": rot, "p": joint["p"] + r, "w": w, "pd": joint["pd"] + wr}
+        if with_acceleration:
+            out["al"] = joint["al"]
+            out["pdd"] = joint["pdd"] + ca.cross(joint["al"], r) + ca.cross(w, wr)
+        return out
+
+    def closure_rates_expr(self, q, v, a=None):
+        """J(q) v [m/s, rad/s] and, with ``a``, J(q) a + Jdot(q, v) v [m/s^2, rad/s^2].
+
+        The time derivatives of the rows of :meth:`closure_expr` (Eq. 5) from the loop
+        frames' world velocities and accelerations (:meth:`_world_motions`), not by
+        differentiating eta(q) (the same numbers to rounding; tests/test_dynamics.py). With
+        gap = p1 - p2, a direction D = R1 d fixed in frame 1 (Dd = w1 x D,
+        Ddd = al1 x D + w1 x Dd) and U = R1 u, W = R2 w of a rotation row:
+            d . gap       -> d . gap_d,                    d . gap_dd
+            D . gap       -> Dd . gap + D . gap_d,         Ddd . gap + 2 Dd . gap_d + D . gap_dd
+            U . W         -> Ud . W + U . Wd,              Udd . W + 2 Ud . Wd + U . Wdd
+        and a coupling row c . q -> c . v, c . a. Returns (jv, acc); acc is None without a.
+        """
+        acc_on = a is not None
+        joints = self._world_motions(q, v, a)
+        vel_rows, acc_rows = [], []
+        for lc in self.mechanism.loops:
+            m1 = self._frame_motion(joints[lc.joint1], lc.placement1, acc_on)
+            m2 = self._frame_motion(joints[lc.joint2], lc.placement2, acc_on)
+            rows = lc.residual_rows
+            gap, gap_d = m1["p"] - m2["p"], m1["pd"] - m2["pd"]
+            gap_dd = m1["pdd"] - m2["pdd"] if acc_on else None
+            for d in rows.translation_world.T:
+                dd = ca.DM(d)
+                vel_rows.append(dd.T @ gap_d)
+                if acc_on:
+                    acc_rows.append(dd.T @ gap_dd)
+            for d in rows.translation_frame1.T:
+                big = m1["R"] @ ca.DM(d)
+                big_d = ca.cross(m1["w"], big)
+                vel_rows.append(ca.dot(big_d, gap) + ca.dot(big, gap_d))
+                if acc_on:
+                    big_dd = ca.cross(m1["al"], big) + ca.cross(m1["w"], big_d)
+                    acc_rows.append(ca.dot(big_dd, gap) + 2 * ca.dot(big_d, gap_d)
+                                    + ca.dot(big, gap_dd))
+            for terms in rows.rotation:
+                vel, acc = 0, 0
+                for c, u, w in terms:
+                    uu, ww = m1["R"] @ ca.DM(u), m2["R"] @ ca.DM(w)
+                    ud, wd = ca.cross(m1["w"], uu), ca.cross(m2["w"], ww)
+                    vel = vel + c * (ca.dot(ud, ww) + ca.dot(uu, wd))
+                    if acc_on:
+                        udd = ca.cross(m1["al"], uu) + ca.cross(m1["w"], ud)
+                        wdd = ca.cross(m2["al"], ww) + ca.cross(m2["w"], wd)
+                        acc = acc + c * (ca.dot(udd, ww) + 2 * ca.dot(ud, wd) + ca.dot(uu, wdd))
+                vel_rows.append(vel)
+                if acc_on:
+                    acc_rows.append(acc)
+        for cs in self.mechanism.couplings:
+            coeff = ca.DM(cs.coefficients).T
+            vel_rows.append(coeff @ v)
+            if acc_on:
+                acc_rows.append(coeff @ a)
+        empty = ca.SX.zeros(0)
+        jv = ca.vertcat(*vel_rows) if vel_rows else empty
+        if not acc_on:
+            return jv, None
+        return jv, (ca.vertcat(*acc_rows) if acc_rows else empty)
+
+    def closure_jacobian_expr(self, q):
+        """J(q) = d eta/dq (nc, nv), as d(J v)/dv of :meth:`closure_rates_expr` (J v is
+        linear in v: the geometric Jacobian of the loop frames, no derivative of eta)."""
+        v = ca.SX.sym("v_jac", self.nv)
+        jv, _ = self.closure_rates_expr(q, v)
+        return ca.substitute(ca.jacobian(jv, v), v, ca.SX.zeros(self.nv))
+
+    def closure_rates_by_differentiation(self, q, v, a):
+        """(J v, J a + Jdot v) by differentiating eta(q): J = d eta/dq, Jdot v = d(J v)/dq v.
+
+        The formulas used before :meth:`closure_rates_expr` (kept as the tests' reference);
+        for a 14-joint chain their Hessian holds third derivatives of the kinematics.
+        """
+        jac = ca.jacobian(self.closure_expr(q), q)
+        jv = jac @ v
+        return jv, jac @ a + ca.jacobian(jv, q) @ v
+
     # ------------------------------------------------------------------ RNEA
     def _rnea(self, q, v, a, with_gravity: bool = True):
         """tau = M(q) a + C(q, v) v + G(q), by recursive Newton-Euler in local frames."""
@@ -276,25 +414,26 @@ class SymbolicDynamics:
 
     @_built_once
     def closure_jacobian_fun(self) -> ca.Function:
-        """J(q) = d eta / dq (nc, nv)."""
+        """J(q) = d eta / dq (nc, nv), the loop frames' geometric Jacobian
+        (:meth:`closure_jacobian_expr`)."""
         q = self._q
-        return ca.Function("J", [q], [ca.densify(ca.jacobian(self.closure_expr(q), q))],
-                           ["q"], ["J"])
+        return ca.Function("J", [q], [ca.densify(self.closure_jacobian_expr(q))], ["q"], ["J"])
 
     @_built_once
     def closure_drift_fun(self) -> ca.Function:
-        """Jdot(q, v) v (nc,) [m/s^2]."""
+        """Jdot(q, v) v (nc,) [m/s^2]: the loop frames' relative acceleration at a = 0."""
         q, v = self._q, self._v
-        jv = ca.jacobian(self.closure_expr(q), q) @ v
-        return ca.Function("Jdot_v", [q, v], [ca.jacobian(jv, q) @ v], ["q", "v"], ["Jdot_v"])
+        _, drift = self.closure_rates_expr(q, v, ca.SX.zeros(self.nv))
+        return ca.Function("Jdot_v", [q, v], [drift], ["q", "v"], ["Jdot_v"])
 
     @_built_once
     def constraint_expr_fun(self) -> ca.Function:
-        """f_c(x) = [eta(q); J(q) v] (2 nc,), the kinematic constraints of Eq. (10)."""
+        """f_c(x) = [eta(q); J(q) v] (2 nc,), the kinematic constraints of Eq. (10); J v from
+        the loop frames' velocities (:meth:`closure_rates_expr`)."""
         q, v = self._q, self._v
-        eta = self.closure_expr(q)
-        return ca.Function("f_c", [ca.vertcat(q, v)],
-                           [ca.vertcat(eta, ca.jacobian(eta, q) @ v)], ["x"], ["f_c"])
+        jv, _ = self.closure_rates_expr(q, v)
+        return ca.Function("f_c", [ca.vertcat(q, v)], [ca.vertcat(self.closure_expr(q), jv)],
+                           ["x"], ["f_c"])
 
     @_built_once
     def implicit_dynamics_fun(self) -> ca.Function:
@@ -302,17 +441,19 @@ class SymbolicDynamics:
 
         (q, v, a, tau, lambda) -> [M a + C v + G - B tau - J^T lambda;  J a + Jdot v].
         Both are zero exactly when a = f(x, tau) of Eq. (8) and lambda is the constraint force.
+        J a + Jdot v is the loop frames' relative acceleration from one forward pass
+        (:meth:`closure_rates_expr`), and J^T lambda its gradient in a (it is linear in a):
+        no derivative of eta(q), so the element Hessian holds second derivatives of the
+        kinematics, not third (dual-Panda: 14,728 -> ~1,800 SX instructions for the rows).
         """
         q, v, a, tau = self._q, self._v, self._a, self._tau
         lam = ca.SX.sym("lam", self.nc)
-        eta = self.closure_expr(q)
-        jac = ca.jacobian(eta, q)
-        drift = ca.jacobian(jac @ v, q) @ v
-        r_dyn = self._rnea(q, v, a) - self._B @ tau - jac.T @ lam
+        _, r_acc = self.closure_rates_expr(q, v, a)
+        jt_lam = ca.gradient(ca.dot(lam, r_acc), a) if self.nc else ca.SX.zeros(self.nv)
+        r_dyn = self._rnea(q, v, a) - self._B @ tau - jt_lam
         passive = self.passive_force_expr(q, v)
         if passive is not None:
             r_dyn = r_dyn - passive
-        r_acc = jac @ a + drift
         return ca.Function("implicit_dynamics", [q, v, a, tau, lam], [r_dyn, r_acc],
                            ["q", "v", "a", "tau", "lam"], ["r_dyn", "r_acc"])
 
@@ -332,9 +473,8 @@ class SymbolicDynamics:
         passive = self.passive_force_expr(q, v)
         if passive is not None:
             h = h - passive
-        eta = self.closure_expr(q)
-        jac = ca.jacobian(eta, q)
-        drift = ca.jacobian(jac @ v, q) @ v
+        jac = self.closure_jacobian_expr(q)
+        _, drift = self.closure_rates_expr(q, v, ca.SX.zeros(self.nv))
         nc = self.nc
         kkt = ca.blockcat([[m, jac.T], [jac, ca.SX.zeros(nc, nc)]])
         sol = ca.solve(kkt, ca.vertcat(f - h, -drift))
@@ -354,11 +494,15 @@ class SymbolicDynamics:
         """(q, v, a) -> (tau, lambda) solving B tau + J^T lambda = M a + C v + G (Eq. 7).
 
         Square [B J^T] (e.g. the five-bar): solved by LAPACK QR, unique away from input
-        singularities. Otherwise the least-squares solution of the normal equations. For a
-        consistent (q, v, a) on the manifold the residual is zero.
+        singularities. Redundant actuation (m + nc > nv, e.g. the dual-Panda: 14 torques for
+        8 DOF): the MINIMUM-NORM torques, min |tau|^2 subject to Eq. (7), from the KKT system
+        [I 0 B^T; 0 0 J; B J^T 0] [tau; lambda; mu] = [0; 0; rhs]
+        (:mod:`fivebar_pin.ocp.redundancy`; lambda is then unique for a full-rank J).
+        Otherwise (fewer: m + nc < nv) the least-squares solution of the normal equations.
+        For a consistent (q, v, a) on the manifold the residual is zero.
         """
         q, v, a = self._q, self._v, self._a
-        jac = ca.jacobian(self.closure_expr(q), q)
+        jac = self.closure_jacobian_expr(q)
         rhs = self._rnea(q, v, a)
         passive = self.passive_force_expr(q, v)
         if passive is not None:
@@ -366,8 +510,15 @@ class SymbolicDynamics:
         parts = ca.Function("id_parts", [q, v, a], [ca.horzcat(self._B, jac.T), rhs])
         qm, vm, am = (ca.MX.sym(s, self.nv) for s in "qva")
         basis, rhs = parts(qm, vm, am)
-        if self.nu + self.nc == self.nv:
+        m, nc, nv = self.nu, self.nc, self.nv
+        if m + nc == nv:
             sol = ca.solve(basis, rhs, "lapackqr")
+        elif m + nc > nv:  # redundant actuation: the minimum-norm torques
+            b, jac_t = basis[:, :m], basis[:, m:]
+            kkt = ca.blockcat([[ca.MX.eye(m), ca.MX(m, nc), b.T],
+                               [ca.MX(nc, m), ca.MX(nc, nc), jac_t.T],
+                               [b, jac_t, ca.MX(nv, nv)]])
+            sol = ca.solve(kkt, ca.vertcat(ca.MX(m + nc, 1), rhs), "lapackqr")
         else:
             sol = ca.solve(basis.T @ basis, basis.T @ rhs, "lapackqr")
         return ca.Function("inverse_dynamics", [qm, vm, am], [sol[: self.nu], sol[self.nu:]],
@@ -389,8 +540,15 @@ class SymbolicDynamics:
         rate = ca.jacobian(e, q) @ v + ca.jacobian(e, v) @ a
         return ca.Function("E_dot", [q, v, a], [rate], ["q", "v", "a"], ["E_dot"])
 
+    @property
+    def is_redundant(self) -> bool:
+        """More actuators than degrees of freedom (m + nc > nv): the torques of Eq. (7) are
+        not unique; :meth:`constrained_inverse_dynamics_fun` gives the minimum-norm ones."""
+        return self.nu + self.nc > self.nv
+
     def static_torques(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Holding torques [Nm or N] and constraint forces at rest: Eq. (8) with x_dot = 0."""
+        """Holding torques [Nm or N] and constraint forces at rest: Eq. (8) with x_dot = 0
+        (redundant actuation: the minimum-norm torques, :meth:`is_redundant`)."""
         zero = np.zeros(self.nv)
         tau, lam = self.constrained_inverse_dynamics_fun()(q, zero, zero)
         return np.array(tau).ravel(), np.array(lam).ravel()

@@ -459,3 +459,133 @@ def test_work_example_2(dyn, S, projected_targets):
     assert abs(w2 - 1.24) < 0.02
     assert w2 == pytest.approx(1.2353, abs=1e-4)
     assert w1 == pytest.approx(0.0499, abs=1e-4)
+
+
+# ---------------------------------------------------------------------- loop-frame kinematics
+# closure_rates_expr: J v and J a + Jdot v from one forward pass at the acceleration level
+# (issue 13), on every shipped model with loops: planar point loops (five-bar, 3-RRR), spatial
+# point loops (Delta, RSSR) and a 6-row weld (dual-Panda). The other loop kinds (spatial
+# revolute and prismatic loop joints, planar weld, slider-crank, couplings) are checked against
+# finite differences and the numeric formulas in tests/test_formats_dynamics.py.
+from pathlib import Path  # noqa: E402
+
+import casadi as ca  # noqa: E402
+
+from fivebar_pin.dynamics import SymbolicDynamics  # noqa: E402
+from fivebar_pin.mechanism import Mechanism  # noqa: E402
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+RATE_MODELS = ("fivebar", "three_rrr", "delta", "rssr", "dual_panda")
+RATE_TOL = 1e-12  # relative to max(1, |reference|): measured worst 4e-15 (dual-Panda)
+
+
+@pytest.fixture(scope="module")
+def rate_models():
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            mech = Mechanism.from_urdf(MODELS / f"{name}.urdf", gravity=(0.0, 0.0, -9.81))
+            cache[name] = (mech, SymbolicDynamics(mech))
+        return cache[name]
+
+    return get
+
+
+def _random_qva(nv, rng):
+    """(q, v, a) off the manifold: the identities hold for any state."""
+    return rng.uniform(-np.pi, np.pi, nv), rng.normal(0.0, 2.0, nv), rng.normal(0.0, 5.0, nv)
+
+
+@pytest.mark.parametrize("name", RATE_MODELS)
+def test_closure_rates_equal_the_derivatives_of_eta(rate_models, name):
+    """J v and J a + Jdot v from the forward pass equal the earlier formulas (J = d eta/dq,
+    Jdot v = d(J v)/dq v) at 20 random states, and J = d(J v)/dv equals d eta/dq."""
+    mech, dyn = rate_models(name)
+    q, v, a = dyn._q, dyn._v, dyn._a
+    new = ca.Function("new", [q, v, a], [*dyn.closure_rates_expr(q, v, a),
+                                         dyn.closure_jacobian_expr(q)])
+    old = ca.Function("old", [q, v, a], [*dyn.closure_rates_by_differentiation(q, v, a),
+                                         ca.jacobian(dyn.closure_expr(q), q)])
+    rng = np.random.default_rng(SEED + 7)
+    for _ in range(20):
+        state = _random_qva(mech.nv, rng)
+        for got, want in zip(new(*state), old(*state), strict=True):
+            got, want = np.array(got), np.array(want)
+            assert np.max(np.abs(got - want)) <= RATE_TOL * max(1.0, np.max(np.abs(want)))
+
+
+def _pinocchio_frame_motion(mech, jid, placement, q, v, a):
+    """Pinocchio's world-aligned velocity, classical and spatial acceleration of a frame
+    fixed in joint jid (placement), after forwardKinematics(q, v, a)."""
+    model = mech.model.copy()
+    fid = model.addFrame(pin.Frame("probe", jid, placement, pin.FrameType.OP_FRAME))
+    data = model.createData()
+    pin.forwardKinematics(model, data, q, v, a)
+    pin.updateFramePlacements(model, data)
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    vel = pin.getFrameVelocity(model, data, fid, lwa)
+    return {"R": data.oMf[fid].rotation, "p": data.oMf[fid].translation,
+            "w": vel.angular, "pd": vel.linear,
+            "pdd": pin.getFrameClassicalAcceleration(model, data, fid, lwa).linear,
+            "al": pin.getFrameAcceleration(model, data, fid, lwa).angular}
+
+
+@pytest.mark.parametrize("name", RATE_MODELS)
+def test_loop_frame_motions_match_pinocchio(rate_models, name):
+    """Each loop frame's world pose, angular velocity, origin velocity, angular and classical
+    origin acceleration from the symbolic forward pass equal Pinocchio's
+    getFrameVelocity / getFrameAcceleration / getFrameClassicalAcceleration
+    (LOCAL_WORLD_ALIGNED) at 5 random states, 1e-12 relative."""
+    mech, dyn = rate_models(name)
+    q, v, a = dyn._q, dyn._v, dyn._a
+    joints = dyn._world_motions(q, v, a)
+    keys = ("R", "p", "w", "pd", "al", "pdd")
+    outs = []
+    for lc in mech.loops:
+        for jid, pl in ((lc.joint1, lc.placement1), (lc.joint2, lc.placement2)):
+            m = dyn._frame_motion(joints[jid], pl, True)
+            outs += [m[k] for k in keys]
+    fun = ca.Function("frames", [q, v, a], outs)
+    rng = np.random.default_rng(SEED + 8)
+    for _ in range(5):
+        state = _random_qva(mech.nv, rng)
+        got = iter(fun(*state))
+        for lc in mech.loops:
+            for jid, pl in ((lc.joint1, lc.placement1), (lc.joint2, lc.placement2)):
+                want = _pinocchio_frame_motion(mech, jid, pl, *state)
+                for k in keys:
+                    g = np.array(next(got)).reshape(np.shape(want[k]))
+                    scale = max(1.0, np.max(np.abs(want[k])))
+                    assert np.max(np.abs(g - want[k])) <= RATE_TOL * scale, (lc.name, jid, k)
+
+
+@pytest.mark.parametrize("name", RATE_MODELS)
+def test_closure_drift_matches_the_numeric_mechanism(rate_models, name):
+    """Jdot v (closure_drift_fun) and J (closure_jacobian_fun) equal Mechanism.closure_drift /
+    closure_jacobian (Pinocchio's forwardKinematics and joint Jacobians), 1e-12 relative."""
+    mech, dyn = rate_models(name)
+    rng = np.random.default_rng(SEED + 9)
+    for _ in range(5):
+        q, v, _ = _random_qva(mech.nv, rng)
+        drift, want = np.array(dyn.closure_drift_fun()(q, v)).ravel(), mech.closure_drift(q, v)
+        assert np.max(np.abs(drift - want)) <= RATE_TOL * max(1.0, np.max(np.abs(want)))
+        jac, want = np.array(dyn.closure_jacobian_fun()(q)), mech.closure_jacobian(q)
+        assert np.max(np.abs(jac - want)) <= RATE_TOL * max(1.0, np.max(np.abs(want)))
+
+
+def test_dual_panda_weld_rows_are_cheap(rate_models):
+    """The acceleration-level weld rows of the dual-Panda (14 joints, 6 rows) in SX
+    instructions after CSE, and the instructions of their Hessian: measured 1,525 and 61,131
+    (Jacobian-of-J-v formula before: 14,728 and 368,060, docs/performance.md). Bounds 2,500
+    and 100,000: a formula that differentiates eta(q) again fails them."""
+    mech, dyn = rate_models("dual_panda")
+    q, v, a = dyn._q, dyn._v, dyn._a
+    _, acc = dyn.closure_rates_expr(q, v, a)
+    z = ca.vertcat(q, v, a)
+    rows = ca.Function("acc", [z], [acc], {"cse": True})
+    mult = ca.SX.sym("l", acc.numel())
+    hess = ca.Function("weld_hess", [z, mult], [ca.hessian(ca.dot(mult, acc), z)[0]], {"cse": True})
+    print(f"weld rows {rows.n_instructions()} instructions, Hessian {hess.n_instructions()}")
+    assert rows.n_instructions() < 2_500
+    assert hess.n_instructions() < 100_000
