@@ -314,3 +314,15 @@ def test_package_uris_resolve_through_the_package_dirs(tmp_path, monkeypatch):
         tmp_path / "meshes" / "arm.stl"
     assert player.resolve_mesh(f"file://{tmp_path}/meshes/arm.stl") == \
         tmp_path / "meshes" / "arm.stl"
+
+
+def test_view_direction_fits_the_mechanism(mech):
+    """xy-planar: from +z (as before); planar in the xz plane (the 3-RRR): along its normal,
+    from -y; spatial (the RSSR): oblique from +x, -y, +z."""
+    from conftest import REPO
+
+    np.testing.assert_array_equal(player.view_direction(mech), [0.0, 0.0, 1.0])
+    rrr = Mechanism.from_urdf(REPO / "models" / "three_rrr.urdf")
+    np.testing.assert_allclose(player.view_direction(rrr), [0.0, -1.0, 0.0], atol=1e-12)
+    d = player.view_direction(Mechanism.from_urdf(REPO / "models" / "rssr.urdf"))
+    assert d[0] > 0 and d[1] < 0 and d[2] > 0 and np.linalg.norm(d) == pytest.approx(1.0)

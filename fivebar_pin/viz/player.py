@@ -1,8 +1,10 @@
 """Meshcat player: a mechanism's visual geometry, animated along a trajectory.
 
-Units and frames: the URDF world frame (a planar mechanism moves in its xy plane), lengths
-[m], times [s], ``q`` [rad] in Pinocchio's joint order (``Mechanism.joint_names``). The camera
-looks along -z at the mechanism (+x right, +y up); grid and axes are hidden; background white.
+Units and frames: the URDF world frame, lengths [m], times [s], ``q`` [rad] in Pinocchio's
+joint order (``Mechanism.joint_names``). The camera (:func:`view_direction`) looks at a
+mechanism planar in the xy plane along -z (+x right, +y up), at one planar in another plane
+along its normal (world z up on the screen), at a spatial one obliquely from above (from
++x, -y, +z; z up); grid and axes are hidden; background white.
 
 Geometry: the URDF ``<visual>`` primitives (cylinder, sphere, box) and meshes (.stl, .dae,
 .obj, with their ``scale``) in their URDF colours. A mesh ``filename`` is looked up as written
@@ -290,28 +292,57 @@ class _Scene:
         return np.vstack(pts)
 
 
-def frame_camera(vis, root, points: np.ndarray, margin: float = 1.25) -> None:
-    """Look along -z (+x right, +y up) at world points (N, 3) [m], all in view.
+_OBLIQUE = np.array([0.8, -0.5, 0.45]) / np.linalg.norm([0.8, -0.5, 0.45])
+
+
+def view_direction(mechanism) -> np.ndarray:
+    """Unit world direction from the scene to the camera: +z for a mechanism planar in the xy
+    plane, its plane normal for one planar in another plane (the sign that puts the camera on
+    the -y side, or +x), else :data:`_OBLIQUE` (from +x, -y, +z)."""
+    normal = getattr(mechanism, "plane_normal", None)
+    if normal is None:
+        return _OBLIQUE.copy()
+    d = np.asarray(normal, float) / np.linalg.norm(normal)
+    if abs(d[2]) > 1 - 1e-9:
+        return np.array([0.0, 0.0, 1.0])
+    return -d if d[1] > 1e-12 or (abs(d[1]) <= 1e-12 and d[0] < 0) else d
+
+
+def frame_camera(vis, root, points: np.ndarray, margin: float = 1.25, view=None) -> None:
+    """Look at world points (N, 3) [m], all in view, from the unit direction ``view`` (scene
+    to camera, world; default +z: along -z with +x right, +y up; otherwise world z is up on
+    the screen).
 
     Meshcat 0.3.2's orbit camera pivots about the world origin, so ``root`` (the mechanism's
     node) is shifted by minus the points' centre; its children keep their world poses.
     """
+    d = np.array([0.0, 0.0, 1.0]) if view is None else np.asarray(view, float)
+    d = d / np.linalg.norm(d)
+    top = abs(d[2]) > 1 - 1e-9
+    up = np.array([0.0, 1.0, 0.0]) if top else np.array([0.0, 0.0, 1.0]) - d[2] * d
+    up /= np.linalg.norm(up)
+    right = np.cross(up, d)
     lo, hi = points.min(axis=0), points.max(axis=0)
-    half = max(0.5 * (hi - lo)[:2].max(), 1e-3)
-    dist = margin * half / np.tan(np.radians(_FOV_DEG) / 2) + (hi[2] - lo[2])
+    centred = points - 0.5 * (lo + hi)
+    half = max(np.abs(centred @ right).max(), np.abs(centred @ up).max(), 1e-3)
+    dist = margin * half / np.tan(np.radians(_FOV_DEG) / 2) + np.ptp(centred @ d)
     root.set_transform(mtf.translation_matrix(-0.5 * (lo + hi)))
     vis["/Cameras/default"].set_transform(np.eye(4))
     camera = vis["/Cameras/default/rotated/<object>"]  # its frame (x, y, z) is world (x, -z, y)
     camera.set_property("fov", _FOV_DEG)
     camera.set_property("near", min(0.01, dist / 50))
-    camera.set_property("position", [0.0, dist, 1e-4 * dist])  # above, a hair towards -y
+    if top:
+        camera.set_property("position", [0.0, dist, 1e-4 * dist])  # above, a hair towards -y
+    else:
+        p = dist * d
+        camera.set_property("position", [float(p[0]), float(p[2]), float(-p[1])])
 
 
 def build_scene(vis, mechanism, q=None) -> None:
     """Load the mechanism's geometry into ``vis``, posed at ``q`` [rad] (default neutral)."""
     q = mechanism.neutral() if q is None else q
     scene = _Scene(vis, mechanism, q)
-    frame_camera(vis, scene.root, scene.points([q]))
+    frame_camera(vis, scene.root, scene.points([q]), view=view_direction(mechanism))
 
 
 def animate(vis, mechanism, t, q, ee_frame=None, markers=(), fps=None, play=True) -> None:
@@ -371,7 +402,7 @@ def animate(vis, mechanism, t, q, ee_frame=None, markers=(), fps=None, play=True
             node.set_object(mg.Mesh(mg.Sphere(radius), mg.MeshPhongMaterial(
                 color=MARKER_COLORS[kind])))
             node.set_transform(mtf.translation_matrix(ee(q_at([ts])[0]) + lift + [0, 0, radius]))
-    frame_camera(vis, scene.root, np.vstack(points))
+    frame_camera(vis, scene.root, np.vstack(points), view=view_direction(mechanism))
     vis.set_animation(anim, play=play, repetitions=1)
 
 
