@@ -201,6 +201,67 @@ def _targets(mech, args):
     return start, goal, labels
 
 
+def _example_arg(text: str):
+    """--example: the paper's 1 or 2 (int), or a shipped benchmark's name
+    (:data:`fivebar_pin.examples.EXAMPLES`, e.g. dual-panda)."""
+    from .examples import EXAMPLES
+
+    if text in ("1", "2"):
+        return int(text)
+    if text in EXAMPLES:
+        return text
+    raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from 1, 2, "
+                                     f"{', '.join(EXAMPLES)})")
+
+
+def _apply_example(args, mesh_defaults: dict) -> None:
+    """A named --example (e.g. dual-panda): its model (when --urdf is omitted), its gravity
+    (when --gravity is omitted), its start and goal, and its mesh/horizon/guess where the
+    command line leaves them unset; otherwise the commands' usual defaults. --example with
+    --from/--to (or another goal) is refused."""
+    from .examples import EXAMPLES
+
+    ex = EXAMPLES.get(args.example) if isinstance(args.example, str) else None
+    if ex is not None:
+        given = [flag for flag, key in (("--from", "q_from"), ("--to", "q_to"),
+                                        ("--to-actuated", "to_actuated"),
+                                        ("--from-actuated", "from_actuated"),
+                                        ("--to-point", "to_point"), ("--to-pose", "to_pose"))
+                 if getattr(args, key, None) is not None]
+        if given:
+            raise ProblemError(f"--example {ex.name} has its own start and goal; drop "
+                               f"{', '.join(given)}")
+        if not getattr(args, "urdf", None):
+            args.urdf = str(ex.urdf)
+        if not getattr(args, "gravity", None):
+            args.gravity = list(ex.gravity)
+        args.q_from, args.q_to = ex.start().tolist(), ex.goal().tolist()
+        args._example = ex
+        mesh = {"N": ex.N, "Nc": ex.Nc, "T": ex.horizon_s, "guess": ex.guess}
+    else:
+        args._example = None
+        mesh = mesh_defaults
+    for key, default in mesh_defaults.items():
+        if getattr(args, key, None) is None:
+            setattr(args, key, mesh.get(key, default))
+
+
+def _example_mechanism(args):
+    """The model of the command; for a named --example checked to be the example's
+    (ProblemError naming both otherwise), and the example itself taken out of args so that
+    the start and goal go through --from/--to."""
+    mech = _mechanism(args)
+    ex = getattr(args, "_example", None)
+    if ex is not None:
+        ex.check_mechanism(mech, args.urdf)
+        args.example = None
+    return mech
+
+
+SWITCH_MESH_DEFAULTS = {"N": 100, "Nc": 4, "T": 1.5, "guess": "auto"}
+COMPARE_MESH_DEFAULTS = {"N": 100, "Nc": 4, "T": 1.5}
+
+
 def cmd_switch(args) -> int:
     from .ocp.collocation import CollocationScheme
     from .ocp.problem import SwitchProblem, with_velocity
@@ -209,7 +270,9 @@ def cmd_switch(args) -> int:
     from .result import TrajectoryResult, result_path
 
     out_dir = writable_directory(Path(args.out))  # before any work: never fail after a solve
-    name = args.name or (f"example{args.example}" if args.example else "switch")
+    _apply_example(args, SWITCH_MESH_DEFAULTS)
+    example_name = args._example.name.replace("-", "_") if args._example else None
+    name = args.name or example_name or (f"example{args.example}" if args.example else "switch")
     try:
         settings = TranscriptionSettings(method=Method(args.transcription), N=args.N, Nc=args.Nc,
                                          scheme=CollocationScheme(args.scheme),
@@ -220,13 +283,15 @@ def cmd_switch(args) -> int:
                                 objective_scaling=args.objective_scaling)
     except ValueError as exc:
         raise ProblemError(str(exc)) from None
-    mech = _mechanism(args)
+    mech = _example_mechanism(args)
     guess = args.guess
     if guess not in ("auto", "linear"):
         guess = TrajectoryResult.load(_readable_file(Path(guess), "result file (--guess)",
                                                      ProblemError))
         guess.check_mechanism(mech)
     start, goal, labels = _targets(mech, args)
+    if example_name:
+        labels["example"] = args._example.name
     for key, given in (("from_velocity", args.from_velocity), ("to_velocity", args.to_velocity)):
         if given is not None:  # boundary states in motion, put on the manifold (J v = 0)
             x, labels[key] = with_velocity(mech, start if key == "from_velocity" else goal,
@@ -329,6 +394,7 @@ def cmd_compare(args) -> int:
     from .ocp.solve import SolverOptions
     from .ocp.transcription import TranscriptionSettings
 
+    _apply_example(args, COMPARE_MESH_DEFAULTS)
     try:
         settings = TranscriptionSettings(N=args.N, Nc=args.Nc,
                                          scheme=CollocationScheme(args.scheme),
@@ -337,19 +403,25 @@ def cmd_compare(args) -> int:
         options = SolverOptions(max_iter=args.max_iter, progress=False)
     except ValueError as exc:
         raise ProblemError(str(exc)) from None
-    mech = _mechanism(args)
+    mech = _example_mechanism(args)
     start, goal, labels = _targets(mech, args)
+    guess = "auto"
+    if args._example is not None:
+        labels["example"], guess = args._example.name, args._example.guess
     problem = SwitchProblem(mech, start, goal, args.T, labels=labels,
                             torque_bound=args.torque_bound, objective=args.objective,
                             use_model_limits=not args.ignore_limits, horizon_bounds=args.T_bounds)
-    rows = compare(problem, args.methods, settings, options, quiet=args.quiet,
+    t0 = time.perf_counter()
+    rows = compare(problem, args.methods, settings, options, guess=guess, quiet=args.quiet,
                    time_limit_s=args.time_limit)
+    wall = time.perf_counter() - t0
     if args.json:
         _print_json({"rows": rows, "N": args.N, "Nc": args.Nc, "scheme": args.scheme,
                      "T_s": args.T, "objective": str(problem.objective),
-                     "mechanism": mech.name, "labels": labels})
+                     "mechanism": mech.name, "labels": labels, "time_total_s": wall})
     else:
         print(format_table(rows))
+        print(f"{len(rows)} methods in {wall:.1f} s")
     return EXIT_OK
 
 
@@ -541,7 +613,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("switch", help="plan a minimum-Joule-heat switch and save the result")
     _add_model_args(p)
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--example", type=int, choices=(1, 2), help="the paper's Example 1 or 2")
+    g.add_argument("--example", type=_example_arg, metavar="1|2|dual-panda",
+                   help="the paper's Example 1 or 2, or the dual-Panda benchmark (its model "
+                        "models/dual_panda.urdf unless --urdf, gravity 0 0 -9.81 unless "
+                        "--gravity; N 10, Nc 3, T 3 s, linear guess unless given)")
     g.add_argument("--from", dest="q_from", nargs="+", type=FINITE, metavar="Q",
                    help="start configuration (five-bar: paper angles phi psi rho theta [rad]; "
                         "other mechanisms: Pinocchio joint order); default: q_I = 0")
@@ -566,10 +641,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output-mode", nargs=2, type=int, choices=(-1, 1), metavar=("SA", "SB"),
                    help="five-bar: the goal's output mode (signs of dyads A0CP, B0DF: +1/-1), "
                         "its name for --working-mode")
-    p.add_argument("--N", type=_integer(1), default=100, help="elements (default 100)")
-    p.add_argument("--Nc", type=_integer(1, 10), default=4,
-                   help="collocation points per element, 1..10 (default 4)")
-    p.add_argument("--T", type=POSITIVE, default=1.5, help="horizon [s] (default 1.5)")
+    p.add_argument("--N", type=_integer(1), help="elements (default 100; dual-panda 10)")
+    p.add_argument("--Nc", type=_integer(1, 10),
+                   help="collocation points per element, 1..10 (default 4; dual-panda 3)")
+    p.add_argument("--T", type=POSITIVE, help="horizon [s] (default 1.5; dual-panda 3)")
     p.add_argument("--transcription", choices=transcription_names(), default="projection",
                    help="how the closure is transcribed (plain = basic; default projection)")
     p.add_argument("--baumgarte-gains", nargs=2, type=NONNEGATIVE, default=(2.0, 0.5),
@@ -583,7 +658,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheme", choices=("radau", "legendre"), default="radau")
     p.add_argument("--project-points", action="store_true",
                    help="also project the collocation states onto the closure manifold")
-    p.add_argument("--guess", default="auto", help="auto | linear | a saved result (.npz)")
+    p.add_argument("--guess", help="auto | linear | a saved result (.npz) (default auto; "
+                                   "dual-panda linear)")
     p.add_argument("--torque-bound", type=POSITIVE, help="|tau| bound [N m]")
     p.add_argument("--velocity-bound", type=POSITIVE, help="|v| bound [rad/s]")
     p.add_argument("--from-velocity", nargs="+", type=FINITE, metavar="V",
@@ -650,7 +726,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="one problem, every transcription: iterations, time, "
                                        "objective, Bordalba's errors E_K, E_D")
     _add_model_args(p)
-    p.add_argument("--example", type=int, choices=(1, 2), help="the paper's Example 1 or 2")
+    p.add_argument("--example", type=_example_arg, metavar="1|2|dual-panda",
+                   help="the paper's Example 1 or 2, or the dual-Panda benchmark (as for "
+                        "switch)")
     p.add_argument("--from", dest="q_from", nargs="+", type=FINITE, metavar="Q",
                    help="start configuration (as for switch)")
     p.add_argument("--to", dest="q_to", nargs="+", type=FINITE, metavar="Q",
@@ -660,9 +738,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--methods", nargs="+", choices=transcription_names(),
                    default=[m for m in transcription_names() if m != "basic"],
                    help="transcriptions to compare (default: all)")
-    p.add_argument("--N", type=_integer(1), default=100, help="elements (default 100)")
-    p.add_argument("--Nc", type=_integer(1, 10), default=4, help="points per element (4)")
-    p.add_argument("--T", type=POSITIVE, default=1.5, help="horizon [s] (default 1.5)")
+    p.add_argument("--N", type=_integer(1), help="elements (default 100; dual-panda 10)")
+    p.add_argument("--Nc", type=_integer(1, 10), help="points per element (4; dual-panda 3)")
+    p.add_argument("--T", type=POSITIVE, help="horizon [s] (default 1.5; dual-panda 3)")
     p.add_argument("--scheme", choices=("radau", "legendre"), default="radau")
     p.add_argument("--baumgarte-gains", nargs=2, type=NONNEGATIVE, default=(2.0, 0.5),
                    metavar=("ALPHA", "BETA"), help="Baumgarte's alpha [1/s], beta [1/s^2]")

@@ -521,7 +521,7 @@ class SymbolicDynamics:
             sol = ca.solve(kkt, ca.vertcat(ca.MX(m + nc, 1), rhs), "lapackqr")
         else:
             sol = ca.solve(basis.T @ basis, basis.T @ rhs, "lapackqr")
-        return ca.Function("inverse_dynamics", [qm, vm, am], [sol[: self.nu], sol[self.nu:]],
+        return ca.Function("inverse_dynamics", [qm, vm, am], [sol[:m], sol[m: m + nc]],
                            ["q", "v", "a"], ["tau", "lam"])
 
     @_built_once

@@ -149,3 +149,88 @@ def fivebar_statics_report(mechanism: Mechanism) -> dict:
                                 "W_IF_J": {"example1": 0.062, "example2": 1.24},
                                 "holding_power_drop_percent": {"example1": 80.0}}
     return report
+
+
+# ---------------------------------------------------------------------- benchmark examples
+@dataclass(frozen=True)
+class Example:
+    """A shipped benchmark beyond the paper's five-bar: model, boundary states, mesh.
+
+    Attributes:
+        name: the ``--example`` value (e.g. ``dual-panda``).
+        urdf: the model file (in :data:`MODELS_DIR`).
+        start_file, goal_file: configurations [rad], Pinocchio joint order, one value a line
+            (both at rest: v = 0).
+        horizon_s: T [s]; N, Nc: the mesh; guess: the planner's initial-guess rule.
+        gravity: world gravity [m/s^2] passed to the model explicitly (not the file default).
+        joint_names: the model's joints, Pinocchio order (checks that a given file is it).
+        description: one line for help texts and reports.
+    """
+
+    name: str
+    urdf: Path
+    start_file: Path
+    goal_file: Path
+    horizon_s: float
+    N: int
+    Nc: int
+    guess: str
+    gravity: tuple[float, float, float]
+    joint_names: tuple[str, ...]
+    description: str
+
+    def load(self, path: str | Path | None = None) -> Mechanism:
+        """The example's mechanism from ``path`` (default: its URDF) with its gravity.
+
+        Raises:
+            ProblemError: the file is not this example's model (its joints differ), naming
+                both the example and the file.
+        """
+        path = Path(path) if path is not None else self.urdf
+        mech = Mechanism.from_urdf(path, gravity=self.gravity)
+        self.check_mechanism(mech, path)
+        return mech
+
+    def check_mechanism(self, mech: Mechanism, path: str | Path) -> None:
+        """ProblemError unless ``mech`` (read from ``path``) has this example's joints."""
+        from .errors import ProblemError
+
+        if tuple(mech.joint_names) != self.joint_names:
+            raise ProblemError(
+                f"--example {self.name} is {self.description} ({self.urdf.name}, joints "
+                f"{self.joint_names[0]} .. {self.joint_names[-1]}); {path} is another "
+                f"mechanism ({mech.name}, {mech.nv} joints {', '.join(mech.joint_names[:4])}"
+                f"{' ..' if mech.nv > 4 else ''}): omit --urdf or give {self.urdf.name}")
+
+    def start(self) -> np.ndarray:
+        """q_start [rad] (Pinocchio order)."""
+        return self._read(self.start_file)
+
+    def goal(self) -> np.ndarray:
+        """q_goal [rad] (Pinocchio order)."""
+        return self._read(self.goal_file)
+
+    def _read(self, path: Path) -> np.ndarray:
+        from .errors import ProblemError
+
+        q = np.loadtxt(path, ndmin=1)
+        if q.shape != (len(self.joint_names),) or not np.all(np.isfinite(q)):
+            raise ProblemError(f"{path}: {len(self.joint_names)} finite joint values expected "
+                               f"(example {self.name}), got shape {q.shape}")
+        return q
+
+
+DUAL_PANDA = Example(
+    name="dual-panda",
+    urdf=MODELS_DIR / "dual_panda.urdf",
+    start_file=MODELS_DIR / "dual_panda_start.txt",
+    goal_file=MODELS_DIR / "dual_panda_goal.txt",
+    horizon_s=3.0, N=10, Nc=3, guess="linear",
+    gravity=(0.0, 0.0, -9.81),
+    joint_names=tuple(f"{side}_panda_joint{i}" for side in ("left", "right")
+                      for i in range(1, 8)),
+    description=("the dual-Panda benchmark (two Franka Panda arms welded to a bar, 14 joints, "
+                 "8 DOF, 14 actuators: the bar lifted 0.1 m and turned 30 deg, rest to rest)"),
+)
+
+EXAMPLES: dict[str, Example] = {DUAL_PANDA.name: DUAL_PANDA}

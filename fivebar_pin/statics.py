@@ -65,6 +65,10 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
     """
     if getattr(mechanism, "passive", None) is not None and mechanism.passive.has_springs:
         return spring_statics_report(mechanism, q_actuated, q_start)
+    from .ocp.redundancy import is_redundant
+
+    if is_redundant(mechanism):
+        return redundant_statics_report(mechanism, q_actuated, q_start)
     dyn = SymbolicDynamics(mechanism)
     asm = Assembler(dyn)
     q0 = mechanism.neutral() if q_start is None else np.asarray(q_start, float)
@@ -111,6 +115,53 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
         report.update(_output_singularity(mechanism, q, asm, end_effector))
     report.update(_mode_report(mechanism, q, end_effector))
     return report
+
+
+def redundant_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None) -> dict:
+    """Statics under redundant actuation (m actuators > nv - nc degrees of freedom, e.g. the
+    dual-Panda: 14 for 8): the configuration ``q_start`` (default the reference one) put on
+    the closure manifold by minimum-norm Newton, then the MINIMUM-NORM holding torques
+    (:func:`fivebar_pin.ocp.redundancy.minimum_norm_statics`): every tau + t with B t in the
+    range of J^T holds the mechanism too, so the report names them as such (``tau_kind``).
+
+    Raises:
+        ProblemError: ``q_actuated`` given (m actuated coordinates over-determine the
+            configuration: give the configuration itself).
+        AssemblyError: ``q_start`` does not converge onto the closure manifold.
+    """
+    from .ocp.redundancy import minimum_norm_statics
+
+    nv, m, nc = mechanism.nv, mechanism.n_actuated, mechanism.n_constraints
+    dof = nv - nc
+    if q_actuated is not None:
+        raise ProblemError(f"{mechanism.name}: {m} actuated coordinates for {dof} degrees of "
+                           f"freedom over-determine the configuration; give it with --branch Q "
+                           f"({nv} values, Pinocchio order) instead of --actuated-q")
+    q0 = (mechanism.reference_configuration() if q_start is None
+          else np.asarray(q_start, float))
+    q, converged = mechanism.project_to_closure(q0)
+    if not converged:
+        raise AssemblyError(f"{mechanism.name}: the configuration {np.round(q0, 6).tolist()} "
+                            f"does not converge onto the closure (residual "
+                            f"{np.max(np.abs(mechanism.closure_residual(q))):.2e})")
+    st = minimum_norm_statics(mechanism, q)
+    tau = np.asarray(st["tau_Nm"], float)
+    return {
+        "mechanism": mechanism.name, "joint_names": list(mechanism.joint_names),
+        "actuated_joints": list(mechanism.actuated_joints), "q": q.tolist(),
+        "moved_to_closure_rad": float(np.max(np.abs(q - q0), initial=0.0)),
+        "closure_residual": float(np.linalg.norm(mechanism.closure_residual(q))),
+        "det_passive_jacobian": float("nan"), "input_singular": False, "input_mode": None,
+        "tau": tau.tolist(), "lambda": np.asarray(st["lambda"], float).tolist(),
+        "joule_power_W": float(tau @ tau),
+        "tau_kind": "minimum-norm", "minimum_norm": True,
+        "redundancy": {"actuators": m, "dof": dof, "extra_torques": st["redundancy"],
+                       "method": st["method"],
+                       "note": (f"redundant actuation: {m} actuators for {dof} degrees of "
+                                f"freedom; these are the minimum-norm holding torques (any "
+                                f"torques differing by an internal squeeze, "
+                                f"{st['redundancy']} dimensions, hold it as well)")},
+    }
 
 
 def spring_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None) -> dict:
@@ -194,8 +245,14 @@ def format_statics(report: dict) -> str:
                         f"joints: {', '.join(eq['idle_joints']) or 'none'}")
             lines.append(f"joint torques gear*tau {np.round(report['joint_torque'], 5).tolist()}")
         if report.get("tau") is not None:
-            lines.append(f"holding torques {np.round(report['tau'], 5).tolist()} "
+            kind = "minimum-norm holding torques" if report.get("minimum_norm") else \
+                "holding torques"
+            lines.append(f"{kind} {np.round(report['tau'], 5).tolist()} "
                          f"({', '.join(report['actuated_joints'])})")
+        if isinstance(report.get("redundancy"), dict):
+            lines[1] = (f"closure residual {report['closure_residual']:.2e} m (moved "
+                        f"{report['moved_to_closure_rad']:.1e} rad onto the closure)")
+            lines.append(report["redundancy"]["note"])
         if "output_singular" in report:
             lines.append(f"output singular: {report['output_singular']}")
         if "working_modes" in report:

@@ -229,3 +229,57 @@ def test_switch_bad_objective_scaling(capsys, tmp_path, value):
     assert_one_line_error(code, err, f"--objective-scaling: hessian, none or a positive number, "
                           f"got '{value}'", command="switch")
     assert not list(tmp_path.iterdir())
+
+
+# ---------------------------------------------------------------------- --example dual-panda
+def test_example_dual_panda_with_the_fivebar_urdf_names_both(capsys, tmp_path):
+    for command in ("switch", "compare"):
+        extra = ["--out", tmp_path] if command == "switch" else []
+        code, _, err = run(capsys, command, "--example", "dual-panda", "--urdf",
+                           REPO / "models" / "fivebar.urdf", *extra)
+        assert code == 2
+        assert_one_line_error(code, err, "--example dual-panda", "dual_panda.urdf",
+                              "fivebar.urdf", "another mechanism", command=command)
+
+
+def test_unknown_example_lists_the_choices(capsys, tmp_path):
+    code, _, err = run(capsys, "switch", "--example", "panda", "--out", tmp_path)
+    assert code == 2
+    assert_one_line_error(code, err, "'panda'", "1, 2, dual-panda", command="switch")
+
+
+def test_example_dual_panda_has_its_own_goal(capsys, tmp_path):
+    code, _, err = run(capsys, "switch", "--example", "dual-panda", "--to", *([0.0] * 14),
+                       "--out", tmp_path)
+    assert_one_line_error(code, err, "own start and goal", "--to", command="switch")
+    code, _, err = run(capsys, "compare", "--example", "dual-panda", "--from", *([0.0] * 14))
+    assert_one_line_error(code, err, "own start and goal", "--from", command="compare")
+
+
+def test_example_dual_panda_settings_reach_the_planner(capsys, tmp_path, monkeypatch):
+    """Without --urdf/--gravity/--N/--Nc/--T/--guess the example's own (models/dual_panda.urdf,
+    0 0 -9.81, 10, 3, 3 s, linear) reach plan_with_starts, with its start and goal (1e-12 rad
+    from the files: they are closed to 1e-12); a given --N wins. The solve itself is
+    tests/test_dual_panda.py's (slow)."""
+    import fivebar_pin.batch.multistart as ms
+    from fivebar_pin.errors import ProblemError
+
+    seen = {}
+
+    def fake(problem, settings, guess, *args, **kw):
+        seen.update(problem=problem, settings=settings, guess=guess)
+        raise ProblemError("stopped by the test")
+
+    monkeypatch.setattr(ms, "plan_with_starts", fake)
+    code, _, err = run(capsys, "switch", "--example", "dual-panda", "--out", tmp_path, "--quiet")
+    assert code == 2 and "stopped by the test" in err
+    p, s = seen["problem"], seen["settings"]
+    assert (s.N, s.Nc, p.horizon, seen["guess"]) == (10, 3, 3.0, "linear")
+    assert p.mechanism.name == "dual_panda"
+    np.testing.assert_array_equal(p.mechanism.gravity, [0.0, 0.0, -9.81])
+    for x, name in ((p.x_start, "start"), (p.x_goal, "goal")):
+        q = np.loadtxt(REPO / "models" / f"dual_panda_{name}.txt")
+        np.testing.assert_allclose(x, np.r_[q, np.zeros(14)], rtol=0, atol=1e-12)
+    assert p.labels["example"] == "dual-panda"
+    run(capsys, "switch", "--example", "dual-panda", "--N", "4", "--out", tmp_path, "--quiet")
+    assert seen["settings"].N == 4 and seen["settings"].Nc == 3

@@ -4,7 +4,10 @@ against Pinocchio's own constrained dynamics; the planner optimises the distribu
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from fivebar_pin.dynamics import SymbolicDynamics
@@ -15,6 +18,8 @@ from fivebar_pin.ocp.redundancy import (is_redundant, minimum_norm_inverse_dynam
                                         minimum_norm_statics)
 from fivebar_pin.ocp.transcription import CollocationNLP, TranscriptionSettings
 from fivebar_pin.planner import plan_switch
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -92,3 +97,47 @@ def test_planner_distributes_the_torques(all_driven, q_f):
     assert s4["joule_energy_J"] < 0.6 * r2.summary["joule_energy_J"]
     rms = np.array(s4["rms_torque_Nm"])
     assert np.all(rms[[1, 3]] > 0.1 * rms.max())  # C and D really share the load
+
+
+def _null_basis(J: np.ndarray) -> np.ndarray:
+    _, s, vt = np.linalg.svd(J)
+    return vt[int(np.sum(s > 1e-12 * s.max())):].T
+
+
+@pytest.mark.parametrize("model", ["fivebar_all_driven", "dual_panda"])
+def test_constrained_inverse_dynamics_is_minimum_norm_in_motion(all_driven, model):
+    """SymbolicDynamics.constrained_inverse_dynamics_fun under redundant actuation, in motion
+    (q on the manifold, v in null(J), a from Pinocchio's constrained forward dynamics under a
+    random tau): its tau reproduces that motion in Pinocchio (|a_pin - a| < 1e-6 rad/s^2, the
+    proximal solver's tolerance), equals the numeric minimum-norm formula
+    tau = (N^T B)^+ N^T (rnea(q, v, a) + D v), N = null(J), with Pinocchio's rnea and the
+    model's joint damping D (1e-9 relative), and
+    is no longer than the random tau that made the motion."""
+    if model == "dual_panda":
+        mech = Mechanism.from_urdf(REPO / "models" / "dual_panda.urdf", gravity=(0, 0, -9.81))
+        q = np.loadtxt(REPO / "models" / "dual_panda_start.txt")
+    else:
+        mech, q = all_driven, example_configurations(load_fivebar())["example1_q_F"].q
+    dyn = SymbolicDynamics(mech)
+    assert dyn.is_redundant
+    rng = np.random.default_rng(13)
+    J = mech.closure_jacobian(q)
+    N = _null_basis(J)
+    v = N @ rng.normal(0.0, 0.5, N.shape[1])
+    tau_made = rng.normal(0.0, 2.0, mech.n_actuated)
+    B = mech.actuation_matrix
+    damping = mech.passive.damping if mech.passive is not None else np.zeros(mech.nv)
+
+    def motion(tau):  # the Panda's joint damping (0.003 N m s/rad): f_p = -D v
+        return mech.forward_dynamics_pinocchio(q, v, generalized_force=B @ tau - damping * v)
+
+    a = motion(tau_made)
+    tau, lam = (np.array(x).ravel() for x in dyn.constrained_inverse_dynamics_fun()(q, v, a))
+    rnea = pin.rnea(mech.model, mech.model.createData(), q, v, a) + damping * v
+    ref = np.linalg.pinv(N.T @ B) @ (N.T @ rnea)
+    np.testing.assert_allclose(tau, ref, rtol=0, atol=1e-9 * max(1.0, np.abs(ref).max()))
+    np.testing.assert_allclose(B @ tau + J.T @ lam, rnea, rtol=0,
+                               atol=1e-9 * max(1.0, np.abs(rnea).max()))
+    a_back = motion(tau)
+    assert np.max(np.abs(a_back - a)) < 1e-6
+    assert np.linalg.norm(tau) <= np.linalg.norm(tau_made)

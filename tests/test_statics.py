@@ -79,3 +79,54 @@ def test_cli_robustness_json(capsys, tmp_path):
         assert np.isfinite(run["thermal_loss_J"])
         assert (run["settling_time_s"] is None) == (not run["settled"])
     assert np.isfinite(out["worst_thermal_loss_J"]) and out["optimal_thermal_loss_J"] > 0
+
+
+# ---------------------------------------------------------------------- redundant actuation
+def test_redundant_statics_are_labelled_minimum_norm(capsys):
+    """The dual-Panda (14 actuators, 8 DOF) at its start: the generic report gives the
+    minimum-norm holding torques, says so (tau_kind, the note, the printed line), and they
+    equal redundancy.minimum_norm_statics (Pinocchio's gravity and null-space formula,
+    1e-10 N m); measured: the wrists' joint 6 hold -10.008 N m. --actuated-q is refused
+    (14 coordinates over-determine 8 DOF)."""
+    from pathlib import Path
+
+    from fivebar_pin.errors import ProblemError
+    from fivebar_pin.examples import DUAL_PANDA
+    from fivebar_pin.ocp.redundancy import minimum_norm_statics
+    from fivebar_pin.statics import format_statics
+
+    mech = DUAL_PANDA.load()
+    q = DUAL_PANDA.start()
+    rep = generic_statics_report(mech, q_start=q)
+    assert rep["tau_kind"] == "minimum-norm" and rep["minimum_norm"]
+    assert rep["redundancy"]["actuators"] == 14 and rep["redundancy"]["dof"] == 8
+    assert rep["redundancy"]["extra_torques"] == 6
+    np.testing.assert_allclose(rep["tau"], minimum_norm_statics(mech, q)["tau_Nm"], rtol=0,
+                               atol=1e-10)
+    assert rep["tau"][5] == pytest.approx(-10.008, abs=1e-3)
+    assert rep["closure_residual"] < 1e-12 and rep["moved_to_closure_rad"] < 1e-12
+    text = format_statics(rep)
+    assert "minimum-norm holding torques" in text and "14 actuators for 8 degrees" in text
+    with pytest.raises(ProblemError, match="over-determine"):
+        generic_statics_report(mech, q[:14], q_start=q)
+    urdf = Path(DUAL_PANDA.urdf)
+    code = cli.main(["statics", "--urdf", str(urdf), "--gravity", "0", "0", "-9.81",
+                     "--branch", *DUAL_PANDA.start_file.read_text().split()])
+    out = capsys.readouterr().out
+    assert code == 0 and "minimum-norm holding torques" in out
+
+
+def test_fivebar_with_all_joints_driven_reports_minimum_norm(capsys):
+    """All four five-bar joints driven (4 actuators, 2 DOF) at q_I: the statics CLI prints
+    the minimum-norm torques as such, equal to redundancy.minimum_norm_statics (1e-10 N m)."""
+    from fivebar_pin.mechanism import Mechanism
+    from fivebar_pin.ocp.redundancy import minimum_norm_statics
+
+    code = cli.main(["statics", "--actuated", "A0", "C", "B0", "D", "--json"])
+    rep = json.loads(capsys.readouterr().out)
+    assert code == 0 and rep["tau_kind"] == "minimum-norm"
+    from fivebar_pin.examples import FIVEBAR_URDF
+
+    mech = Mechanism.from_urdf(FIVEBAR_URDF, actuated=["A0", "C", "B0", "D"])
+    np.testing.assert_allclose(rep["tau"], minimum_norm_statics(mech, np.zeros(4))["tau_Nm"],
+                               rtol=0, atol=1e-10)
