@@ -14,6 +14,8 @@ that code from before ``--example dual-panda`` existed can be measured the same 
 the previous commit unpacked into a directory:
     git archive HEAD~1 | tar -x -C /tmp/base
     python scripts/bench_dual_panda.py --explicit --env PYTHONPATH=/tmp/base
+The element cache (ocp/element_cache.py) is used as the CLI uses it; FIVEBAR_PIN_CACHE=off
+(--env) measures the symbolic element functions.
 
 Usage: python scripts/bench_dual_panda.py [--runs 1] [--explicit] [--env KEY=VALUE ...]
            [--switch-args "..."]
@@ -50,7 +52,9 @@ def explicit_args() -> list[str]:
 def one_run(explicit: bool, extra=(), env=None, timeout_s: float = 1800.0) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         how = explicit_args() if explicit else ["--example", "dual-panda"]
-        cmd = [sys.executable, "-m", "fivebar_pin.cli", "switch", *how, "--out", tmp,
+        # -P: the working directory is not put on sys.path, so PYTHONPATH (--env) picks the
+        # code measured (else the installed package)
+        cmd = [sys.executable, "-P", "-m", "fivebar_pin.cli", "switch", *how, "--out", tmp,
                "--json", "--quiet", *extra]
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()

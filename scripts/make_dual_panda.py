@@ -25,8 +25,9 @@ without the meshes.
 
 Usage: python scripts/make_dual_panda.py [--out models/dual_panda.urdf]
 
-The benchmark (until ``--example dual-panda`` is wired in; gravity given explicitly until the
-file-fitting default is):
+The benchmark (fivebar_pin.examples.DUAL_PANDA; scripts/bench_dual_panda.py times it):
+    fivebar-pin switch --example dual-panda        (or: compare --example dual-panda)
+which is, spelled out,
     fivebar-pin switch --urdf models/dual_panda.urdf --gravity 0 0 -9.81 \
         --from $(cat models/dual_panda_start.txt) --to $(cat models/dual_panda_goal.txt) \
         --guess linear --N 10 --Nc 3 --T 3

@@ -102,3 +102,21 @@ def test_cli_compare_json_rows(tmp_path, capsys, monkeypatch):
     assert rows["projection"]["accepted"] and not rows["plain"]["accepted"]
     assert rows["projection"]["objective"] == pytest.approx(0.1608, abs=1e-3)
     assert Method(rows["plain"]["method"]) is Method.PLAIN
+
+
+@pytest.mark.slow
+def test_cli_compare_dual_panda_every_method_solves_or_says_why(capsys):
+    """`fivebar-pin compare --example dual-panda --json` (the dual-Panda benchmark's mesh,
+    N = 10, Nc = 3, T = 3 s, linear guess; minutes: docs/performance.md): one row per
+    transcription, each solved or with its reasons; the projection method (the benchmark's)
+    accepted with the benchmark's optimum (measured 288.29 J, 0.1 % here)."""
+    rc = cli.main(["compare", "--example", "dual-panda", "--json", "--quiet"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["labels"]["example"] == "dual-panda" and (out["N"], out["Nc"]) == (10, 3)
+    rows = {r["method"]: r for r in out["rows"]}
+    assert set(rows) == set(METHODS)  # projection, plain, baumgarte, local
+    for r in out["rows"]:
+        assert r["solved"] or r["reasons"], r
+    assert rows["projection"]["accepted"], rows["projection"]["reasons"]
+    assert rows["projection"]["objective"] == pytest.approx(288.29, rel=1e-3)

@@ -589,3 +589,17 @@ def test_dual_panda_weld_rows_are_cheap(rate_models):
     print(f"weld rows {rows.n_instructions()} instructions, Hessian {hess.n_instructions()}")
     assert rows.n_instructions() < 2_500
     assert hess.n_instructions() < 100_000
+
+
+@pytest.mark.parametrize("name", RATE_MODELS)
+def test_constraint_jacobian_equals_the_derivative_of_f_c(rate_models, name):
+    """constraint_jacobian_fun (J from the loop frames' velocities) = d f_c/dx by CasADi's AD
+    of constraint_expr_fun, 1e-12 relative, at 5 random states."""
+    mech, dyn = rate_models(name)
+    x = ca.SX.sym("x", 2 * mech.nv)
+    ad = ca.Function("ad", [x], [ca.jacobian(dyn.constraint_expr_fun()(x), x)])
+    rng = np.random.default_rng(SEED + 10)
+    for _ in range(5):
+        q, v, _ = _random_qva(mech.nv, rng)
+        got, want = np.array(dyn.constraint_jacobian_fun()(np.r_[q, v])), np.array(ad(np.r_[q, v]))
+        assert np.max(np.abs(got - want)) <= RATE_TOL * max(1.0, np.max(np.abs(want)))
