@@ -18,6 +18,17 @@ Usage: python scripts/bench.py [--runs 3] [--N 100] [--examples 1 2]
 
 --env and --switch-args measure variants the same way (the ablations in docs/performance.md),
 e.g. --switch-args "--objective-scaling none" or --env FIVEBAR_PIN_MALLOPT=0.
+
+Element cache (fivebar_pin.ocp.element_cache): by default the measured processes use the
+user's cache ($FIVEBAR_PIN_CACHE or ~/.cache/fivebar_pin/elements) and one untimed run per
+example fills it first, so the table is the warm-cache case (--no-warmup: not filled first);
+--cold-cache gives every run a fresh empty cache (each run compiles: the first-run case);
+--env FIVEBAR_PIN_CACHE=off measures the symbolic element functions.
+
+Bytecode: an installed package has its .pyc files; a process started with
+PYTHONDONTWRITEBYTECODE=1 (as some sandboxes set it) compiles every module again (about
+0.1 s). The measured processes get PYTHONPYCACHEPREFIX=<temp dir> and no
+PYTHONDONTWRITEBYTECODE unless --env sets them; the header says which.
 """
 
 from __future__ import annotations
@@ -38,19 +49,38 @@ TARGETS = {1: {"wall_s": 1.0, "time_solve_s": 0.25, "time_guess_s": 0.1},
 REPLAN_TARGET_S = 0.1
 
 
-def one_run(example: int, N: int, extra_args=(), env=None) -> dict:
+PYCACHE = os.path.join(tempfile.gettempdir(), "fivebar_pin-bench-pycache")
+
+
+def child_env(env=None, cold_cache: str | None = None) -> dict:
+    """The measured process' environment: bytecode cached under PYCACHE (unless ``env``
+    says otherwise), ``env`` on top, a fresh element cache for --cold-cache."""
+    out = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    out["PYTHONPYCACHEPREFIX"] = PYCACHE
+    out.update(env or {})
+    if cold_cache is not None:
+        out["FIVEBAR_PIN_CACHE"] = cold_cache
+    return out
+
+
+def one_run(example: int, N: int, extra_args=(), env=None, cold_cache: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "fivebar_pin.cli", "switch", "--example", str(example),
                "--N", str(N), "--out", tmp, "--json", "--quiet", *extra_args]
         before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600,
-                              env={**os.environ, **(env or {})})
+                              env=child_env(env, os.path.join(tmp, "elements") if cold_cache
+                                            else None))
         wall = time.perf_counter() - t0
         peak_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
         if proc.returncode not in (0, 1):
             raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stderr}")
         s = json.loads(proc.stdout)
+        warned = [ln for ln in proc.stderr.splitlines() if "ElementCacheWarning" in ln
+                  or "element cache" in ln or "element functions" in ln]
+        if warned:
+            print(f"         (run warned: {warned[0].strip()})")
         return {"wall_s": wall, "time_build_s": s["time_build_s"],
                 "time_guess_s": s["time_guess_s"], "time_solve_s": s["time_solve_s"],
                 "iterations": s["iterations"], "per_iter_ms": 1e3 * s["time_per_iteration_s"],
@@ -66,6 +96,10 @@ def main(argv=None) -> int:
     parser.add_argument("--env", nargs="+", default=[], metavar="KEY=VALUE",
                         help="environment of the measured processes")
     parser.add_argument("--switch-args", default="", help="extra `fivebar-pin switch` arguments")
+    parser.add_argument("--cold-cache", action="store_true",
+                        help="every run with a fresh, empty element cache (each compiles)")
+    parser.add_argument("--no-warmup", action="store_true",
+                        help="do not fill the element cache with an untimed run first")
     parser.add_argument("--replan", action="store_true",
                         help="measure replanning (in-process) instead of the examples")
     parser.add_argument("--replan-mm", type=float, default=2.0,
@@ -80,12 +114,22 @@ def main(argv=None) -> int:
     extra = shlex.split(args.switch_args)
     cols = ["wall_s", "time_build_s", "time_guess_s", "time_solve_s", "iterations",
             "per_iter_ms", "peak_MB"]
+    probe = child_env(env)
+    cache = ("fresh per run (cold)" if args.cold_cache else
+             "off" if probe.get("FIVEBAR_PIN_CACHE", "").lower() == "off" else
+             ("not warmed" if args.no_warmup else "warm") + " ("
+             + (probe.get("FIVEBAR_PIN_CACHE") or "default location") + ")")
+    bytecode = ("not written (PYTHONDONTWRITEBYTECODE)" if probe.get("PYTHONDONTWRITEBYTECODE")
+                else f"cached in {probe.get('PYTHONPYCACHEPREFIX') or '__pycache__'}")
     print(f"median of {args.runs} runs, N = {args.N}, Nc = 4, load average "
-          f"{os.getloadavg()[0]:.2f} (peak_MB: largest child resident set so far)"
+          f"{os.getloadavg()[0]:.2f} (peak_MB: largest child resident set so far); element "
+          f"cache {cache}; bytecode {bytecode}"
           + (f"; env {env}" if env else "") + (f"; switch {args.switch_args}" if extra else ""))
     print(f"{'example':8s} " + " ".join(f"{c:>13s}" for c in cols) + "  accepted  joule_J")
     for k in args.examples:
-        runs = [one_run(k, args.N, extra, env) for _ in range(args.runs)]
+        if not (args.cold_cache or args.no_warmup):
+            one_run(k, args.N, extra, env)  # fills the element cache and the bytecode cache
+        runs = [one_run(k, args.N, extra, env, args.cold_cache) for _ in range(args.runs)]
         med = {c: statistics.median(r[c] for r in runs) for c in cols}
         print(f"{k:<8d} " + " ".join(f"{med[c]:13.3f}" for c in cols)
               + f"  {all(r['accepted'] for r in runs)!s:8s}  {runs[0]['joule_J']:.4f}")
@@ -136,8 +180,10 @@ def bench_replan(runs: int, N: int, move_mm: float) -> int:
     solve = statistics.median(row[1] for row in to_moved)
     call = statistics.median(row[2] for row in to_moved)
     rel = max(abs(row[4] / cold.summary["joule_energy_J"] - 1) for row in to_moved)
+    compiled = planner._nlp.compiled
     print(f"replan Example 1, N = {N}: goal moved {move_mm:g} mm in x and back, {runs} runs, "
-          f"load average {os.getloadavg()[0]:.2f}")
+          f"load average {os.getloadavg()[0]:.2f}, element functions "
+          + (f"compiled ({compiled.path})" if compiled is not None else "symbolic"))
     print(f"cold solve of the moved goal: {cold.summary['iterations']} iterations, "
           f"{cold.summary['time_solve_s']:.3f} s, {cold.summary['joule_energy_J']:.6f} J")
     print(f"replan (median): IPOPT {solve:.3f} s, whole call {call:.3f} s, iterations "

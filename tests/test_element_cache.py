@@ -102,7 +102,7 @@ def test_a_cache_hit_loads_without_compiling_or_deriving(problem, pair, shared_c
         raise AssertionError("a cache hit derived the element symbolically")
 
     monkeypatch.setattr(CollocationNLP, "_symbolic_element_functions", no_derivation)
-    monkeypatch.setattr(element_cache.subprocess, "run", no_derivation)
+    monkeypatch.setattr("subprocess.run", no_derivation)
     again = CollocationNLP(problem, SMALL, element_cache=shared_cache)
     assert again.compiled is not None and again.compiled.path == entry
     assert element_cache.compile_count == compiles

@@ -34,8 +34,6 @@ import hashlib
 import json
 import os
 import shutil
-import subprocess
-import tempfile
 import time
 import warnings
 from dataclasses import dataclass
@@ -182,6 +180,9 @@ def store(directory: Path, key: str, functions: list, meta: dict) -> CompiledEle
     None (with one warning) when there is no compiler, the compile fails or the directory
     cannot be written: the caller keeps its symbolic functions.
     """
+    import subprocess  # only on a miss (about 10 ms of imports a hit does not need)
+    import tempfile
+
     global compile_count
     cc = compiler()
     if cc is None:

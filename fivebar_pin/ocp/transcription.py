@@ -60,8 +60,17 @@ from .limits import limits_report
 from .problem import SwitchProblem
 from .transcriptions import ElementContext, Method, Transcription, transcription_for
 
-# element functions are evaluated on this many threads (FIVEBAR_PIN_THREADS overrides)
-_THREADS = int(os.environ.get("FIVEBAR_PIN_THREADS", max(1, min(os.cpu_count() or 1, 4))))
+# Symbolic element functions are evaluated on this many threads (FIVEBAR_PIN_THREADS
+# overrides); compiled ones on one: 100 compiled element Hessians take about 1.1-1.5 ms
+# serially and no less on 2 threads (thread start and join cost what the split saves;
+# docs/performance.md), while CasADi's SX virtual machine gains from 2 threads.
+_THREADS_ENV = os.environ.get("FIVEBAR_PIN_THREADS")
+_THREADS = int(_THREADS_ENV or max(1, min(os.cpu_count() or 1, 4)))
+
+
+def _mapped_function(fun: ca.Function, count: int, threads: int) -> ca.Function:
+    """``fun`` mapped over ``count`` columns, on ``threads`` threads (1: serial)."""
+    return fun.map(count, "thread", threads) if threads > 1 else fun.map(count)
 
 
 MAX_NC = 10  # collocation points per element: beyond this the nodes' weights lose accuracy
@@ -304,6 +313,8 @@ class CollocationNLP:
                     self._use_compiled(entry)
         self._knot_functions(terms, h_of=lambda zk: zk[2 * lay.m] / lay.N if lay.n_time
                              else self.h)
+        #: threads the mapped element functions run on
+        self.threads = _THREADS if (_THREADS_ENV or self.compiled is None) else 1
 
     def _cache_directory(self) -> Path | None:
         option = self._cache_option
@@ -492,7 +503,7 @@ class CollocationNLP:
         Z, P = self._element_arguments(w, p)
 
         def mapped(fun, *args, count=N):
-            return fun.map(count, "thread", _THREADS)(*args)
+            return _mapped_function(fun, count, self.threads)(*args)
 
         f, g = self._objective_and_constraints(self._f_g, self._f_cost, w, Z, P)
 
@@ -567,13 +578,14 @@ class CollocationNLP:
         """MX f and g of the whole NLP from the element functions ``f_g`` and ``f_cost``
         (the kept rows of every element; the knot terms added to f)."""
         N = self.settings.N
-        G = ca.vec(f_g.map(N, "thread", _THREADS)(Z, *P))
+        threads = self.threads if f_g is self._f_g else _THREADS  # the lazy symbolic nlp
+        G = ca.vec(_mapped_function(f_g, N, threads)(Z, *P))
         g = G[np.flatnonzero(self._keep.ravel()).tolist()]
-        f = ca.sum2(f_cost.map(N, "thread", _THREADS)(Z))
+        f = ca.sum2(_mapped_function(f_cost, N, threads)(Z))
         if self._f_knot is not None:
             kidx = self._knot_index()
             ZK = ca.reshape(w[kidx.ravel(order="F").tolist()], kidx.shape[0], N - 1)
-            f = f + ca.sum2(self._f_knot.map(N - 1, "thread", _THREADS)(ZK))
+            f = f + ca.sum2(_mapped_function(self._f_knot, N - 1, threads)(ZK))
         return f, g
 
     @property
