@@ -93,9 +93,10 @@ def test_generator_reproduces_the_shipped_model(tmp_path):
 
 @pytest.mark.slow
 def test_benchmark_is_accepted_within_every_limit(mech, start_goal):
-    """N = 10, Nc = 3, T = 3 s from a linear guess (measured: 289 iterations, accepted,
-    velocity and effort limits active, 288 J; build 87 s and solve 134 s on a loaded
-    machine, docs/performance.md)."""
+    """N = 10, Nc = 3, T = 3 s from a linear guess (fivebar_pin.examples.DUAL_PANDA; measured:
+    300 iterations, accepted, velocity and effort limits active, 288.29 J; with the loop
+    frames' accelerations from a forward pass, build 44.6 s and solve 84.1 s at load 7,
+    against 89.7 s and 220.8 s for the Jacobian-of-J-v rows, docs/performance.md)."""
     from fivebar_pin.ocp.problem import SwitchProblem
     from fivebar_pin.ocp.transcription import TranscriptionSettings
     from fivebar_pin.planner import plan_switch
@@ -106,5 +107,6 @@ def test_benchmark_is_accepted_within_every_limit(mech, start_goal):
                          quiet=True)
     s = result.summary
     assert s["accepted"], s["rejection_reasons"]
+    assert s["joule_energy_J"] == pytest.approx(288.29, rel=1e-3)
     for kind, use in s["limits"]["use"].items():
         assert use["use"] <= 1 + 1e-6, (kind, use)
