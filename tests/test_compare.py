@@ -105,11 +105,12 @@ def test_cli_compare_json_rows(tmp_path, capsys, monkeypatch):
 
 
 @pytest.mark.slow
-def test_cli_compare_dual_panda_every_method_solves_or_says_why(capsys):
+def test_cli_compare_dual_panda_every_method_solves_or_says_why(capsys, monkeypatch):
     """`fivebar-pin compare --example dual-panda --json` (the dual-Panda benchmark's mesh,
     N = 10, Nc = 3, T = 3 s, linear guess; minutes: docs/performance.md): one row per
     transcription, each solved or with its reasons; the projection method (the benchmark's)
     accepted with the benchmark's optimum (measured 288.29 J, 0.1 % here)."""
+    monkeypatch.setenv("FIVEBAR_PIN_CACHE", "off")  # see test_dual_panda's benchmark test
     rc = cli.main(["compare", "--example", "dual-panda", "--json", "--quiet"])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)

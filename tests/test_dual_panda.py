@@ -92,7 +92,7 @@ def test_generator_reproduces_the_shipped_model(tmp_path):
 
 
 @pytest.mark.slow
-def test_benchmark_is_accepted_within_every_limit(mech, start_goal):
+def test_benchmark_is_accepted_within_every_limit(mech, start_goal, monkeypatch):
     """N = 10, Nc = 3, T = 3 s from a linear guess (fivebar_pin.examples.DUAL_PANDA; measured:
     300 iterations, accepted, velocity and effort limits active, 288.29 J; with the loop
     frames' accelerations from a forward pass, build 44.6 s and solve 84.1 s at load 7,
@@ -101,6 +101,9 @@ def test_benchmark_is_accepted_within_every_limit(mech, start_goal):
     from fivebar_pin.ocp.transcription import TranscriptionSettings
     from fivebar_pin.planner import plan_switch
 
+    # symbolic element functions: gcc -O1 on this element's ~900k instructions was still
+    # compiling after 13 min (3 GB) when tried, docs/performance.md
+    monkeypatch.setenv("FIVEBAR_PIN_CACHE", "off")
     q0, qg = start_goal
     problem = SwitchProblem(mech, np.r_[q0, 0 * q0], np.r_[qg, 0 * qg], horizon=3.0)
     result = plan_switch(problem, TranscriptionSettings(N=10, Nc=3), guess="linear",
