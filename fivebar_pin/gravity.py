@@ -4,8 +4,8 @@
 - URDF, planar, drawn in the xy plane (every revolute axis along z): gravity along -z would
   be normal to the plane and produce no torque at all, and this project's planar models
   (the paper's five-bar, drawn with y up) are drawn that way: g = (0, -9.81, 0).
-- URDF, planar in another plane (normal not along z): z is up and lies in the plane, so
-  g = (0, 0, -9.81).
+- URDF, planar in another plane (normal not along z): z is up (in the plane when it is
+  vertical; a tilted plane feels the in-plane part), so g = (0, 0, -9.81).
 - MJCF: the file's ``<option gravity>`` (or MuJoCo's default 0 0 -9.81, or zero when the file
   disables gravity), which :mod:`fivebar_pin.formats.mjcf` reads; never overridden here.
 - An explicit gravity (``--gravity``, ``gravity=`` of the loaders) always wins.
@@ -55,8 +55,12 @@ def default_gravity(file_format: str, plane_normal=None, mjcf_gravity=None,
         if abs(abs(n[2]) - 1.0) < _ALONG_Z_TOL:
             return GravityChoice((0.0, -G, 0.0), "URDF, planar in the xy plane: -y "
                                                  "(-z would be normal to the plane)")
-        return GravityChoice((0.0, 0.0, -G), "URDF, planar in a vertical plane: -z (REP 103: "
-                                             "z up)")
+        if abs(n[2]) < _ALONG_Z_TOL:
+            return GravityChoice((0.0, 0.0, -G), "URDF, planar in a vertical plane: -z (REP 103: "
+                                                 "z up)")
+        normal = ", ".join(f"{x:.3g}" for x in n)
+        return GravityChoice((0.0, 0.0, -G), f"URDF, planar in a tilted plane (normal {normal}):"
+                                             " -z (REP 103: z up)")
     return GravityChoice((0.0, 0.0, -G), "URDF, spatial: -z (REP 103: z up)")
 
 

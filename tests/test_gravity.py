@@ -132,3 +132,9 @@ def test_the_solution_report_states_the_gravity_and_why(tmp_path, gravity, reaso
     vector = [0.0, 0.0, -9.81] if gravity is None else list(gravity)
     assert report["vector_mps2"] == vector and report["reason"] == reason
     assert report["text"] == describe(vector)
+
+
+def test_a_tilted_plane_gets_minus_z_and_says_tilted():
+    choice = default_gravity("urdf", plane_normal=[0.0, 1.0, 1.0])
+    assert choice.vector == (0.0, 0.0, -9.81)
+    assert choice.reason == "URDF, planar in a tilted plane (normal 0, 0.707, 0.707): -z (REP 103: z up)"

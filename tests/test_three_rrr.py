@@ -32,8 +32,8 @@ REPO = Path(__file__).resolve().parents[1]
 URDF = REPO / "models" / "three_rrr.urdf"
 IN_PLANE_GRAVITY = (0.0, 0.0, -9.81)  # [m/s^2] along -z, in the plane: the file's default
 # [m/s^2] along -y, normal to the plane: mounted horizontally, as the switch tests were made
-# (with the file's default -z they need a finer mesh: at N = 25 and 30 the (0.02, -0.02, 0)
-# switch is rejected, element energy balance off by 1.5 % and 1.9 %)
+# (with the file's default -z the (0.02, -0.02, 0) switch is rejected at N = 25, 30 and 35:
+# element energy balance off by 1.5 %, 1.9 % and 5.3 %)
 HORIZONTAL_GRAVITY = (0.0, -9.81, 0.0)
 
 
