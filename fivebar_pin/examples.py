@@ -4,6 +4,10 @@ Configurations are given in the paper's absolute angles q = [phi, psi, rho, thet
 and mapped to Pinocchio's relative joint angles by :mod:`fivebar_pin.fivebar`. The paper's
 q_F are rounded to three decimals and lie 0.2-0.4 mm off the loop closure; they are
 projected onto the manifold (nearest point) and the distance moved is reported.
+
+Beyond the paper: :data:`EXAMPLES`, the shipped benchmarks that ``--example NAME`` names
+(:class:`Example`: model file, start and goal, mesh, guess, gravity), so far ``dual-panda``
+(:data:`DUAL_PANDA`, issue 13).
 """
 
 from __future__ import annotations

@@ -37,7 +37,10 @@ def is_redundant(mechanism) -> bool:
 def minimum_norm_inverse_dynamics_fun(dynamics: SymbolicDynamics) -> ca.Function:
     """(q, v, a) -> (tau, lambda): the minimum-norm torques of Eq. (7) (module docstring),
     by a dense LAPACK QR of the KKT system (size m + nc + nv). Any actuation: for a square
-    [B J^T] this is the unique solution."""
+    [B J^T] this is the unique solution. Under redundant actuation it is what
+    ``dynamics.constrained_inverse_dynamics_fun`` (and so ``static_torques``, the
+    re-simulation's holding torque and the guesses' torques) computes, with the model's
+    springs and dampers included there; this one is the bare RNEA's."""
     mech = dynamics.mechanism
     nv, m, nc = mech.nv, mech.n_actuated, mech.n_constraints
     q, v, a = (ca.SX.sym(s, nv) for s in "qva")
