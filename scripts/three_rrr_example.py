@@ -10,12 +10,18 @@ working mode -1, assembly mode -1; goals by leg inverse kinematics, as the CLI's
   platform turns -1.0 rad about its centre;
 - ``turn``: leg 1's goal of ``leg1`` with elbow B1 one turn (2 pi) away: refused up front.
 
+Gravity: the file's default (-z, in the mechanism's x-z plane: a vertical 3-RRR holding its
+weight) or, with ``--horizontal``, -y (normal to the plane: mounted on a table, no gravity
+torque; how issue 11's targets were first measured and how tests/test_three_rrr.py's switch
+tests load it).
+
 For each case: the default guess (``auto``) solved ``--repeat`` times (median solve time
 and iterations), and the best accepted Joule heat over every seed (each task-space family
 member, Case II coarse-to-fine and direct). Prints one table; ``--markdown`` prints the rows
 for docs/results.md. Timings depend on the machine's load: the script prints ``uptime``.
 
 Usage: python scripts/three_rrr_example.py [--N 50] [--repeat 3] [--cases leg1 legs23 ...]
+       [--horizontal] [--markdown]
 """
 
 from __future__ import annotations
@@ -42,6 +48,7 @@ from fivebar_pin.planner import plan_switch  # noqa: E402
 
 URDF = REPO / "models" / "three_rrr.urdf"
 HORIZON_S = 1.5
+HORIZONTAL_GRAVITY = (0.0, -9.81, 0.0)  # [m/s^2] normal to the x-z plane: no gravity torque
 CASES = {  # pose (x, z, phi) [m, m, rad], working modes, assembly mode
     "leg1": ((0.04, -0.02, 0.3), (1, -1, -1), -1),
     "legs23": ((0.02, -0.02, 0.0), (-1, 1, 1), -1),
@@ -100,6 +107,7 @@ def run_case(mech, case: str, n: int, repeat: int) -> dict:
            "guess_s": statistics.median(r.summary["time_guess_s"] for r in runs),
            "crossings": {k: [round(t, 3) for t in v] for k, v in first["crossings_s"].items()
                          if v},
+           "rejection": "; ".join(runs[0].rejection_reasons),
            "goal_modes_ok": runs[0].summary["labels"]["asked_modes"]["working"]
            == list(mode_kinematics(mech).working_modes(runs[0].q[-1]))}
     best = (np.inf, None)
@@ -122,21 +130,27 @@ def main() -> None:
     parser.add_argument("--cases", nargs="+", default=[*CASES, "turn"],
                         choices=[*CASES, "turn"])
     parser.add_argument("--markdown", action="store_true")
+    parser.add_argument("--horizontal", action="store_true",
+                        help="gravity -y, normal to the plane (default: the file's, -z)")
     args = parser.parse_args()
-    mech = Mechanism.from_urdf(URDF)
+    mech = Mechanism.from_urdf(URDF, gravity=HORIZONTAL_GRAVITY if args.horizontal else None)
+    g = np.asarray(mech.model.gravity.linear).round(3).tolist()
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} "
-          f"(1, 5, 15 min), N = {args.N}, T = {HORIZON_S} s, repeat {args.repeat}")
+          f"(1, 5, 15 min), N = {args.N}, T = {HORIZON_S} s, repeat {args.repeat}, gravity "
+          f"{g} m/s^2")
     for case in args.cases:
         row = run_case(mech, case, args.N, args.repeat)
         if case == "turn":
             print(f"{case:9s} refused in {row.get('time_s', float('nan')):.2f} s: {row['refused']}")
             continue
-        ratio = row["joule_J"] / row["best_joule_J"] if np.isfinite(row["best_joule_J"]) else None
+        ratio = (f"{row['joule_J'] / row['best_joule_J']:.3f}" if np.isfinite(row["best_joule_J"])
+                 else "none: no seed accepted")
         line = (f"{case:9s} accepted {row['accepted']}  Joule {row['joule_J']:.4e} J  best "
-                f"{row['best_joule_J']:.4e} J ({row['best_seed']}, ratio {ratio:.3f})  "
+                f"{row['best_joule_J']:.4e} J ({row['best_seed']}, ratio {ratio})  "
                 f"iterations {row['iterations']}  solve {row['solve_s']:.2f} s  guess "
                 f"{row['guess_s']:.2f} s  seed {row['guess']} [{row['strategy']}]  goal modes "
-                f"as asked {row['goal_modes_ok']}  crossings {row['crossings']}")
+                f"as asked {row['goal_modes_ok']}  crossings {row['crossings']}"
+                + (f"  rejected: {row['rejection']}" if row["rejection"] else ""))
         if args.markdown:
             line = (f"| {case} | {row['accepted']} | {row['joule_J']:.4e} | "
                     f"{row['best_joule_J']:.4e} ({row['best_seed']}) | {row['iterations']} | "
