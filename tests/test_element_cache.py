@@ -248,3 +248,17 @@ def test_plan_switch_uses_the_cache_from_the_environment(problem, tmp_path, monk
     assert result.summary["solved"]
     assert len(_entries(tmp_path)) == 1
     assert os.access(_entries(tmp_path)[0] / element_cache.LIBRARY, os.R_OK)
+
+
+def test_build_directories_of_killed_processes_are_removed_after_an_hour(tmp_path):
+    """A process killed while compiling leaves <key>.tmp-XXXX; the next compile in that cache
+    deletes those older than 1 h and leaves a younger one (another process may be using it)
+    and the entries alone."""
+    old, young, entry = (tmp_path / "abc.tmp-old", tmp_path / "abc.tmp-young", tmp_path / "k")
+    for d in (old, young, entry):
+        d.mkdir()
+        (d / "elements.c").write_text("int x;")
+    two_hours_ago = os.path.getmtime(old) - 7200
+    os.utime(old, (two_hours_ago, two_hours_ago))
+    element_cache._remove_stale(tmp_path)
+    assert not old.exists() and young.is_dir() and entry.is_dir()

@@ -12,12 +12,23 @@ import pytest
 from fivebar_pin import fivebar as fb
 from fivebar_pin.batch.winding import choose_winding, goal_windings, nearest_winding
 from fivebar_pin.examples import example_configurations, load_fivebar
+from fivebar_pin.ocp import element_cache
 from fivebar_pin.ocp.problem import SwitchProblem
 from fivebar_pin.ocp.transcription import CollocationNLP, TranscriptionSettings
 from fivebar_pin.planner import plan_switch
 from fivebar_pin.replan import Replanner, WarmStart, replan
 
 SETTINGS = TranscriptionSettings(N=20)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def element_cache_dir(tmp_path_factory):
+    """Replans use compiled element functions where a compiler exists (one compile for the
+    module, in a temporary cache: never the user's)."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("FIVEBAR_PIN_CACHE", str(tmp_path_factory.mktemp("elements")))
+    yield
+    mp.undo()
 
 
 @pytest.fixture(scope="module")
@@ -82,6 +93,8 @@ def test_replanner_in_a_loop_reuses_its_nlp(fivebar, goal_cfg, first):
         for key in ("lbw", "ubw", "lbg", "ubg"):
             np.testing.assert_array_equal(getattr(nlp, key), getattr(fresh, key))
     assert planner.nlp_for(problem)[0].jac_g is planner.nlp_for(problem)[0].jac_g
+    # with a compiler, the replans ran on the compiled element functions (same optimum)
+    assert (planner._nlp.compiled is not None) == (element_cache.compiler() is not None)
     # the optimum moves smoothly with the goal (0.1601 J at dx = 0)
     assert all(abs(e - 0.1601) < 0.005 for e in energies)
 

@@ -20,6 +20,13 @@ from fivebar_pin.ocp.problem import SwitchProblem
 from fivebar_pin.ocp.solve import SolverOptions, solve_nlp
 from fivebar_pin.ocp.transcription import CollocationNLP, Layout, Method, TranscriptionSettings
 
+@pytest.fixture(autouse=True)
+def symbolic_elements(monkeypatch):
+    """The symbolic element functions: this file tests their assembly (compiled ones are
+    tests/test_element_cache.py's), and it must not write to the user's element cache."""
+    monkeypatch.setenv("FIVEBAR_PIN_CACHE", "off")
+
+
 SLIDER_URDF = """<?xml version="1.0"?>
 <robot name="slider_1d">
   <link name="base"/>

@@ -172,6 +172,15 @@ def _discard(entry: Path) -> None:
     shutil.rmtree(aside, ignore_errors=True)
 
 
+def _remove_stale(directory: Path, age_s: float = 3600.0) -> None:
+    """Delete build directories left by killed processes (``*.tmp-*``, older than 1 h)."""
+    now = time.time()
+    for path in directory.glob("*.tmp-*"):
+        with contextlib.suppress(OSError):
+            if now - path.stat().st_mtime > age_s:
+                shutil.rmtree(path, ignore_errors=True)
+
+
 def store(directory: Path, key: str, functions: list, meta: dict) -> CompiledElements | None:
     """Generate C for ``functions``, compile, write the entry ``key`` atomically, load it.
 
@@ -192,6 +201,7 @@ def store(directory: Path, key: str, functions: list, meta: dict) -> CompiledEle
     directory = Path(directory)
     try:
         directory.mkdir(parents=True, exist_ok=True)
+        _remove_stale(directory)
         tmp = Path(tempfile.mkdtemp(prefix=f"{key[:16]}.tmp-", dir=directory))
     except OSError as exc:
         _warn(f"element cache {directory} is not writable ({exc}): element functions stay "
