@@ -164,19 +164,30 @@ class Replanner:
         bounds of ``problem`` when only x_start / x_goal differ, else a new one."""
         key = _problem_key(problem)
         t0 = time.perf_counter()
-        if self._nlp is None or key != self._nlp_key:
+        if self._nlp is None or self._keyed(key, problem, self._nlp) != self._nlp_key:
             dyn = self._nlp.dynamics if (self._nlp is not None and self._nlp.problem.mechanism
                                          is problem.mechanism) else SymbolicDynamics(
                                              problem.mechanism)
-            self._nlp, self._nlp_key = CollocationNLP(problem, self.settings, dyn), key
+            self._nlp = CollocationNLP(problem, self.settings, dyn)
+            self._nlp_key = self._keyed(key, problem, self._nlp)
             return self._nlp, time.perf_counter() - t0
         nlp = copy.copy(self._nlp)  # shares the (pure) CasADi functions
         nlp.problem = problem
         lay = nlp.layout
         nlp.lbw, nlp.ubw = self._nlp.lbw.copy(), self._nlp.ubw.copy()
         nlp.lbw[lay.knot(0)] = nlp.ubw[lay.knot(0)] = problem.x_start
-        nlp.lbw[lay.knot(lay.N)] = nlp.ubw[lay.knot(lay.N)] = problem.x_goal
+        if not nlp.tangent_goal:  # else x_N is free and held by its goal rows (rebuilt)
+            nlp.lbw[lay.knot(lay.N)] = nlp.ubw[lay.knot(lay.N)] = problem.x_goal
         return nlp, time.perf_counter() - t0
+
+    @staticmethod
+    def _keyed(key: tuple, problem: SwitchProblem, nlp: CollocationNLP) -> tuple:
+        """``key``, plus the goal when the NLP holds it in its rows (tangent-space goals of
+        basic and Baumgarte: Z^T (x_N - x_goal) = 0 has x_goal inside the element, so only
+        a new NLP reaches a new goal; the bounds alone would keep the old one)."""
+        if nlp.tangent_goal:
+            return key + (np.asarray(problem.x_goal, float).tobytes(),)
+        return key
 
     # ------------------------------------------------------------------ one replan
     def replan(self, problem: SwitchProblem, quiet: bool = True) -> TrajectoryResult:

@@ -14,7 +14,7 @@ from fivebar_pin.batch.winding import choose_winding, goal_windings, nearest_win
 from fivebar_pin.examples import example_configurations, load_fivebar
 from fivebar_pin.ocp import element_cache
 from fivebar_pin.ocp.problem import SwitchProblem
-from fivebar_pin.ocp.transcription import CollocationNLP, TranscriptionSettings
+from fivebar_pin.ocp.transcription import CollocationNLP, Method, TranscriptionSettings
 from fivebar_pin.planner import plan_switch
 from fivebar_pin.replan import Replanner, WarmStart, replan
 
@@ -198,3 +198,25 @@ def test_bench_replan_runs_on_a_small_mesh():
     assert "all accepted True" in proc.stdout
     rel = float(proc.stdout.split("max |J / J_cold - 1| = ")[1].split()[0])
     assert rel < 1e-6
+
+
+def test_replan_of_a_tangent_goal_transcription_reaches_the_new_goal(fivebar, goal_cfg):
+    """Basic (plain) holds x_N by goal rows Z^T (x_N - x_goal) = 0 inside the last element
+    (x_N free otherwise: it drifts off the manifold in the normal directions), not by
+    bounds. A replan must rebuild those rows and leave x_N free: before, the second replan
+    reused the first one's rows with x_N fixed by bounds to the new goal (infeasible: the
+    warm start failed and the cold fallback ran). Now: no fallback, and the cold solve's
+    optimum and end state (1e-6; the solver's tolerances are 1e-8)."""
+    settings = TranscriptionSettings(N=10, method=Method.PLAIN)
+    start = plan_switch(moved_goal(fivebar, goal_cfg, 0.0, 0.0), settings, quiet=True)
+    planner = Replanner(start)
+    for dx in (0.001, 0.002):  # the first replan builds its NLP for its goal; the second
+        problem = moved_goal(fivebar, goal_cfg, dx, 0.0)  # is the one that reused it
+        result = planner.replan(problem)
+        assert result.summary["solved"] and not result.summary["replan"]["fallback"]
+    cold = plan_switch(problem, settings, quiet=True)
+    assert result.summary["joule_energy_J"] == pytest.approx(cold.summary["joule_energy_J"],
+                                                             rel=1e-6)
+    np.testing.assert_allclose(result.arrays["q"][-1], cold.arrays["q"][-1], atol=1e-6)
+    assert np.abs(result.arrays["q"][-1] - problem.x_goal[:4]).max() < 2e-3  # drift only
+    assert planner.nlp_for(problem)[0].jac_g is planner._nlp.jac_g  # rebuilt once, reused
