@@ -476,7 +476,7 @@ from fivebar_pin.mechanism import Mechanism  # noqa: E402
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 RATE_MODELS = ("fivebar", "three_rrr", "delta", "rssr", "dual_panda")
-RATE_TOL = 1e-12  # relative to max(1, |reference|): measured worst 4e-15 (dual-Panda)
+RATE_TOL = 1e-12  # relative to max(1, |reference|); measured worst vs the old formulas 3.1e-15 (dual-Panda)
 
 
 @pytest.fixture(scope="module")
