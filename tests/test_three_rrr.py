@@ -225,3 +225,58 @@ def test_example_script_refuses_the_turned_goal():
                           capture_output=True, text=True, timeout=300, cwd=REPO)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "turn" in proc.stdout and "refused" in proc.stdout and "B1" in proc.stdout
+
+
+FLIPS = [(1, -1, -1), (-1, 1, -1), (-1, -1, 1), (1, 1, -1), (1, -1, 1), (-1, 1, 1)]
+
+
+def test_every_accepted_switch_has_the_asked_modes_at_start_and_goal(mech):
+    """Property (issue 11), over a few derandomized hypothesis examples: a goal named as the
+    CLI names it (pose within 3 cm / 0.3 rad, one or two elbows flipped, the start's
+    assembly mode -1 asked: the task-space family), planned with the default guess on a
+    small mesh (N = 25). Every accepted switch has, at t = 0 and t = T, the start's and the
+    asked working and assembly modes, both in its labels (what the CLI prints and saves) and
+    in its own first and last configuration; a switch that is not accepted says why. At
+    least one example must be accepted (not a vacuous property). No shrinking: a failure
+    is reported as found (each example is a solve of a few seconds)."""
+    from argparse import Namespace
+
+    from hypothesis import Phase, given, settings
+    from hypothesis import strategies as st
+
+    from fivebar_pin.switch_targets import resolve_targets
+
+    mk = mode_kinematics(mech)
+    accepted = []
+
+    @settings(max_examples=3, deadline=None, derandomize=True, database=None,
+              phases=(Phase.explicit, Phase.generate))
+    @given(pose=st.tuples(st.floats(-0.03, 0.03), st.floats(-0.03, 0.03), st.floats(-0.3, 0.3)),
+           working=st.sampled_from(FLIPS))
+    def switch(pose, working):
+        args = Namespace(example=None, q_from=None, q_to=None, to_point=None,
+                         to_pose=list(pose), working_mode=list(working), assembly_mode=-1,
+                         output_mode=None)
+        try:
+            x_start, x_goal, labels = resolve_targets(mech, args)
+        except ProblemError as exc:  # an unreachable goal is refused, naming why
+            assert "unreachable" in str(exc)
+            return
+        problem = SwitchProblem(mech, x_start, x_goal, 1.5, labels=labels)
+        result = plan_switch(problem, TranscriptionSettings(N=25), quiet=True)
+        if not result.accepted:
+            assert result.rejection_reasons
+            return
+        lab = result.summary["labels"]
+        assert lab["asked_modes"] == {"working": list(working), "assembly": -1}
+        assert lab["start_modes"]["working"] == list(mk.working_modes(result.q[0])) \
+            == [-1, -1, -1]
+        assert lab["goal_modes"]["working"] == list(mk.working_modes(result.q[-1])) \
+            == list(working)
+        assert lab["start_modes"]["assembly"] == mk.assembly_mode(result.q[0]) == -1
+        assert lab["goal_modes"]["assembly"] == mk.assembly_mode(result.q[-1]) == -1
+        assert np.allclose(mk.task_coordinates(result.q[-1]), pose, atol=1e-9)
+        accepted.append((pose, working))
+
+    switch()
+    assert accepted, "no example was accepted: the property was not exercised"
