@@ -262,3 +262,36 @@ def test_build_directories_of_killed_processes_are_removed_after_an_hour(tmp_pat
     os.utime(old, (two_hours_ago, two_hours_ago))
     element_cache._remove_stale(tmp_path)
     assert not old.exists() and young.is_dir() and entry.is_dir()
+
+
+SCRIPT = """
+import sys, numpy as np
+from fivebar_pin.examples import example_configurations, load_fivebar
+from fivebar_pin.ocp import element_cache
+from fivebar_pin.ocp.problem import SwitchProblem
+from fivebar_pin.ocp.transcription import CollocationNLP, TranscriptionSettings
+mech = load_fivebar()
+q_f = example_configurations(mech)["example1_q_F"].q
+problem = SwitchProblem(mech, np.zeros(8), np.r_[q_f, np.zeros(4)], horizon=1.5)
+nlp = CollocationNLP(problem, TranscriptionSettings(N=3, Nc=4))
+print(element_cache.compile_count, nlp.compiled is not None, nlp.compiled.path.name)
+"""
+
+
+@needs_cc
+def test_two_processes_missing_the_same_key_compile_it_once(tmp_path):
+    """Two processes (as two Dask workers) build the same element at once on an empty
+    cache: one compiles, the other waits on the key's lock and loads that entry."""
+    import subprocess
+    import sys
+
+    env = {**os.environ, element_cache.ENV: str(tmp_path)}
+    procs = [subprocess.Popen([sys.executable, "-c", SCRIPT], env=env, text=True,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+             for _ in range(2)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [err for _, err in outs]
+    rows = [out.split() for out, _ in outs]
+    assert sorted(int(r[0]) for r in rows) == [0, 1]
+    assert all(r[1] == "True" for r in rows) and rows[0][2] == rows[1][2]
+    assert len(_entries(tmp_path)) == 1

@@ -189,10 +189,6 @@ def store(directory: Path, key: str, functions: list, meta: dict) -> CompiledEle
     None (with one warning) when there is no compiler, the compile fails or the directory
     cannot be written: the caller keeps its symbolic functions.
     """
-    import subprocess  # only on a miss (about 10 ms of imports a hit does not need)
-    import tempfile
-
-    global compile_count
     cc = compiler()
     if cc is None:
         _warn("no C compiler (gcc or cc) found: element functions stay symbolic (slower "
@@ -202,6 +198,49 @@ def store(directory: Path, key: str, functions: list, meta: dict) -> CompiledEle
     try:
         directory.mkdir(parents=True, exist_ok=True)
         _remove_stale(directory)
+        lock = _compile_lock(directory / f"{key}.lock")
+    except OSError as exc:
+        _warn(f"element cache {directory} is not writable ({exc}): element functions stay "
+              "symbolic")
+        return None
+    try:
+        with lock:
+            entry = load(directory, key)  # another process compiled it while we waited
+            if entry is not None:
+                return entry
+            return _compile(directory, key, functions, meta, cc)
+    except OSError as exc:  # the lock file could not be opened
+        _warn(f"element cache {directory}: {exc}; element functions stay symbolic")
+        return None
+
+
+@contextlib.contextmanager
+def _compile_lock(path: Path):
+    """An exclusive lock while one key is compiled (flock; none where fcntl is missing):
+    concurrent workers that miss the same key wait for the first compile instead of
+    compiling it again. Correctness does not depend on it (the entry is renamed into
+    place atomically)."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX
+        yield
+        return
+    with open(path, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _compile(directory: Path, key: str, functions: list, meta: dict,
+             cc: str) -> CompiledElements | None:
+    """Generate, compile, record and rename one entry into place (see :func:`store`)."""
+    import subprocess  # only on a miss (about 10 ms of imports a hit does not need)
+    import tempfile
+
+    global compile_count
+    try:
         tmp = Path(tempfile.mkdtemp(prefix=f"{key[:16]}.tmp-", dir=directory))
     except OSError as exc:
         _warn(f"element cache {directory} is not writable ({exc}): element functions stay "
