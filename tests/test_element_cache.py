@@ -92,10 +92,11 @@ def test_compiled_element_functions_equal_the_symbolic_ones(pair):
 def test_a_cache_hit_loads_without_compiling_or_deriving(problem, pair, shared_cache,
                                                          monkeypatch):
     """The second build of the same element: no compiler call (the module's counter), the
-    library and its record untouched (mtime), and no symbolic derivation at all."""
+    library untouched (mtime), its record's text unchanged (its mtime is refreshed: the
+    least-recently-used order), and no symbolic derivation at all."""
     (entry,) = _entries(shared_cache)
     so, record = entry / element_cache.LIBRARY, entry / element_cache.RECORD
-    stamps = (so.stat().st_mtime_ns, record.stat().st_mtime_ns)
+    stamps = (so.stat().st_mtime_ns, record.read_text())
     compiles = element_cache.compile_count
 
     def no_derivation(self, terms):
@@ -106,7 +107,7 @@ def test_a_cache_hit_loads_without_compiling_or_deriving(problem, pair, shared_c
     again = CollocationNLP(problem, SMALL, element_cache=shared_cache)
     assert again.compiled is not None and again.compiled.path == entry
     assert element_cache.compile_count == compiles
-    assert (so.stat().st_mtime_ns, record.stat().st_mtime_ns) == stamps
+    assert (so.stat().st_mtime_ns, record.read_text()) == stamps
     assert again.ng == pair[0].ng and again.group_rows("jump") == pair[0].group_rows("jump")
     meta = json.loads(record.read_text())
     assert meta["so_sha256"] == element_cache._sha256_file(so)
@@ -295,3 +296,15 @@ def test_two_processes_missing_the_same_key_compile_it_once(tmp_path):
     assert sorted(int(r[0]) for r in rows) == [0, 1]
     assert all(r[1] == "True" for r in rows) and rows[0][2] == rows[1][2]
     assert len(_entries(tmp_path)) == 1
+
+
+def test_the_least_recently_used_entries_beyond_the_limit_are_deleted(tmp_path):
+    """A bounded cache: every source edit makes new keys. Entries are ordered by their
+    record's mtime (a hit refreshes it); the newest ``limit`` and the one just written stay."""
+    for i in range(5):
+        entry = tmp_path / f"key{i}"
+        entry.mkdir()
+        (entry / element_cache.RECORD).write_text("{}")
+        os.utime(entry / element_cache.RECORD, (1000.0 + i, 1000.0 + i))
+    element_cache._prune(tmp_path, keep="key0", limit=2)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["key0", "key3", "key4"]

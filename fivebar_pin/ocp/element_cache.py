@@ -49,6 +49,10 @@ FORMAT = 1
 #: and are not faster; -O0 compiles in 0.7 s and is about 30 % slower than -O1.
 CFLAGS = ("-O1", "-shared", "-fPIC")
 LIBRARY, RECORD = "elements.so", "meta.json"
+#: entries kept per cache directory (about 0.35 MB each): after a compile, the least
+#: recently used beyond this are deleted (a hit refreshes its record's mtime). Every source
+#: edit makes new keys, so without a bound a working tree's cache only grows.
+MAX_ENTRIES = 64
 
 #: compiles done by this process (the tests' evidence that a cache hit does not compile)
 compile_count = 0
@@ -154,6 +158,8 @@ def load(directory: Path, key: str) -> CompiledElements | None:
             functions = {name: ca.external(name, importer) for name in meta["shapes"]}
             problem = _check_functions(functions, meta)
             if problem is None:
+                with contextlib.suppress(OSError):
+                    os.utime(record)  # most recently used (see MAX_ENTRIES)
                 return CompiledElements(entry, functions, meta)
     except (OSError, ValueError, KeyError, TypeError, RuntimeError) as exc:
         problem = f"it cannot be read ({type(exc).__name__}: {str(exc).splitlines()[0]})"
@@ -170,6 +176,20 @@ def _discard(entry: Path) -> None:
     except OSError:
         return
     shutil.rmtree(aside, ignore_errors=True)
+
+
+def _prune(directory: Path, keep: str, limit: int | None = None) -> None:
+    """Delete the least recently used entries beyond ``limit`` (default MAX_ENTRIES),
+    never ``keep``."""
+    limit = MAX_ENTRIES if limit is None else limit
+    entries = []
+    for record in directory.glob(f"*/{RECORD}"):
+        with contextlib.suppress(OSError):
+            entries.append((record.stat().st_mtime, record.parent))
+    entries.sort(reverse=True)
+    for _, entry in entries[limit:]:
+        if entry.name != keep:
+            _discard(entry)
 
 
 def _remove_stale(directory: Path, age_s: float = 3600.0) -> None:
@@ -284,6 +304,7 @@ def _compile(directory: Path, key: str, functions: list, meta: dict,
             shutil.rmtree(tmp, ignore_errors=True)
         else:
             tmp = None
+        _prune(directory, keep=key)
         return load(directory, key)
     except (OSError, RuntimeError) as exc:
         _warn(f"element cache: {type(exc).__name__}: {str(exc).splitlines()[0]}; element "
