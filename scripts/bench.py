@@ -14,7 +14,8 @@ with re-projection and verification) and compared with a cold solve of the moved
 (target: within 1 % in <= 0.1 s).
 
 Usage: python scripts/bench.py [--runs 3] [--N 100] [--examples 1 2]
-           [--env KEY=VALUE ...] [--switch-args "..."] [--replan [--replan-mm 2]]
+           [--env KEY=VALUE ...] [--switch-args "..."] [--cold-cache | --no-warmup]
+           [--replan [--replan-mm 2] [--ab-cache]]
 
 --env and --switch-args measure variants the same way (the ablations in docs/performance.md),
 e.g. --switch-args "--objective-scaling none" or --env FIVEBAR_PIN_MALLOPT=0.
@@ -102,10 +103,15 @@ def main(argv=None) -> int:
                         help="do not fill the element cache with an untimed run first")
     parser.add_argument("--replan", action="store_true",
                         help="measure replanning (in-process) instead of the examples")
+    parser.add_argument("--ab-cache", action="store_true",
+                        help="with --replan: alternate compiled and symbolic element functions "
+                             "in one process (two Replanners) and compare them")
     parser.add_argument("--replan-mm", type=float, default=2.0,
                         help="goal move [mm] for --replan (default 2)")
     args = parser.parse_args(argv)
     if args.replan:
+        if args.ab_cache:
+            return bench_replan_ab(args.runs, args.N, args.replan_mm)
         return bench_replan(args.runs, args.N, args.replan_mm)
     bad = [item for item in args.env if "=" not in item or item.startswith("=")]
     if bad:
@@ -191,6 +197,72 @@ def bench_replan(runs: int, N: int, move_mm: float) -> int:
           f"all accepted {all(row[5] for row in rows)}, max |J / J_cold - 1| = {rel:.1e}")
     print(f"         IPOPT: median {solve:.3f} s / target {REPLAN_TARGET_S} s = "
           f"{solve / REPLAN_TARGET_S:.2f}x")
+    return 0
+
+
+def bench_replan_ab(runs: int, N: int, move_mm: float) -> int:
+    """The replan of :func:`bench_replan`, alternating a Replanner on compiled element
+    functions (the element cache) with one on symbolic ones, ``runs`` times each, in one
+    process: the comparison that a loaded machine does not blur as much as separate runs."""
+    import numpy as np
+
+    from fivebar_pin.examples import example_configurations, load_fivebar
+    from fivebar_pin.ocp import element_cache
+    from fivebar_pin.ocp.problem import SwitchProblem
+    from fivebar_pin.ocp.transcription import TranscriptionSettings
+    from fivebar_pin.planner import plan_switch
+    from fivebar_pin.replan import Replanner
+    from fivebar_pin import fivebar as fb
+
+    if element_cache.cache_dir() is None:
+        print("--ab-cache needs the element cache (FIVEBAR_PIN_CACHE is off)")
+        return 2
+    mech = load_fivebar()
+    cfg = example_configurations(mech)["example1_q_F"]
+    settings = TranscriptionSettings(N=N)
+
+    def problem_at(dx: float) -> SwitchProblem:
+        p = fb.end_effector(cfg.q_paper) + np.array([dx, 0.0])
+        want = (fb.input_mode(cfg.q_paper), fb.output_mode(cfg.q_paper))
+        q = next(s for s in fb.inverse_kinematics(p, q_ref=cfg.q_paper)
+                 if (fb.input_mode(s), fb.output_mode(s)) == want)
+        q = fb.q_paper_to_pinocchio(q, mech.joint_names)
+        return SwitchProblem(mech, np.zeros(8), np.r_[q, np.zeros(4)], horizon=1.5)
+
+    base, moved = problem_at(0.0), problem_at(1e-3 * move_mm)
+    first = plan_switch(base, settings, quiet=True)
+    planners, saved = {}, os.environ.get(element_cache.ENV)
+    try:
+        for mode in ("compiled", "symbolic"):
+            if mode == "symbolic":
+                os.environ[element_cache.ENV] = "off"
+            planners[mode] = Replanner(first)
+            planners[mode].replan(base)
+    finally:
+        if saved is None:
+            os.environ.pop(element_cache.ENV, None)
+        else:
+            os.environ[element_cache.ENV] = saved
+    if planners["compiled"]._nlp.compiled is None:
+        print("the element functions could not be compiled (see the warning above)")
+        return 2
+    rows = {mode: [] for mode in planners}
+    for _ in range(runs):
+        for mode, planner in planners.items():
+            c0 = time.process_time()
+            r = planner.replan(moved)
+            rows[mode].append((r.summary["time_solve_s"], r.summary["replan"]["time_call_s"],
+                               time.process_time() - c0, r.summary["iterations"],
+                               r.summary["joule_energy_J"]))
+            planner.replan(base)
+    print(f"replan Example 1, N = {N}: goal moved {move_mm:g} mm in x and back, compiled and "
+          f"symbolic element functions alternating, {runs} runs each, load average "
+          f"{os.getloadavg()[0]:.2f}")
+    for mode, r in rows.items():
+        print(f"{mode:9s} IPOPT median {statistics.median(x[0] for x in r):.3f} s (min "
+              f"{min(x[0] for x in r):.3f}), whole call {statistics.median(x[1] for x in r):.3f}"
+              f" s, CPU of the call {statistics.median(x[2] for x in r):.3f} s, iterations "
+              f"{statistics.median(x[3] for x in r):g}, J {r[0][4]:.10f}")
     return 0
 
 
