@@ -81,7 +81,7 @@ def one_run(example: int, N: int, extra_args=(), env=None, cold_cache: bool = Fa
         warned = [ln for ln in proc.stderr.splitlines() if "ElementCacheWarning" in ln
                   or "element cache" in ln or "element functions" in ln]
         if warned:
-            print(f"         (run warned: {warned[0].strip()})")
+            print(f"(run warned: {warned[0].strip()})", file=sys.stderr)
         return {"wall_s": wall, "time_build_s": s["time_build_s"],
                 "time_guess_s": s["time_guess_s"], "time_solve_s": s["time_solve_s"],
                 "iterations": s["iterations"], "per_iter_ms": 1e3 * s["time_per_iteration_s"],
