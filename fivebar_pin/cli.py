@@ -408,6 +408,8 @@ def cmd_compare(args) -> int:
     guess = "auto"
     if args._example is not None:
         labels["example"], guess = args._example.name, args._example.guess
+        if args.time_limit is None:
+            args.time_limit = args._example.compare_time_limit_s
     problem = SwitchProblem(mech, start, goal, args.T, labels=labels,
                             torque_bound=args.torque_bound, objective=args.objective,
                             use_model_limits=not args.ignore_limits, horizon_bounds=args.T_bounds)
@@ -418,7 +420,8 @@ def cmd_compare(args) -> int:
     if args.json:
         _print_json({"rows": rows, "N": args.N, "Nc": args.Nc, "scheme": args.scheme,
                      "T_s": args.T, "objective": str(problem.objective),
-                     "mechanism": mech.name, "labels": labels, "time_total_s": wall})
+                     "mechanism": mech.name, "labels": labels, "time_total_s": wall,
+                     "time_limit_s": args.time_limit})
     else:
         print(format_table(rows))
         print(f"{len(rows)} methods in {wall:.1f} s")
@@ -750,7 +753,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ignore-limits", action="store_true", help="do not bound by <limit>s")
     p.add_argument("--max-iter", type=_integer(0), default=3000)
     p.add_argument("--time-limit", type=POSITIVE, metavar="S",
-                   help="wall-clock limit of each method's planning [s]")
+                   help="wall-clock limit of each method's planning [s] (default none; "
+                        "dual-panda 240)")
     p.add_argument("--json", action="store_true", help="print {\"rows\": [...]} as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=cmd_compare)

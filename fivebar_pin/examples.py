@@ -169,6 +169,9 @@ class Example:
         gravity: world gravity [m/s^2] passed to the model explicitly (not the file default).
         joint_names: the model's joints, Pinocchio order (checks that a given file is it).
         description: one line for help texts and reports.
+        compare_time_limit_s: ``compare``'s wall-clock limit [s] of each method's planning
+            (None: none), so that a transcription that does not converge ends with its
+            reason instead of running to IPOPT's iteration limit.
     """
 
     name: str
@@ -182,6 +185,7 @@ class Example:
     gravity: tuple[float, float, float]
     joint_names: tuple[str, ...]
     description: str
+    compare_time_limit_s: float | None = None
 
     def load(self, path: str | Path | None = None) -> Mechanism:
         """The example's mechanism from ``path`` (default: its URDF) with its gravity.
@@ -235,6 +239,7 @@ DUAL_PANDA = Example(
                       for i in range(1, 8)),
     description=("the dual-Panda benchmark (two Franka Panda arms welded to a bar, 14 joints, "
                  "8 DOF, 14 actuators: the bar lifted 0.1 m and turned 30 deg, rest to rest)"),
+    compare_time_limit_s=240.0,  # projection: 130 s build + solve at load 7 (performance.md)
 )
 
 EXAMPLES: dict[str, Example] = {DUAL_PANDA.name: DUAL_PANDA}

@@ -283,3 +283,26 @@ def test_example_dual_panda_settings_reach_the_planner(capsys, tmp_path, monkeyp
     assert p.labels["example"] == "dual-panda"
     run(capsys, "switch", "--example", "dual-panda", "--N", "4", "--out", tmp_path, "--quiet")
     assert seen["settings"].N == 4 and seen["settings"].Nc == 3
+
+
+def test_compare_example_dual_panda_defaults(capsys, monkeypatch):
+    """compare --example dual-panda hands compare() the example's mesh and guess and a
+    240 s limit per method (unless --time-limit), and prints that limit in its JSON."""
+    import fivebar_pin.compare as cmp
+
+    seen = {}
+
+    def fake(problem, methods, settings, options, guess="auto", quiet=True, time_limit_s=None):
+        seen.update(problem=problem, settings=settings, guess=guess, limit=time_limit_s,
+                    methods=methods)
+        return []
+
+    monkeypatch.setattr(cmp, "compare", fake)
+    code, out, _ = run(capsys, "compare", "--example", "dual-panda", "--json", "--quiet")
+    assert code == 0
+    s = seen["settings"]
+    assert (s.N, s.Nc, seen["problem"].horizon, seen["guess"], seen["limit"]) == \
+        (10, 3, 3.0, "linear", 240.0)
+    assert json.loads(out)["time_limit_s"] == 240.0
+    run(capsys, "compare", "--example", "dual-panda", "--time-limit", "50", "--json")
+    assert seen["limit"] == 50.0
