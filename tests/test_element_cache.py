@@ -104,6 +104,7 @@ def test_a_cache_hit_loads_without_compiling_or_deriving(problem, pair, shared_c
 
     monkeypatch.setattr(CollocationNLP, "_symbolic_element_functions", no_derivation)
     monkeypatch.setattr("subprocess.run", no_derivation)
+    monkeypatch.setattr("subprocess.Popen", no_derivation)
     again = CollocationNLP(problem, SMALL, element_cache=shared_cache)
     assert again.compiled is not None and again.compiled.path == entry
     assert element_cache.compile_count == compiles
@@ -308,3 +309,26 @@ def test_the_least_recently_used_entries_beyond_the_limit_are_deleted(tmp_path):
         os.utime(entry / element_cache.RECORD, (1000.0 + i, 1000.0 + i))
     element_cache._prune(tmp_path, keep="key0", limit=2)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["key0", "key3", "key4"]
+
+
+def test_too_large_or_too_slow_elements_stay_symbolic(problem, tmp_path, monkeypatch):
+    """An element above the instruction limit is not compiled (a warning says why); a
+    compile that exceeds the timeout is stopped, the key marked, and the next build does not
+    try again."""
+    monkeypatch.setenv("FIVEBAR_PIN_CACHE_MAX_INSTRUCTIONS", "1000")  # the five-bar: ~15,000
+    with pytest.warns(ElementCacheWarning, match="not compiled"):
+        nlp = CollocationNLP(problem, SMALL, element_cache=tmp_path)
+    assert nlp.compiled is None and not _entries(tmp_path)
+    monkeypatch.delenv("FIVEBAR_PIN_CACHE_MAX_INSTRUCTIONS")
+    slow = tmp_path / "slowcc"
+    slow.write_text("#!/bin/sh\nsleep 30\n")
+    slow.chmod(0o755)
+    monkeypatch.setenv("FIVEBAR_PIN_CC", str(slow))
+    monkeypatch.setenv("FIVEBAR_PIN_CC_TIMEOUT", "0.5")
+    cache = tmp_path / "cache"
+    with pytest.warns(ElementCacheWarning, match="was stopped"):
+        assert CollocationNLP(problem, SMALL, element_cache=cache).compiled is None
+    compiles = element_cache.compile_count
+    with pytest.warns(ElementCacheWarning, match="failed before"):
+        assert CollocationNLP(problem, SMALL, element_cache=cache).compiled is None
+    assert element_cache.compile_count == compiles  # not tried again

@@ -34,6 +34,7 @@ import hashlib
 import json
 import os
 import shutil
+import signal
 import time
 import warnings
 from dataclasses import dataclass
@@ -53,6 +54,14 @@ LIBRARY, RECORD = "elements.so", "meta.json"
 #: recently used beyond this are deleted (a hit refreshes its record's mtime). Every source
 #: edit makes new keys, so without a bound a working tree's cache only grows.
 MAX_ENTRIES = 64
+#: elements larger than this (SX instructions of the six functions together) are not
+#: compiled: gcc's time grows faster than the code (the five-bar's 15,000 instructions
+#: take 2.2 s at -O1; the dual-Panda's element, 2.4 million before its dynamics were
+#: rewritten, did not finish in 13 min). FIVEBAR_PIN_CACHE_MAX_INSTRUCTIONS overrides.
+MAX_INSTRUCTIONS = 200_000
+#: a compile that takes longer is stopped [s] (FIVEBAR_PIN_CC_TIMEOUT overrides); the key
+#: is then marked so that later builds do not try again (delete <key>.failed to retry)
+COMPILE_TIMEOUT_S = 300.0
 
 #: compiles done by this process (the tests' evidence that a cache hit does not compile)
 compile_count = 0
@@ -209,12 +218,24 @@ def store(directory: Path, key: str, functions: list, meta: dict) -> CompiledEle
     None (with one warning) when there is no compiler, the compile fails or the directory
     cannot be written: the caller keeps its symbolic functions.
     """
+    size = sum(f.n_instructions() for f in functions)
+    limit = int(os.environ.get("FIVEBAR_PIN_CACHE_MAX_INSTRUCTIONS", MAX_INSTRUCTIONS))
+    if size > limit:
+        _warn(f"element functions of {size} SX instructions are not compiled (more than "
+              f"{limit}: gcc would take minutes); they stay symbolic")
+        return None
     cc = compiler()
     if cc is None:
         _warn("no C compiler (gcc or cc) found: element functions stay symbolic (slower "
               f"IPOPT iterations); install gcc or set {ENV}=off to silence this")
         return None
     directory = Path(directory)
+    failed = directory / f"{key}.failed"
+    if failed.is_file():
+        _warn(f"compiling this element failed before ({failed}: "
+              f"{failed.read_text().strip()[:200]}); element functions stay symbolic (delete "
+              "the file to try again)")
+        return None
     try:
         directory.mkdir(parents=True, exist_ok=True)
         _remove_stale(directory)
@@ -276,15 +297,30 @@ def _compile(directory: Path, key: str, functions: list, meta: dict,
         t_gen = time.perf_counter() - t0
         cmd = [cc, *CFLAGS, source.name, "-o", LIBRARY, "-lm"]
         compile_count += 1
-        proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
+        timeout = float(os.environ.get("FIVEBAR_PIN_CC_TIMEOUT", COMPILE_TIMEOUT_S))
+        proc = subprocess.Popen(cmd, cwd=tmp, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, start_new_session=True)  # own group: see below
+        try:
+            out, err = proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(OSError):  # the driver and its cc1 / as / ld children
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+            with contextlib.suppress(OSError):
+                (directory / f"{key}.failed").write_text(
+                    f"{' '.join(cmd)} took more than {timeout:g} s\n")
+            _warn(f"compiling the element functions took more than {timeout:g} s and was "
+                  f"stopped; element functions stay symbolic (marked {key}.failed)")
+            return None
         t_cc = time.perf_counter() - t0 - t_gen
         if proc.returncode != 0:
-            lines = [ln for ln in (proc.stderr or proc.stdout).splitlines() if ln.strip()]
+            lines = [ln for ln in (err or out).splitlines()
+                     if ln.strip()]
             first = next((ln for ln in lines if "error" in ln.lower()), lines[0] if lines
                          else f"exit status {proc.returncode}")
             log = directory / "last-compile-error.log"
             with contextlib.suppress(OSError):
-                log.write_text(f"{' '.join(cmd)}\n{proc.stdout}\n{proc.stderr}")
+                log.write_text(f"{' '.join(cmd)}\n{out}\n{err}")
             _warn(f"compiling the element functions failed ({' '.join(cmd)}): {first.strip()} "
                   f"(full output in {log}); element functions stay symbolic")
             return None
