@@ -34,16 +34,18 @@ import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 import pinocchio as pin
 
 from .errors import ModelError
 from .gravity import GravityChoice, default_gravity, describe
-from .formats.mjcf import MjcfSpec, build_mjcf_model, read_mjcf
 from .formats.specs import LoopSpec, LoopType
 from .urdfplus import UrdfPlus, read_urdfplus
+
+if TYPE_CHECKING:  # the MJCF reader is imported where it is used (137 ms of every start)
+    from .formats.mjcf import MjcfSpec
 
 # [m/s^2], world frame: the gravity of a planar URDF drawn in the xy plane (the paper's
 # five-bar). Not every URDF's default any more: see fivebar_pin.gravity.default_gravity.
@@ -610,6 +612,8 @@ class Mechanism:
         Raises:
             ModelError: naming the file, the line, the element and the value.
         """
+        from .formats.mjcf import build_mjcf_model, read_mjcf
+
         spec = read_mjcf(path, ignore=ignore)
         built = build_mjcf_model(spec, fixed_base=fixed_base, keyframe=keyframe)
         model = built.model

@@ -8,6 +8,12 @@ from pathlib import Path
 
 import pytest
 
+# The compiled element cache (fivebar_pin/ocp/element_cache.py) is off for the suite, and for
+# the commands its tests start (they inherit the environment): every new mechanism and mesh
+# would otherwise compile for 2-4 s and fill the user's ~/.cache. tests/test_element_cache.py
+# and tests/test_replan.py turn it on in temporary directories.
+os.environ.setdefault("FIVEBAR_PIN_CACHE", "off")
+
 from fivebar_pin.dynamics import SymbolicDynamics
 from fivebar_pin.mechanism import Mechanism
 
