@@ -8,7 +8,7 @@ This is the library's one-call entry point (the CLI's ``switch`` is a thin wrapp
 Convergence strategy (documented in docs/results.md): IPOPT with the exact Hessian from the
 requested guess. If that fails, a coarse-to-fine continuation: the same problem on a mesh
 of N/5 elements (cheaper, wider basin), its solution resampled as the guess on the full
-mesh, where IPOPT's barrier parameter starts at ``WARM_MU_INIT`` (the resampled solution is
+mesh, where IPOPT's barrier parameter starts at ``FINE_MU_INIT`` (the resampled solution is
 near the optimum: from IPOPT's default mu = 0.1 the first iterations push it back into the
 interior). A solve that still fails is returned with ``status`` and ``accepted = False`` and its
 last iterate, never silently as a success; ``errors.SolveError`` is raised
@@ -47,8 +47,14 @@ from .errors import AssemblyError
 
 
 GUESS_NAMES = ("auto", "linear", "taskspace")
-WARM_MU_INIT = 1e-6  # IPOPT's initial barrier parameter for a warm start (a result on this
-# grid, or a coarse mesh's solution resampled: the fine stage of coarse-to-fine)
+WARM_MU_INIT = 1e-6  # IPOPT's initial barrier parameter for an exact warm start
+# IPOPT's initial barrier parameter for the fine stage of coarse-to-fine (the coarse solution
+# resampled: near, not at, the fine optimum). Fine-stage iterations measured for mu_init 0.1
+# (IPOPT's default) / 1e-4 / 1e-6, the same optimum each time: five-bar Example 2 (N = 100)
+# 121 / 41 / 57; 3-RRR at N = 50 mounted horizontally, two elbows 91 / 27 / 27, one elbow
+# 39 / 25 / 24; the 3-RRR with in-plane gravity (one elbow, an optimum on the projection-jump
+# bound) 120 / 153 / 286.
+FINE_MU_INIT = 1e-4
 
 
 def _log(msg: str, quiet: bool) -> None:
@@ -213,12 +219,8 @@ def _coarse_then_fine(problem: SwitchProblem, nlp: CollocationNLP, n_coarse: int
         return None, None
     if not coarse.summary["solved"] or deadline.spent():
         return None, coarse.summary
-    if "mu_init" not in opts.extra:
-        # the coarse solution resampled is near the fine optimum: start IPOPT's barrier near
-        # its end, as for a warm start (from mu = 0.1 the barrier first pushes the iterate
-        # away from the bounds: on the 3-RRR's two-elbow switch at N = 50, 91 fine iterations
-        # instead of 27 to the same optimum)
-        opts = replace(opts, extra={**opts.extra, "mu_init": WARM_MU_INIT})
+    if "mu_init" not in opts.extra:  # near the fine optimum: a small barrier (FINE_MU_INIT)
+        opts = replace(opts, extra={**opts.extra, "mu_init": FINE_MU_INIT})
     fine = solve_nlp(nlp, warm_start_guess(nlp, coarse).w, deadline.options(opts))
     fine = replace(fine, time_solve_s=fine.time_solve_s + coarse.summary["time_solve_s"],
                    iterations=fine.iterations + coarse.summary["iterations"])
@@ -255,7 +257,7 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
             warm-starts the full mesh; a task-space guess on N >= 30 elements likewise on
             N/5 (at least 8; on the 3-RRR the coarse mesh finds the lower of two local minima
             the direct solve can end in); an int: that coarse N, for any guess; None: never.
-            The fine stage starts IPOPT's barrier at ``WARM_MU_INIT`` unless
+            The fine stage starts IPOPT's barrier at ``FINE_MU_INIT`` unless
             ``options.extra`` sets ``mu_init``.
         time_limit_s: wall-clock limit [s] of the whole call (None: none); checked against
             the NLP's size estimate before it is built (ProblemError if even its first
