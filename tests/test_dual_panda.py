@@ -95,8 +95,9 @@ def test_generator_reproduces_the_shipped_model(tmp_path):
 def test_benchmark_is_accepted_within_every_limit(mech, start_goal, monkeypatch):
     """N = 10, Nc = 3, T = 3 s from a linear guess (fivebar_pin.examples.DUAL_PANDA; measured:
     300 iterations, accepted, velocity and effort limits active, 288.29 J; with the loop
-    frames' accelerations from a forward pass, build 44.6 s and solve 84.1 s at load 7,
-    against 89.7 s and 220.8 s for the Jacobian-of-J-v rows, docs/performance.md)."""
+    frames' accelerations from a forward pass, build 11.8 s and solve 40.1 s at load 3.3,
+    44.6 s and 84.1 s at load 7, against 89.7 s and 220.8 s at load 5-8 for the
+    Jacobian-of-J-v rows, docs/performance.md)."""
     from fivebar_pin.ocp.problem import SwitchProblem
     from fivebar_pin.ocp.transcription import TranscriptionSettings
     from fivebar_pin.planner import plan_switch
