@@ -154,6 +154,29 @@ def test_custom_derivatives_match_casadi_ad(fivebar_problem, method):
     assert not np.any((hess_ad != 0) & ~dense_hsp)
 
 
+def test_element_functions_above_the_cse_limit_are_kept_as_derived(fivebar_problem,
+                                                                    monkeypatch):
+    """FIVEBAR_PIN_CSE_MAX_INSTRUCTIONS below the five-bar's element sizes: the element
+    functions skip CSE (more instructions) and give the same numbers to rounding (1e-12)."""
+    settings = TranscriptionSettings(N=3, Nc=4)
+    with_cse = CollocationNLP(fivebar_problem, settings)
+    monkeypatch.setenv("FIVEBAR_PIN_CSE_MAX_INSTRUCTIONS", "100")
+    plain = CollocationNLP(fivebar_problem, settings)
+    assert plain._f_hess.n_instructions() > 1.1 * with_cse._f_hess.n_instructions()  # 6872, 5762
+    rng = np.random.default_rng(7)
+    w0 = rng.uniform(-1.0, 1.0, with_cse.layout.nw)
+    lam_g0 = rng.uniform(-1.0, 1.0, with_cse.ng)
+    p0 = ca.DM.zeros(0, 1)
+    np.testing.assert_allclose(np.array(plain.hess_lag(w0, p0, 1.3, lam_g0)),
+                               np.array(with_cse.hess_lag(w0, p0, 1.3, lam_g0)), rtol=0,
+                               atol=1e-12)
+    np.testing.assert_allclose(np.array(plain.jac_g(w0, p0)[1]),
+                               np.array(with_cse.jac_g(w0, p0)[1]), rtol=0, atol=1e-12)
+    monkeypatch.setenv("FIVEBAR_PIN_CSE_MAX_INSTRUCTIONS", "many")
+    with pytest.raises(ValueError, match="FIVEBAR_PIN_CSE_MAX_INSTRUCTIONS"):
+        CollocationNLP(fivebar_problem, settings)
+
+
 def test_projection_rows_of_the_fivebar(fivebar_problem):
     """Projection adds mu (2 nc) per element and drops Eq. (20) for the fixed x_N."""
     proj = CollocationNLP(fivebar_problem, TranscriptionSettings(Method.PROJECTION, N=3, Nc=4))

@@ -422,15 +422,16 @@ class CollocationNLP:
         self._sp_jac, self._sp_hess, self._sp_grad = jac.sparsity(), hess.sparsity(), grad.sparsity()
         # common subexpression elimination: the RNEA expressions of the Nc points share much
         # (element Jacobian 7900 -> 3800 SX instructions, Hessian 12522 -> 8840), and IPOPT
-        # evaluates these functions every iteration (docs/performance.md)
-        cse = {"cse": True}
+        # evaluates these functions every iteration (docs/performance.md). Above
+        # CSE_MAX_INSTRUCTIONS a function is kept as derived: for the dual-Panda's element
+        # (Hessian ~600k instructions) CSE took 24 s of a 30 s build and saved 3.5-7 %.
         zp = [z, param] if self.n_param else [z]
-        self._f_g = ca.Function("element_g", zp, [g], cse)
-        self._f_cost = ca.Function("element_cost", [z], [cost], cse)
-        self._f_jac = ca.Function("element_jac", zp, [_nonzeros(jac)], cse)
-        self._f_grad = ca.Function("element_grad", [z], [_nonzeros(grad)], cse)
-        self._f_hess = ca.Function("element_hess", zp + [sigma, lam_g], [_nonzeros(hess)], cse)
-        self._f_x_tilde = ca.Function("element_x_tilde", [z], [ctx.x_tilde()], cse)
+        self._f_g = _element_function("element_g", zp, g)
+        self._f_cost = _element_function("element_cost", [z], cost)
+        self._f_jac = _element_function("element_jac", zp, _nonzeros(jac))
+        self._f_grad = _element_function("element_grad", [z], _nonzeros(grad))
+        self._f_hess = _element_function("element_hess", zp + [sigma, lam_g], _nonzeros(hess))
+        self._f_x_tilde = _element_function("element_x_tilde", [z], ctx.x_tilde())
         self.ng_element = g.numel()
 
     def _knot_functions(self, terms, h_of):
@@ -726,6 +727,26 @@ class CollocationNLP:
 #: what _symbolic_element_functions sets (restored after the lazy symbolic `nlp`)
 _ELEMENT_ATTRS = ("_f_g", "_f_cost", "_f_jac", "_f_grad", "_f_hess", "_f_x_tilde", "_groups",
                   "ng_element", "_sp_jac", "_sp_hess", "_sp_grad")
+
+
+def _cse_max_instructions() -> int:
+    """FIVEBAR_PIN_CSE_MAX_INSTRUCTIONS (default 100,000): the largest element function
+    (SX instructions as derived) that common subexpression elimination is applied to."""
+    raw = os.environ.get("FIVEBAR_PIN_CSE_MAX_INSTRUCTIONS", "100000")
+    try:
+        value = int(raw)
+    except ValueError:
+        raise ValueError(f"FIVEBAR_PIN_CSE_MAX_INSTRUCTIONS={raw!r} is not an integer") from None
+    return value
+
+
+def _element_function(name: str, inputs: list, output) -> ca.Function:
+    """ca.Function(name, inputs, [output]), with CSE unless it has more than
+    :func:`_cse_max_instructions` instructions (CSE's cost grows faster than the function)."""
+    plain = ca.Function(name, inputs, [output])
+    if plain.n_instructions() > _cse_max_instructions():
+        return plain
+    return ca.Function(name, inputs, [output], {"cse": True})
 
 
 def _nonzeros(expr):
