@@ -9,13 +9,9 @@
       <inertia ixx="0.00315" ixy="8.2904e-07" ixz="0.00015" iyy="0.00388" iyz="8.2299e-06" izz="0.004285" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.06" />
+        <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/link0.dae" />
       </geometry>
-      <material name="left_grey">
-        <color rgba="0.8 0.8 0.85 1" />
-      </material>
     </visual>
   </link>
   <link name="left_panda_link1">
@@ -25,13 +21,9 @@
       <inertia ixx="0.70337" ixy="-0.000139" ixz="0.006772" iyy="0.70661" iyz="0.019169" izz="0.009117" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.06" />
+        <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/link1.dae" />
       </geometry>
-      <material name="left_grey">
-        <color rgba="0.8 0.8 0.85 1" />
-      </material>
     </visual>
   </link>
   <link name="left_panda_link2">
@@ -41,13 +33,9 @@
       <inertia ixx="0.007962" ixy="-0.003925" ixz="0.010254" iyy="0.02811" iyz="0.000704" izz="0.025995" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.06" />
+        <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/link2.dae" />
       </geometry>
-      <material name="left_grey">
-        <color rgba="0.8 0.8 0.85 1" />
-      </material>
     </visual>
   </link>
   <link name="left_panda_link3">
@@ -57,13 +45,9 @@
       <inertia ixx="0.037242" ixy="-0.004761" ixz="-0.011396" iyy="0.036155" iyz="-0.012805" izz="0.01083" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.06" />
+        <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/link3.dae" />
       </geometry>
-      <material name="left_grey">
-        <color rgba="0.8 0.8 0.85 1" />
-      </material>
     </visual>
   </link>
   <link name="left_panda_link4">
@@ -73,13 +57,9 @@
       <inertia ixx="0.025853" ixy="0.007796" ixz="-0.001332" iyy="0.019552" iyz="0.008641" izz="0.028323" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.06" />
+        <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/link4.dae" />
       </geometry>
-      <material name="left_grey">
-        <color rgba="0.8 0.8 0.85 1" />
-      </material>
     </visual>
   </link>
   <link name="left_panda_link5">
@@ -89,13 +69,9 @@
       <inertia ixx="0.035549" ixy="-0.002117" ixz="-0.004037" iyy="0.029474" iyz="0.000229" izz="0.008627" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.06" />
+        <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/link5.dae" />
       </geometry>
-      <material name="left_grey">
-        <color rgba="0.8 0.8 0.85 1" />
-      </material>
     </visual>
   </link>
   <link name="left_panda_link6">
@@ -105,13 +81,9 @@
       <inertia ixx="0.001964" ixy="0.000109" ixz="-0.001158" iyy="0.004354" iyz="0.000341" izz="0.005433" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.06" />
+        <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/link6.dae" />
       </geometry>
-      <material name="left_grey">
-        <color rgba="0.8 0.8 0.85 1" />
-      </material>
     </visual>
   </link>
   <link name="left_panda_link7">
@@ -121,13 +93,9 @@
       <inertia ixx="0.012516" ixy="-0.000428" ixz="-0.001196" iyy="0.010027" iyz="-0.000741" izz="0.004815" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.06" />
+        <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/link7.dae" />
       </geometry>
-      <material name="left_grey">
-        <color rgba="0.8 0.8 0.85 1" />
-      </material>
     </visual>
   </link>
   <link name="left_panda_link8">
@@ -221,13 +189,9 @@
       <inertia ixx="0.00315" ixy="8.2904e-07" ixz="0.00015" iyy="0.00388" iyz="8.2299e-06" izz="0.004285" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.06" />
+        <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/link0.dae" />
       </geometry>
-      <material name="right_grey">
-        <color rgba="0.8 0.8 0.85 1" />
-      </material>
     </visual>
   </link>
   <link name="right_panda_link1">
@@ -237,13 +201,9 @@
       <inertia ixx="0.70337" ixy="-0.000139" ixz="0.006772" iyy="0.70661" iyz="0.019169" izz="0.009117" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.06" />
+        <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/link1.dae" />
       </geometry>
-      <material name="right_grey">
-        <color rgba="0.8 0.8 0.85 1" />
-      </material>
     </visual>
   </link>
   <link name="right_panda_link2">
@@ -253,13 +213,9 @@
       <inertia ixx="0.007962" ixy="-0.003925" ixz="0.010254" iyy="0.02811" iyz="0.000704" izz="0.025995" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.06" />
+        <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/link2.dae" />
       </geometry>
-      <material name="right_grey">
-        <color rgba="0.8 0.8 0.85 1" />
-      </material>
     </visual>
   </link>
   <link name="right_panda_link3">
@@ -269,13 +225,9 @@
       <inertia ixx="0.037242" ixy="-0.004761" ixz="-0.011396" iyy="0.036155" iyz="-0.012805" izz="0.01083" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.06" />
+        <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/link3.dae" />
       </geometry>
-      <material name="right_grey">
-        <color rgba="0.8 0.8 0.85 1" />
-      </material>
     </visual>
   </link>
   <link name="right_panda_link4">
@@ -285,13 +237,9 @@
       <inertia ixx="0.025853" ixy="0.007796" ixz="-0.001332" iyy="0.019552" iyz="0.008641" izz="0.028323" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.06" />
+        <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/link4.dae" />
       </geometry>
-      <material name="right_grey">
-        <color rgba="0.8 0.8 0.85 1" />
-      </material>
     </visual>
   </link>
   <link name="right_panda_link5">
@@ -301,13 +249,9 @@
       <inertia ixx="0.035549" ixy="-0.002117" ixz="-0.004037" iyy="0.029474" iyz="0.000229" izz="0.008627" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.06" />
+        <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/link5.dae" />
       </geometry>
-      <material name="right_grey">
-        <color rgba="0.8 0.8 0.85 1" />
-      </material>
     </visual>
   </link>
   <link name="right_panda_link6">
@@ -317,13 +261,9 @@
       <inertia ixx="0.001964" ixy="0.000109" ixz="-0.001158" iyy="0.004354" iyz="0.000341" izz="0.005433" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.06" />
+        <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/link6.dae" />
       </geometry>
-      <material name="right_grey">
-        <color rgba="0.8 0.8 0.85 1" />
-      </material>
     </visual>
   </link>
   <link name="right_panda_link7">
@@ -333,13 +273,9 @@
       <inertia ixx="0.012516" ixy="-0.000428" ixz="-0.001196" iyy="0.010027" iyz="-0.000741" izz="0.004815" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.06" />
+        <mesh filename="package://example-robot-data/robots/panda_description/meshes/visual/link7.dae" />
       </geometry>
-      <material name="right_grey">
-        <color rgba="0.8 0.8 0.85 1" />
-      </material>
     </visual>
   </link>
   <link name="right_panda_link8">

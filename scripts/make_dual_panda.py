@@ -20,8 +20,9 @@ The model (SI units, z up as in ROS REP 103, so it takes gravity along -z):
   and turned by 30 deg about the vertical through its centre (:func:`lifted_and_turned`).
 - 14 joints, all actuated (``<transmission>`` each): 8 degrees of freedom, 6 redundant
   torques.
-Visuals are simple shapes (cylinders along each link, the bar as a box), so the file loads
-without the meshes.
+Visuals: example-robot-data's Panda meshes by package:// URI (the player draws them when the
+extra is installed, else simple shapes with one warning; the dynamics never read them), a
+sphere at each flange, the bar as a box.
 
 Usage: python scripts/make_dual_panda.py [--out models/dual_panda.urdf]
 
@@ -77,7 +78,9 @@ def _rpy(R: np.ndarray) -> np.ndarray:
 
 
 def _arm(src: ET.Element, prefix: str) -> list[ET.Element]:
-    """The arm's links 0..8 and joints 1..8, renamed, visuals replaced by simple shapes."""
+    """The arm's links 0..8 and joints 1..8, renamed; each link keeps example-robot-data's
+    visual meshes (package:// URIs: drawn by the player when the extra is installed, simple
+    shapes with one warning otherwise); a link without a visual gets a sphere."""
     out = []
     for link in src.findall("link"):
         if link.get("name") not in KEEP_LINKS:
@@ -86,12 +89,15 @@ def _arm(src: ET.Element, prefix: str) -> list[ET.Element]:
         inertial = link.find("inertial")
         if inertial is not None and float(inertial.find("mass").get("value")) > 0:
             new.append(inertial)
-        vis = ET.SubElement(new, "visual")
-        ET.SubElement(vis, "origin", xyz="0 0 0", rpy="0 0 0")
-        geom = ET.SubElement(vis, "geometry")
-        ET.SubElement(geom, "sphere", radius="0.06")
-        mat = ET.SubElement(vis, "material", name=prefix + "grey")
-        ET.SubElement(mat, "color", rgba="0.8 0.8 0.85 1")
+        for vis in link.findall("visual"):
+            new.append(vis)
+        if not link.findall("visual"):
+            vis = ET.SubElement(new, "visual")
+            ET.SubElement(vis, "origin", xyz="0 0 0", rpy="0 0 0")
+            geom = ET.SubElement(vis, "geometry")
+            ET.SubElement(geom, "sphere", radius="0.06")
+            mat = ET.SubElement(vis, "material", name=prefix + "grey")
+            ET.SubElement(mat, "color", rgba="0.8 0.8 0.85 1")
         out.append(new)
     for joint in src.findall("joint"):
         name = joint.get("name")
