@@ -1,11 +1,11 @@
 """Delta robot (models/delta.urdf): a working-mode switch of leg 1, planned, saved and
 exported for the browser.
 
-Start: the reference configuration (platform point P at (0, -0.1256, 0) m, every working
-mode -1, assembly mode +1). Goal: P = (0, -0.15, -0.03) m with leg 1's elbow flipped
+Start: the reference configuration (platform point P at (0, 0, -0.1256) m, z up, every working
+mode -1, assembly mode +1). Goal: P = (0, 0.03, -0.15) m with leg 1's elbow flipped
 (working modes (+1, -1, -1)), the same as
 
-    fivebar-pin switch --urdf models/delta.urdf --to-point 0 -0.15 -0.03 --working-mode 1 -1 -1
+    fivebar-pin switch --urdf models/delta.urdf --to-point 0 0.03 -0.15 --working-mode 1 -1 -1
 
 Writes DIR/delta_leg1.npz (+ .json) and DIR/delta_leg1.html (Meshcat replay with the legs'
 singularity crossings marked); prints the summary line for docs/results.md.
@@ -34,7 +34,7 @@ from fivebar_pin.planner import plan_switch  # noqa: E402
 from fivebar_pin.viz.player import export_html  # noqa: E402
 
 URDF = REPO / "models" / "delta.urdf"
-GOAL_M = (0.0, -0.15, -0.03)
+GOAL_M = (0.0, 0.03, -0.15)
 WORKING = (1, -1, -1)
 HORIZON_S = 1.5
 

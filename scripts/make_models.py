@@ -3,7 +3,9 @@ models/rssr.urdf, models/three_rrr.urdf and models/delta.urdf (URDF+ open trees 
 more joints, closed by ``<loop_constraint>`` elements).
 
 Conventions (those of scripts/make_fivebar_urdf.py and models/fivebar.urdf): SI units (m, kg,
-kg m^2); planar mechanisms in the vertical xy plane with z joint axes, gravity (0, -9.81, 0);
+kg m^2); planar mechanisms in the vertical xy plane with z joint axes, whose default gravity is
+(0, -9.81, 0); spatial ones z up (ROS REP 103), default gravity (0, 0, -9.81)
+(fivebar_pin/gravity.py);
 a ``<visual>`` for every link in URDF colours; a ``<transmission>`` for every actuated joint.
 
 Every model is assembled at its reference configuration (all joint coordinates zero): the
@@ -41,10 +43,12 @@ rssr (spatial revolute-spherical-spherical-revolute):
     Actuated: "crank". Reference: rocker angle solved for |AB| = 0.10 m (the branch with B
     below the rocker axis, z_B < 0.06).
 
-three_rrr (a planar 3-RRR parallel manipulator in the HORIZONTAL xz plane, as 3-RRRs are
-    built: joint axes along -y, so the default gravity (0, -9.81, 0) is normal to the plane and
-    loads no actuator; in-plane coordinates (x, z), rotations about -y, counter-clockwise
-    seen from -y with x right and z up):
+three_rrr (a planar 3-RRR parallel manipulator in the xz plane, joint axes along -y;
+    in-plane coordinates (x, z), rotations about -y, counter-clockwise seen from -y with x
+    right and z up. The file's default gravity is REP 103's -z, IN the plane (a vertical
+    3-RRR holding its platform); mounted horizontally, as 3-RRRs are usually built and as
+    scripts/three_rrr_example.py --horizontal and the tests' switches use it, the gravity is
+    (0, -9.81, 0), normal to the plane, and loads no actuator):
     base pivots A_i on a circle of radius 0.15 m at 240, 0 and 120 deg; proximal links
     A_iB_i 0.09 m, distal links B_iC_i 0.08 m; platform an equilateral triangle with its
     vertices C_i on a circle of radius 0.03 m at the same angles (platform centre at the
@@ -56,10 +60,10 @@ three_rrr (a planar 3-RRR parallel manipulator in the HORIZONTAL xz plane, as 3-
     is stretched when |C_i - A_i| = 0.17 m (5 cm beyond the reference 0.12 m), folded at
     0.01 m.
 
-delta (a spatial Delta robot, y up, gravity -y):
-    three legs at 90, 210 and 330 deg about the vertical y axis; each an actuated revolute
-    joint A_i about the horizontal tangent u_i of a circle of radius 0.12 m in the plane
-    y = 0 (the base radius minus the platform radius: a Delta's platform only translates, so
+delta (a spatial Delta robot, z up, gravity -z; drawn y up and turned by +90 deg about x):
+    three legs at 90, 210 and 330 deg about the vertical z axis from +x; each an actuated
+    revolute joint A_i about the horizontal tangent u_i of a circle of radius 0.12 m in the
+    plane z = 0 (the base radius minus the platform radius: a Delta's platform only translates, so
     each parallelogram rod can be moved onto the platform centre, a standard equivalent
     model), an arm A_iB_i of 0.10 m (30 deg below the horizontal at the reference, pointing
     outwards), a universal joint at B_i (two revolute joints: first axis u_i, then w_i normal
@@ -467,8 +471,12 @@ def three_rrr_urdf(p=THREE_RRR) -> str:
         + "</robot>\n")
 
 
+DELTA_Y_TO_Z = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
 def delta_geometry(p=DELTA) -> dict:
-    """A_i, B_i (3D, m), axes u_i, w_i and the platform point P at the reference."""
+    """A_i, B_i (3D, m), axes u_i, w_i and the platform point P at the reference, in the
+    file's frame: z up, the base in the plane z = 0, the platform below it."""
     out = {}
     down = math.radians(p["arm_down_deg"])
     y = np.array([0.0, 1.0, 0.0])
@@ -484,7 +492,10 @@ def delta_geometry(p=DELTA) -> dict:
     for i in (1, 2, 3):
         w = np.cross(out[f"u{i}"], out["P"] - out[f"B{i}"])
         out[f"w{i}"] = w / np.linalg.norm(w)
-    return out
+    # drawn above with y up; the file is z up (ROS REP 103, so the default gravity -z pulls
+    # the platform down): every point and axis turned by +90 deg about x, (x, y, z) ->
+    # (x, -z, y)
+    return {k: DELTA_Y_TO_Z @ v for k, v in out.items()}
 
 
 def delta_urdf(p=DELTA) -> str:
@@ -515,7 +526,7 @@ def delta_urdf(p=DELTA) -> str:
     loops = "".join(_loop(f"loop_P{i}", "link_platform", (0, 0, 0), f"link_rod{i}",
                           g["P"] - g[f"B{i}"]) for i in (2, 3))
     return (
-        _header("delta", "spatial Delta robot (y up, gravity -y): base radius 0.12 m (platform\n"
+        _header("delta", "spatial Delta robot (z up, gravity -z): base radius 0.12 m (platform\n"
                 "     radius folded in), arms 0.10 m, rods 0.22 m, universal joints at the\n"
                 "     elbows, a 0.1 kg platform point P; actuated A1, A2, A3; legs 2 and 3 cut\n"
                 "     at P (ball joints). Reference (q = 0): arms 30 deg below the horizontal.")

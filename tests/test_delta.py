@@ -63,7 +63,7 @@ def _arm_angles(point):
     |P - B_i| = rod, the branch of the reference; B_i and the potential energy [J] in
     :data:`GRAVITY`, V = -sum m g . c (c: centres of mass)."""
     g = GEN.delta_geometry(P)
-    y = np.array([0.0, 1.0, 0.0])
+    up = np.array([0.0, 0.0, 1.0])  # the file is z up
     beta = math.radians(P["arm_down_deg"])
     la, lb = P["arm"], P["rod"]
     theta, energy = [], -P["platform_mass"] * GRAVITY @ point
@@ -72,18 +72,18 @@ def _arm_angles(point):
         r = (a - 0) / np.linalg.norm(a)
         p = np.asarray(point) - a
         k = (p @ p + la**2 - lb**2) / (2 * la)
-        big_r, delta = math.hypot(p @ r, p @ y), math.atan2(p @ y, p @ r)
+        big_r, delta = math.hypot(p @ r, p @ up), math.atan2(p @ up, p @ r)
         phis = [s * math.acos(k / big_r) - delta for s in (1, -1)]
         phi = min(phis, key=lambda f: abs(math.remainder(f - beta, 2 * math.pi)))
         theta.append(math.remainder(phi - beta, 2 * math.pi))
-        b = a + la * (math.cos(phi) * r - math.sin(phi) * y)
+        b = a + la * (math.cos(phi) * r - math.sin(phi) * up)
         energy -= GEN.bar_mass(la) * GRAVITY @ (a + b) / 2
         energy -= GEN.bar_mass(lb) * GRAVITY @ (b + point) / 2
     return np.array(theta), energy
 
 
-@pytest.mark.parametrize("point", [(0.0, -0.1256, 0.0), (0.02, -0.15, -0.01),
-                                   (-0.03, -0.17, 0.02)])
+@pytest.mark.parametrize("point", [(0.0, 0.0, -0.1256), (0.02, 0.01, -0.15),
+                                   (-0.03, -0.02, -0.17)])
 def test_statics_equal_virtual_work(mech, point):
     """tau . d theta = dV: tau = (d theta / d P)^-T grad V, both from the closed form."""
     mk = mode_kinematics(mech)
@@ -109,7 +109,7 @@ def test_leg_singular_configuration_has_the_rod_normal_to_the_elbow_velocity(mec
     import pinocchio as pin
 
     mk = mode_kinematics(mech)
-    q = mk.leg_singular_configuration(np.array([0.0, -0.15, -0.03]), 0,
+    q = mk.leg_singular_configuration(np.array([0.0, 0.03, -0.15]), 0,
                                       mech.reference_configuration())
     assert q is not None and abs(mk.leg_measures(q)[0]) < 1e-9
     model = mech.model

@@ -55,10 +55,12 @@ LIBRARY, RECORD = "elements.so", "meta.json"
 #: edit makes new keys, so without a bound a working tree's cache only grows.
 MAX_ENTRIES = 64
 #: elements larger than this (SX instructions of the six functions together) are not
-#: compiled: gcc's time grows faster than the code (the five-bar's 15,000 instructions
-#: take 2.2 s at -O1; the dual-Panda's element, 2.4 million before its dynamics were
-#: rewritten, did not finish in 13 min). FIVEBAR_PIN_CACHE_MAX_INSTRUCTIONS overrides.
-MAX_INSTRUCTIONS = 200_000
+#: compiled: gcc's time grows faster than the code (the five-bar's 11,400 instructions
+#: take 2.2 s at -O1; the Delta's 186,000 took about 100 s at load 6, a first run's NLP
+#: build of 102 s; the dual-Panda's element, 2.4 million before its dynamics were
+#: rewritten, did not finish in 13 min). The 3-RRR's 26,700 are compiled.
+#: FIVEBAR_PIN_CACHE_MAX_INSTRUCTIONS overrides.
+MAX_INSTRUCTIONS = 60_000
 #: a compile that takes longer is stopped [s] (FIVEBAR_PIN_CC_TIMEOUT overrides); the key
 #: is then marked so that later builds do not try again (delete <key>.failed to retry)
 COMPILE_TIMEOUT_S = 300.0
