@@ -460,8 +460,9 @@ def three_rrr_urdf(p=THREE_RRR) -> str:
     loops = "".join(_loop(f"loop_C{i}", "link_platform", g[f"C{i}"] - c1,
                           f"link_B{i}C{i}", g[f"C{i}"] - g[f"B{i}"]) for i in (2, 3))
     return (
-        _header("three_rrr", "planar 3-RRR parallel manipulator in the horizontal xz plane\n"
-                "     (joint axes -y; gravity -y is normal to the plane): base circle 0.15 m,\n"
+        _header("three_rrr", "planar 3-RRR parallel manipulator in the xz plane (joint axes\n"
+                "     -y; default gravity -z, in the plane; mounted horizontally: gravity -y,\n"
+                "     normal to the plane, e.g. --gravity 0 -9.81 0): base circle 0.15 m,\n"
                 "     proximal 0.09 m, distal 0.08 m, platform circle 0.03 m, plate 1.0 kg;\n"
                 "     actuated A1, A2, A3; legs 2 and 3 cut at C2, C3. Reference (q = 0):\n"
                 "     platform centre at the origin, rotation 0, every elbow B_i left of\n"
