@@ -125,13 +125,16 @@ def _problem(mech, pose, working, assembly=None, T=1.5):
 @pytest.mark.parametrize("pose, working", [((0.04, -0.02, 0.3), (1, -1, -1)),
                                            ((0.02, -0.02, 0.0), (-1, 1, 1))])
 def test_working_mode_switch_lands_in_the_asked_modes(mech, pose, working):
-    """Default guess (task-space, through the flipping legs' singular configurations), a
-    small mesh (N = 25: at N = 12-20 the element energy balance is off by 1.5 %, rejected):
-    accepted; the modes at t = 0 and t = T are the start's and the asked ones, and each
+    """Default guess (task-space, through the flipping legs' singular configurations), the
+    benchmark's mesh N = 50 (scripts/three_rrr_example.py; on coarse meshes the element
+    energy balance, a discretisation check, is marginal: at N = 12-20 off by 1.5 %, and the
+    two-elbow switch at N = 25 by 1.2 % since the closure rows come from a forward pass,
+    which moved IPOPT to a neighbouring optimum, 7.06e-5 J against 7.15e-5 J): accepted;
+    the modes at t = 0 and t = T are the start's and the asked ones, and each
     flipping leg crosses its serial singularity an odd number of times, the others an even
     number."""
     problem = _problem(mech, pose, working)
-    result = plan_switch(problem, TranscriptionSettings(N=25), quiet=True)
+    result = plan_switch(problem, TranscriptionSettings(N=50), quiet=True)
     assert result.accepted, result.rejection_reasons
     assert result.summary["guess"]["case"] == "task"
     mk = mode_kinematics(mech)
