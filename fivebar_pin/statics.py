@@ -121,7 +121,7 @@ def redundant_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None
     """Statics under redundant actuation (m actuators > nv - nc degrees of freedom, e.g. the
     dual-Panda: 14 for 8): the configuration ``q_start`` (default the reference one) put on
     the closure manifold by minimum-norm Newton, then the MINIMUM-NORM holding torques
-    (:func:`fivebar_pin.ocp.redundancy.minimum_norm_statics`): every tau + t with B t in the
+    (:func:`.ocp.redundancy.minimum_norm_statics`): every tau + t with B t in the
     range of J^T holds the mechanism too, so the report names them as such (``tau_kind``).
 
     Raises:
