@@ -254,3 +254,16 @@ def test_leg_singular_configuration_is_stretched_or_folded(rrr):
     assert min(abs(dist - p["proximal"] - p["distal"]),
                abs(dist - abs(p["proximal"] - p["distal"]))) < 1e-9
     assert abs(mk.leg_measures(q)[0]) < 1e-9
+
+
+def test_generic_pipeline_files_never_name_the_fivebar():
+    """Issue 11: `grep -n "fivebar" fivebar_pin/planner.py fivebar_pin/statics.py` finds
+    nothing: the five-bar lives behind the generic mode interface (modes/fivebar.py)."""
+    from pathlib import Path
+
+    package = Path(__file__).resolve().parents[1] / "fivebar_pin"
+    for name in ("planner.py", "statics.py"):
+        lines = [f"{name}:{i}: {line}" for i, line in
+                 enumerate((package / name).read_text().splitlines(), start=1)
+                 if "fivebar" in line]
+        assert lines == [], lines
