@@ -304,15 +304,16 @@ EXPLANATIONS = """## Why ours differ from the paper
 - **Example 2** starts from the paper's own Case II guess (linear in q, zero velocity and
   torque), which is not a trajectory. `plan_switch` first solves the problem on N/10
   elements from that guess, then the full mesh from the coarse solution (a coarse-to-fine
-  grid, one of the strategies the planning issue suggests). It lands on a local minimum of
-  0.132 J (paper 0.117 J), crossing B0DF, A0CP and then the input singularity, but early
-  (0.22, 0.46, 0.59 s) and with other RMS torques than the paper's. The coarse-mesh survey
-  shows this is where the Case II guess leads: five of six coarse meshes end there, one in
-  a third minimum (0.217 J). Solved directly on the full mesh, IPOPT ends in
-  `Infeasible_Problem_Detected` (its restoration phase fails, as the planning issue warns),
-  and `plan_switch`'s fallback, coarse to fine from N/5, then reaches the same 0.132 J.
-  (Without the objective scaling of docs/performance.md, the direct solve converged, to
-  the same 0.132 J in 130 iterations, in a development run.) Why the coarse mesh helps (a
+  grid, one of the strategies the planning issue suggests), the fine stage's barrier
+  starting at mu = 1e-4 (`planner.FINE_MU_INIT`, since stop 9: from the default 0.1 the
+  fine stage first pushed the near-optimal iterate back into the interior). It lands on
+  the paper's local minimum, 0.1126 J (paper 0.117 J), crossing B0DF, A0CP and then the
+  input singularity (0.17, 0.99, 1.06 s; the paper's Fig. 5: 0.885 s and 1.035 s), RMS
+  torques close to the paper's. Which minimum the Case II guess leads to depends on the
+  path: the coarse-mesh survey ends in it from N = 10 and 12, and in another local
+  minimum, 0.132 J (crossings early, 0.22, 0.46, 0.59 s), from the other coarse meshes
+  and when solved directly on the full mesh (its own table). Stop 8's code, with the
+  fine barrier at 0.1, reached 0.132 J from N = 10. Why the coarse mesh helps (a
   plausible explanation, not proven): on 10 elements IPOPT has ten times fewer dynamics
   rows to make consistent at once from a guess that violates all of them, and its answer
   is a dynamically consistent trajectory, so the full mesh starts near feasibility (only
@@ -323,12 +324,10 @@ EXPLANATIONS = """## Why ours differ from the paper
   is bounded. No hand-made trajectory is used anywhere.
 - **The paper's Example 2 trajectory** is a local minimum too. An earlier version of this
   transcription (the same NLP, with x~_{k+1} written as the quadrature sum of Eq. (18)
-  instead of the equal last Radau state) reached it from the Case II guess: 0.1126 J, RMS
-  torques [0.159, 0.225] Nm against the paper's [0.162, 0.228], crossings B0DF 0.173 s,
-  A0CP 0.991 s, input 1.061 s (the paper's Fig. 5 instants: 0.885 s and 1.035 s). It is
+  instead of the equal last Radau state) reached it from the Case II guess as well; it is
   archived in `docs/archive/`, and warm-started from it the current NLP stays there (its
   own table). Which of these minima IPOPT reaches from a guess that is not a trajectory
-  depends on the path it takes, and the row form changes the path.
+  depends on the path it takes: the row form and the barrier's start change the path.
 """
 
 

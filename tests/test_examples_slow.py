@@ -6,10 +6,10 @@ prints the numbers next to the paper's; measured on the development machine:
 Example 1 (Case I arc guess): 0.1601 J (paper 0.413 J), guess 0.3212 J (paper 0.621 J),
     W_IF 0.0499 J (paper 0.062 J), RMS torque [0.260, 0.205] Nm (paper [0.386, 0.354]);
     11 iterations.
-Example 2 (Case II linear guess, coarse to fine N = 10 then 100): 0.1322 J (paper 0.117 J),
-    W_IF 1.2353 J (paper 1.24 J), RMS torque [0.242, 0.176] Nm (paper [0.162, 0.228]):
-    another local optimum than the paper's (docs/results.md), crossing B0DF, A0CP and the
-    input singularity at 0.223, 0.462 and 0.587 s.
+Example 2 (Case II linear guess, coarse to fine N = 10 then 100): 0.1126 J (paper 0.117 J),
+    W_IF 1.2353 J (paper 1.24 J), RMS torque [0.159, 0.225] Nm (paper [0.162, 0.228]):
+    the paper's local optimum (docs/results.md; stop 8's code reached another, 0.1322 J),
+    crossing B0DF, A0CP and the input singularity at 0.173, 0.991 and 1.061 s.
 """
 
 from __future__ import annotations
@@ -90,7 +90,7 @@ def test_example2_full_size_from_case_two(fivebar):
     _assert_accepted(s)
     assert s["guess"]["case"] == "II"
     assert s["guess"]["strategy"].startswith("coarse-to-fine")  # plan_switch's default here
-    # the planning issue's target: within 0.14 J (paper 0.117 J); measured 0.1322 J
+    # the planning issue's target: within 0.14 J (paper 0.117 J); measured 0.1126 J
     assert s["joule_energy_J"] <= 0.14
     assert s["W_IF_J"] == pytest.approx(PAPER_REPORTED["W_IF_J"][2], abs=0.02)
     cross = s["crossings_s"]
