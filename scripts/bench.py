@@ -146,20 +146,17 @@ def main(argv=None) -> int:
     return 0
 
 
-def bench_replan(runs: int, N: int, move_mm: float) -> int:
-    """Replan Example 1 to a goal moved by ``move_mm`` and back, ``runs`` times."""
+def _replan_problems(move_mm: float):
+    """Example 1 (SwitchProblem) and the same with its goal's end-effector point moved by
+    ``move_mm`` [mm] in x, on the goal's input and output modes."""
     import numpy as np
 
     from fivebar_pin import fivebar as fb
     from fivebar_pin.examples import example_configurations, load_fivebar
     from fivebar_pin.ocp.problem import SwitchProblem
-    from fivebar_pin.ocp.transcription import TranscriptionSettings
-    from fivebar_pin.planner import plan_switch
-    from fivebar_pin.replan import Replanner
 
     mech = load_fivebar()
     cfg = example_configurations(mech)["example1_q_F"]
-    settings = TranscriptionSettings(N=N)
 
     def problem_at(dx: float) -> SwitchProblem:
         p = fb.end_effector(cfg.q_paper) + np.array([dx, 0.0])
@@ -169,7 +166,18 @@ def bench_replan(runs: int, N: int, move_mm: float) -> int:
         q = fb.q_paper_to_pinocchio(q, mech.joint_names)
         return SwitchProblem(mech, np.zeros(8), np.r_[q, np.zeros(4)], horizon=1.5)
 
-    base, moved = problem_at(0.0), problem_at(1e-3 * move_mm)
+    return problem_at(0.0), problem_at(1e-3 * move_mm)
+
+
+def bench_replan(runs: int, N: int, move_mm: float) -> int:
+    """Replan Example 1 to a goal moved by ``move_mm`` and back, ``runs`` times."""
+
+    from fivebar_pin.ocp.transcription import TranscriptionSettings
+    from fivebar_pin.planner import plan_switch
+    from fivebar_pin.replan import Replanner
+
+    settings = TranscriptionSettings(N=N)
+    base, moved = _replan_problems(move_mm)
     first = plan_switch(base, settings, quiet=True)
     cold = plan_switch(moved, settings, quiet=True)
     planner = Replanner(first)
@@ -204,32 +212,17 @@ def bench_replan_ab(runs: int, N: int, move_mm: float) -> int:
     """The replan of :func:`bench_replan`, alternating a Replanner on compiled element
     functions (the element cache) with one on symbolic ones, ``runs`` times each, in one
     process: the comparison that a loaded machine does not blur as much as separate runs."""
-    import numpy as np
 
-    from fivebar_pin.examples import example_configurations, load_fivebar
     from fivebar_pin.ocp import element_cache
-    from fivebar_pin.ocp.problem import SwitchProblem
     from fivebar_pin.ocp.transcription import TranscriptionSettings
     from fivebar_pin.planner import plan_switch
     from fivebar_pin.replan import Replanner
-    from fivebar_pin import fivebar as fb
 
     if element_cache.cache_dir() is None:
         print("--ab-cache needs the element cache (FIVEBAR_PIN_CACHE is off)")
         return 2
-    mech = load_fivebar()
-    cfg = example_configurations(mech)["example1_q_F"]
     settings = TranscriptionSettings(N=N)
-
-    def problem_at(dx: float) -> SwitchProblem:
-        p = fb.end_effector(cfg.q_paper) + np.array([dx, 0.0])
-        want = (fb.input_mode(cfg.q_paper), fb.output_mode(cfg.q_paper))
-        q = next(s for s in fb.inverse_kinematics(p, q_ref=cfg.q_paper)
-                 if (fb.input_mode(s), fb.output_mode(s)) == want)
-        q = fb.q_paper_to_pinocchio(q, mech.joint_names)
-        return SwitchProblem(mech, np.zeros(8), np.r_[q, np.zeros(4)], horizon=1.5)
-
-    base, moved = problem_at(0.0), problem_at(1e-3 * move_mm)
+    base, moved = _replan_problems(move_mm)
     first = plan_switch(base, settings, quiet=True)
     planners, saved = {}, os.environ.get(element_cache.ENV)
     try:
