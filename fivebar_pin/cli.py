@@ -548,7 +548,9 @@ def _add_model_args(p) -> None:
     p.add_argument("--actuated", nargs="+", metavar="NAME",
                    help="actuated joints (default: those with a <transmission>)")
     p.add_argument("--gravity", nargs=3, type=FINITE, metavar=("GX", "GY", "GZ"),
-                   help="world gravity [m/s^2] (default 0 -9.81 0)")
+                   help="world gravity [m/s^2] (default: the file's: URDF 0 0 -9.81 (REP 103, "
+                        "z up), 0 -9.81 0 for a mechanism planar in the xy plane; MJCF its "
+                        "<option gravity>; the first output line says which)")
     p.add_argument("--ignore", nargs="+", metavar="TAG",
                    help="model elements to drop knowingly (otherwise an element describing a "
                         "closure, coupling or mimic that is not understood stops the load)")

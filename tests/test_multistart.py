@@ -59,6 +59,10 @@ def test_task_keys_follow_their_inputs(fivebar):
     other = _settings_dict(TranscriptionSettings(N=11))
     assert a.key() != StartTask(model, spec, other, Start("auto")).key()
     assert ModelSpec.of(model.load()) == model  # a worker rebuilds the same mechanism
+    # with the client's gravity reason (the worker passes the vector explicitly, which
+    # would otherwise read "as given")
+    assert model.load().gravity_reason == fivebar.gravity_reason
+    assert fivebar.gravity_reason.startswith("URDF, planar in the xy plane")
 
 
 def test_store_round_trip(tmp_path):

@@ -53,6 +53,7 @@ class ModelSpec:
     actuated: tuple[str, ...]
     gravity: tuple[float, float, float]
     fingerprint: str
+    gravity_reason: str | None = None  # the client's (the worker passes gravity explicitly)
 
     @classmethod
     def of(cls, mechanism) -> "ModelSpec":
@@ -62,7 +63,8 @@ class ModelSpec:
             raise ValueError(f"{mechanism.name}: not loaded from a file; a worker cannot "
                              "rebuild it")
         return cls(str(Path(mechanism.source.path).resolve()), tuple(mechanism.actuated_joints),
-                   tuple(float(g) for g in mechanism.gravity), mechanism_fingerprint(mechanism))
+                   tuple(float(g) for g in mechanism.gravity), mechanism_fingerprint(mechanism),
+                   getattr(mechanism, "gravity_reason", None))
 
     def load(self):
         from ..errors import ModelError
@@ -74,6 +76,8 @@ class ModelSpec:
         if mechanism_fingerprint(mech) != self.fingerprint:
             raise ModelError(f"{self.urdf}: the file on this worker is another mechanism than "
                              "the client's (fingerprints differ)")
+        if self.gravity_reason is not None:
+            mech.gravity_reason = self.gravity_reason
         return mech
 
 
