@@ -26,7 +26,6 @@ paper's five-bar reach and must be given for other mechanisms.
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 import json
 import time
@@ -37,7 +36,7 @@ import numpy as np
 
 from .engine import Engine, run_tasks, stderr_progress
 from .multistart import ModelSpec
-from .store import TaskStore, finite_or_none
+from .store import TaskStore, finite_or_none, task_key
 
 VERSION = 1  # of the cell record; bump when cell_task's meaning changes
 
@@ -75,8 +74,7 @@ class CellTask:
     version: int = VERSION
 
     def key(self) -> str:
-        text = json.dumps(asdict(self), sort_keys=True, default=str)
-        return hashlib.sha256(text.encode()).hexdigest()[:32]
+        return task_key(self)
 
 
 def mode_label(working) -> str:

@@ -25,20 +25,19 @@ file's bytes, so a store (``--store DIR``) lets a repeated run reuse every finis
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from enum import Enum
 from pathlib import Path
 
 import numpy as np
 
 from .engine import Engine, run_tasks, stderr_progress
-from .store import TaskStore, finite_or_none
+from .store import TaskStore, finite_or_none, task_key
 from .winding import choose_winding, goal_windings
 
 DEFAULT_TIME_LIMIT_S = 60.0  # per start
@@ -163,8 +162,7 @@ class StartTask:
     version: int = field(default=1)  # bump when solve_start's meaning changes
 
     def key(self) -> str:
-        text = json.dumps(asdict(self), sort_keys=True, default=str)
-        return hashlib.sha256(text.encode()).hexdigest()[:32]
+        return task_key(self)
 
 
 def _settings_dict(settings) -> dict:

@@ -14,15 +14,24 @@ metadata ``json_columns`` so that :meth:`TaskStore.get` returns the record as wr
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import math
+from dataclasses import asdict
 from pathlib import Path
 
 from ..result import atomic_write, json_default
 
 SUFFIX = ".parquet"
 _JSON = b"json_columns"
+
+
+def task_key(task) -> str:
+    """The store key of a task dataclass: SHA-256 (32 hex digits) of all its fields as
+    sorted JSON, so any change of a task's inputs gives another record."""
+    text = json.dumps(asdict(task), sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
 def _encode(record: dict):
