@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from virtual_work import virtual_work_torques
 
 from fivebar_pin.dynamics import SymbolicDynamics
 from fivebar_pin.mechanism import Mechanism
@@ -90,15 +91,7 @@ def test_statics_equal_virtual_work(mech, point):
     q = mk.inverse_kinematics(np.array(point), (-1, -1, -1), q_ref=mech.reference_configuration())
     theta, _ = _arm_angles(point)
     assert np.allclose(q[mech.actuated_indices()], theta, atol=1e-10)
-    eps = 1e-6
-    d_theta, d_v = np.zeros((3, 3)), np.zeros(3)
-    for k in range(3):
-        e = np.zeros(3)
-        e[k] = eps
-        tp, vp = _arm_angles(np.array(point) + e)
-        tm, vm = _arm_angles(np.array(point) - e)
-        d_theta[:, k], d_v[k] = (tp - tm) / (2 * eps), (vp - vm) / (2 * eps)
-    tau_virtual = np.linalg.solve(d_theta.T, d_v)
+    tau_virtual = virtual_work_torques(_arm_angles, point)
     tau, _ = SymbolicDynamics(mech).static_torques(q)
     assert np.allclose(tau, tau_virtual, rtol=1e-6, atol=1e-9)
     assert np.min(np.abs(tau)) > 0.05

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from virtual_work import virtual_work_torques
 
 from fivebar_pin import cli
 from fivebar_pin.dynamics import SymbolicDynamics
@@ -100,16 +101,7 @@ def test_statics_equal_virtual_work(pose):
     q = mk.inverse_kinematics(np.array(pose), (-1, -1, -1), q_ref=mech.reference_configuration())
     theta, _ = _closed_form(pose)
     assert np.allclose(q[mech.actuated_indices()], theta, atol=1e-10)
-    eps = 1e-6
-    d_theta, d_v = np.zeros((3, 3)), np.zeros(3)
-    for k in range(3):
-        e = np.zeros(3)
-        e[k] = eps
-        tp, vp = _closed_form(np.array(pose) + e)
-        tm, vm = _closed_form(np.array(pose) - e)
-        d_theta[:, k] = (tp - tm) / (2 * eps)
-        d_v[k] = (vp - vm) / (2 * eps)
-    tau_virtual = np.linalg.solve(d_theta.T, d_v)
+    tau_virtual = virtual_work_torques(_closed_form, pose)
     tau, _ = SymbolicDynamics(mech).static_torques(q)
     assert np.allclose(tau, tau_virtual, rtol=1e-6, atol=1e-9 * np.max(np.abs(tau_virtual)))
     assert np.max(np.abs(tau)) > 0.05  # a real load, not a trivially zero one
