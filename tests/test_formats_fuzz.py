@@ -8,7 +8,6 @@ run ``FIVEBAR_FUZZ_EXAMPLES=5000 pytest tests/test_formats_fuzz.py`` to search f
 
 from __future__ import annotations
 
-import copy
 import os
 import tempfile
 import warnings
@@ -19,6 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from conftest import URDFPLUS_DIR
+from xml_fuzz import mutate
 from fivebar_pin.errors import ModelError
 from fivebar_pin.mechanism import Mechanism
 
@@ -43,19 +43,7 @@ VALUES = st.one_of(
 def mutated(draw):
     """(source name, mutated XML text): 1 to 3 mutations of one source file."""
     source = draw(st.sampled_from(SOURCES))
-    root = ET.parse(source).getroot()
-    for _ in range(draw(st.integers(1, 3))):
-        parents = {child: parent for parent in root.iter() for child in parent}
-        elem = draw(st.sampled_from(list(root.iter())))
-        action = draw(st.sampled_from(["attribute", "attribute", "delete", "duplicate"]))
-        if action == "attribute" and elem.attrib:
-            key = draw(st.sampled_from(sorted(elem.attrib)))
-            elem.set(key, draw(VALUES))
-        elif action == "delete" and elem in parents:
-            parents[elem].remove(elem)
-        elif action == "duplicate" and elem in parents:
-            parent = parents[elem]
-            parent.insert(list(parent).index(elem), copy.deepcopy(elem))
+    root = mutate(draw, ET.parse(source).getroot(), VALUES)
     return source.name, ET.tostring(root, encoding="unicode")
 
 

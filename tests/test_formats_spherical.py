@@ -25,6 +25,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import mjcf_models as mm
+from xml_fuzz import mutate
 from fivebar_pin.errors import ModelError
 from fivebar_pin.formats import spherical
 from fivebar_pin.formats.mjcf import read_mjcf
@@ -122,18 +123,7 @@ VALUES = st.one_of(
 @st.composite
 def mutated(draw):
     index = draw(st.sampled_from([0, 0, 0, 1]))
-    root = ET.fromstring(SOURCES[index])
-    for _ in range(draw(st.integers(1, 3))):
-        parents = {child: parent for parent in root.iter() for child in parent}
-        elem = draw(st.sampled_from(list(root.iter())))
-        action = draw(st.sampled_from(["attribute", "attribute", "delete", "duplicate"]))
-        if action == "attribute" and elem.attrib:
-            key = draw(st.sampled_from(sorted(elem.attrib)))
-            elem.set(key, draw(VALUES))
-        elif action == "delete" and elem in parents:
-            parents[elem].remove(elem)
-        elif action == "duplicate" and elem in parents:
-            parents[elem].append(ET.fromstring(ET.tostring(elem)))
+    root = mutate(draw, ET.fromstring(SOURCES[index]), VALUES)
     return index, ET.tostring(root, encoding="unicode")
 
 
