@@ -32,6 +32,23 @@ def _urdfplus_dir() -> Path:
 URDFPLUS_DIR = _urdfplus_dir()
 
 
+# A 1 kg cart on a prismatic x joint, no loop (x'' = u with no gravity).
+SLIDER_URDF = """<?xml version="1.0"?>
+<robot name="slider_1d">
+  <link name="base"/>
+  <link name="cart">
+    <inertial><origin xyz="0 0 0"/><mass value="1"/>
+      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>
+  </link>
+  <joint name="slider" type="prismatic">
+    <parent link="base"/><child link="cart"/>
+    <origin xyz="0 0 0"/><axis xyz="1 0 0"/>
+    <limit lower="-10" upper="10" effort="100" velocity="100"/>
+  </joint>
+</robot>
+"""
+
+
 @pytest.fixture(scope="session")
 def fivebar_urdf() -> Path:
     return FIVEBAR_URDF

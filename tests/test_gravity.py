@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import mjcf_models as mm
+from conftest import SLIDER_URDF
 from fivebar_pin.errors import ModelError
 from fivebar_pin.examples import load_fivebar
 from fivebar_pin.gravity import default_gravity, describe
@@ -94,20 +95,6 @@ def test_mjcf_reason_names_the_source(tmp_path):
     assert "MuJoCo's default" in Mechanism.from_file(absent).gravity_reason
 
 
-SLIDER = """<?xml version="1.0"?>
-<robot name="slider_1d">
-  <link name="base"/>
-  <link name="cart">
-    <inertial><origin xyz="0 0 0"/><mass value="1"/>
-      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>
-  </link>
-  <joint name="slider" type="prismatic">
-    <parent link="base"/><child link="cart"/>
-    <origin xyz="0 0 0"/><axis xyz="1 0 0"/>
-    <limit lower="-10" upper="10" effort="100" velocity="100"/>
-  </joint>
-</robot>
-"""
 
 
 @pytest.mark.parametrize("gravity, reason", [
@@ -123,7 +110,7 @@ def test_the_solution_report_states_the_gravity_and_why(tmp_path, gravity, reaso
     from fivebar_pin.ocp.transcription import CollocationNLP, TranscriptionSettings
 
     path = tmp_path / "slider.urdf"
-    path.write_text(SLIDER)
+    path.write_text(SLIDER_URDF)
     mech = Mechanism.from_urdf(path, actuated=["slider"], gravity=gravity)
     nlp = CollocationNLP(SwitchProblem(mech, [0.0, 0.0], [1.0, 0.0], horizon=1.0),
                          TranscriptionSettings(N=5, Nc=3))

@@ -13,6 +13,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from conftest import SLIDER_URDF
 from fivebar_pin.examples import example_configurations, load_fivebar
 from fivebar_pin.mechanism import Mechanism
 from fivebar_pin.ocp.collocation import CollocationScheme
@@ -27,20 +28,6 @@ def symbolic_elements(monkeypatch):
     monkeypatch.setenv("FIVEBAR_PIN_CACHE", "off")
 
 
-SLIDER_URDF = """<?xml version="1.0"?>
-<robot name="slider_1d">
-  <link name="base"/>
-  <link name="cart">
-    <inertial><origin xyz="0 0 0"/><mass value="1"/>
-      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>
-  </link>
-  <joint name="slider" type="prismatic">
-    <parent link="base"/><child link="cart"/>
-    <origin xyz="0 0 0"/><axis xyz="1 0 0"/>
-    <limit lower="-10" upper="10" effort="100" velocity="100"/>
-  </joint>
-</robot>
-"""
 
 
 @pytest.fixture(scope="module")
