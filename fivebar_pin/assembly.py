@@ -21,6 +21,7 @@ import numpy as np
 
 from .dynamics import SymbolicDynamics
 from .errors import AssemblyError
+from .mechanism import other_indices
 
 SINGULAR_RCOND = 1e-10  # singularity_measure (scaled 1 / cond(J_p)) below this: singular
 SINGULAR_RDET = SINGULAR_RCOND  # the earlier name of the threshold
@@ -85,7 +86,7 @@ class Assembler:
         self.dynamics = dynamics
         self.independent = (np.asarray(independent, int) if independent is not None
                             else mech.actuated_indices())
-        self.passive = np.setdiff1d(np.arange(mech.nv), self.independent)
+        self.passive = other_indices(mech.nv, self.independent)
         if len(self.passive) != mech.n_constraints:
             raise AssemblyError(
                 f"{mech.name}: {len(self.passive)} passive coordinates but "
@@ -252,7 +253,7 @@ def static_equilibrium(dynamics: SymbolicDynamics, q_independent: np.ndarray,
     mech = dynamics.mechanism
     nv, nu, nc = mech.nv, mech.n_actuated, mech.n_constraints
     ind = np.asarray(mech.actuated_indices() if independent is None else independent, int)
-    passive = np.setdiff1d(np.arange(nv), ind)
+    passive = other_indices(nv, ind)
     z = ca.SX.sym("z", len(passive) + nu + nc)
     q = ca.SX.zeros(nv)
     qi = ca.SX.sym("qi", len(ind))

@@ -122,6 +122,15 @@ class JointAxis:
     axis: tuple[float, float, float]
 
 
+def other_indices(n: int, indices) -> np.ndarray:
+    """The sorted indices in range(n) that are not in ``indices`` (as
+    ``np.setdiff1d(np.arange(n), indices)``, without ``np.unique``, whose first call imports
+    ``numpy.ma``: 17 ms of a command's start-up with numpy 2.4)."""
+    keep = np.ones(n, bool)
+    keep[np.asarray(indices, int)] = False
+    return np.flatnonzero(keep)
+
+
 def joint_axis(joint: pin.JointModel) -> JointAxis:
     """The kind and local axis of a Pinocchio 1-dof joint; ModelError for anything else."""
     name = joint.shortname()

@@ -269,3 +269,12 @@ def test_singularity_measure_sees_a_near_collinear_four_bar(urdfplus_dir):
                                                                              rel=1e-6)
     assert asm.is_input_singular(np.array([1e-12, -1e-12, 1e-12]))
     assert not asm.is_input_singular(np.array([1e-6, -1e-6, 1e-6]))
+
+
+@pytest.mark.parametrize("n,indices", [(5, [3, 0]), (4, []), (3, [0, 1, 2]), (8, [7, 2, 2])])
+def test_other_indices_is_the_sorted_complement(n, indices):
+    from fivebar_pin.mechanism import other_indices
+
+    got = other_indices(n, indices)
+    np.testing.assert_array_equal(got, np.setdiff1d(np.arange(n), indices))
+    assert got.dtype.kind == "i"

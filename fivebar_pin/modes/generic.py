@@ -28,7 +28,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import AssemblyError, ModelError
-from ..mechanism import Mechanism, in_plane_basis, joint_axis
+from ..mechanism import Mechanism, in_plane_basis, joint_axis, other_indices
 from .base import Leg, ModeKinematics, sign_of
 
 #: output frames looked for, in this order, when none is named
@@ -75,7 +75,7 @@ class GenericModes(ModeKinematics):
                              f"{', '.join(f.name for f in model.frames)})")
         self.end_effector = end_effector or default_output_frame(mechanism)
         self._act = mechanism.actuated_indices()
-        self._passive = np.setdiff1d(np.arange(mechanism.nv), self._act)
+        self._passive = other_indices(mechanism.nv, self._act)
         self._normal = mechanism.plane_normal
         self._basis = None if self._normal is None else in_plane_basis(self._normal)
         self.dof = mechanism.nv - mechanism.n_constraints

@@ -31,6 +31,7 @@ import numpy as np
 
 from ..assembly import SINGULAR_RCOND, Assembler
 from ..errors import AssemblyError
+from ..mechanism import other_indices
 from ..result import TrajectoryResult
 from .transcription import CollocationNLP
 
@@ -195,7 +196,7 @@ class BatchAssembler:
         self.nv, self.nc = mech.nv, mech.n_constraints
         self.independent = (np.asarray(independent, int) if independent is not None
                             else mech.actuated_indices())
-        self.passive = np.setdiff1d(np.arange(mech.nv), self.independent)
+        self.passive = other_indices(mech.nv, self.independent)
         q = ca.SX.sym("q", mech.nv)
         eta = dynamics.closure_expr(q)
         self._eta_jac = ca.Function("eta_J", [q], [eta, ca.densify(ca.jacobian(eta, q))],

@@ -34,6 +34,7 @@ import numpy as np
 
 from ..assembly import Assembler
 from ..errors import AssemblyError, ProblemError
+from ..mechanism import other_indices
 from ..modes import ModeKinematics, mode_kinematics, sign_of
 from .guess import Guess, _all_times, _objective, _pack, trapezoid_profile
 from .transcription import CollocationNLP
@@ -255,7 +256,7 @@ def grid_states(nlp: CollocationNLP, mk: ModeKinematics, assembler: Assembler, t
     """
     mech = nlp.problem.mechanism
     n = nlp.layout.n
-    passive = np.setdiff1d(np.arange(n), act)
+    passive = other_indices(n, act)
     a0 = mk.assembly_mode(nlp.problem.x_start[:n])
     qs, qd, qdd = q_spline(times), q_spline(times, 1), q_spline(times, 2)
     x = np.zeros((len(times), 2 * n))

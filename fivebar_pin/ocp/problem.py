@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ProblemError
-from ..mechanism import Mechanism
+from ..mechanism import Mechanism, other_indices
 from .limits import JointLimits
 from .objectives import JOULE, Objective, parse_objective
 
@@ -146,7 +146,7 @@ def with_velocity(mechanism: Mechanism, x: np.ndarray, velocity, what: str = "ve
         how = "joint rates projected onto J v = 0 (minimum-norm change)"
     elif given.size == m and m == dof:
         act = mechanism.actuated_indices()
-        passive = np.setdiff1d(np.arange(n), act)
+        passive = other_indices(n, act)
         v = np.zeros(n)
         v[act] = given
         if passive.size:
