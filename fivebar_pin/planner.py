@@ -114,6 +114,10 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
             f"the projection jump reaches its bound ({check.max_projection_jump:.3g}): the "
             f"optimiser uses the projection to leave the dynamics; refine the mesh (N = {s.N}) "
             f"and compare (re-simulation error {check.resim_max_error_q:.3g} rad)")
+    if outcome.fast_step_retry is not None:
+        warnings.append(f"IPOPT without KKT refinement (fast step) ended in "
+                        f"{outcome.fast_step_retry}; solved again with refinement on "
+                        f"({outcome.iterations} iterations in all)")
     own = nlp.solution_report(outcome.w)  # limits (and their rejections), objective terms
     warnings += own.pop("warnings")
     summary = {
@@ -123,6 +127,7 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
         "joint_names": list(mech.joint_names),
         "actuated_joints": list(mech.actuated_joints),
         "status": outcome.status,
+        "fast_step_retry": outcome.fast_step_retry,
         "solved": solved,
         "warnings": warnings,
         "iterations": outcome.iterations,

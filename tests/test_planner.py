@@ -351,3 +351,51 @@ def test_keep_freed_memory_is_process_wide_and_can_be_turned_off(setting, expect
                          env={**os.environ, "FIVEBAR_PIN_MALLOPT": setting}, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == (expected if sys.platform.startswith("linux") else "False")
+
+
+# ---------------------------------------------------------------------- IPOPT's fast step
+def test_fast_step_is_the_recorded_default_and_validated(projected):
+    assert projected.summary["solver_options"]["fast_step"] is True
+    assert projected.summary["fast_step_retry"] is None
+    for bad in ("yes", 1, None):
+        with pytest.raises(ValueError, match="fast_step"):
+            SolverOptions(fast_step=bad)
+
+
+def test_fast_step_reaches_the_refined_optimum(example1, projected):
+    """Without KKT refinement (the default) and with it: the same Example 1 optimum on
+    N = 20, to 1e-9 relative in Joule heat and 1e-6 in the decision vector."""
+    refined = plan_switch(example1, PROJECTION, options=SolverOptions(fast_step=False),
+                          quiet=True)
+    assert refined.accepted and projected.accepted
+    assert refined.summary["solver_options"]["fast_step"] is False
+    assert projected.summary["joule_energy_J"] == pytest.approx(
+        refined.summary["joule_energy_J"], rel=1e-9)
+    w, w_ref = projected.arrays["w"], refined.arrays["w"]
+    assert np.max(np.abs(w - w_ref)) < 1e-6 * max(1.0, np.max(np.abs(w_ref)))
+
+
+def test_a_numerical_failure_with_the_fast_step_is_solved_again_with_refinement(
+        example1, monkeypatch):
+    """A fast-step run that ends in Restoration_Failed (forced here) is repeated from the
+    same start with refinement on; the result says so, in a warning too, and counts both
+    runs' iterations."""
+    from dataclasses import replace
+
+    from fivebar_pin.ocp import solve as S
+
+    real, calls = S._solve_once, []
+
+    def first_fails(nlp, w0, options, fast, *rest):
+        out = real(nlp, w0, options, fast, *rest)
+        calls.append((fast, out.iterations))
+        return replace(out, status="Restoration_Failed", success=False) if fast else out
+
+    monkeypatch.setattr(S, "_solve_once", first_fails)
+    result = plan_switch(example1, PROJECTION, quiet=True, continuation=False)
+    assert [fast for fast, _ in calls] == [True, False]
+    s = result.summary
+    assert result.accepted and s["status"] in SUCCESS_STATUSES
+    assert s["fast_step_retry"] == "Restoration_Failed"
+    assert s["iterations"] == sum(its for _, its in calls)
+    assert any("fast step" in w and "Restoration_Failed" in w for w in s["warnings"])

@@ -22,7 +22,7 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -31,6 +31,10 @@ from ..errors import Interrupted
 from .transcription import CollocationNLP
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+#: IPOPT statuses that an inaccurate step computation can cause: a solve with
+#: ``SolverOptions.fast_step`` that ends in one of these is repeated with refinement on.
+NUMERICAL_FAILURES = ("Restoration_Failed", "Error_In_Step_Computation",
+                      "Search_Direction_Becomes_Too_Small")
 
 
 @dataclass(frozen=True)
@@ -54,7 +58,14 @@ class SolverOptions:
         progress: print one line per iteration to stderr.
         max_wall_time: IPOPT's wall-clock limit [s] for one solve (None: no limit); a solve
             that reaches it ends with status Maximum_WallTime_Exceeded (not solved).
-        extra: further IPOPT options, passed through unchanged.
+        fast_step: IPOPT's ``fast_step_computation``: each KKT system is solved once by
+            MUMPS, without computing its residual and refining the solution (about 10 %
+            of an Example 1 solve; docs/performance.md). A solve that ends in one of
+            :data:`NUMERICAL_FAILURES` is run again from the same start with refinement
+            on (``SolveOutcome.fast_step_retry`` says so), so the shortcut never turns a
+            solvable problem into a failed one. False: refinement from the start.
+        extra: further IPOPT options, passed through unchanged (``fast_step_computation``
+            there overrides ``fast_step``, without the retry).
     """
 
     tol: float = 1e-8
@@ -65,6 +76,7 @@ class SolverOptions:
     objective_scaling: str | float | None = "hessian"
     progress: bool = True
     max_wall_time: float | None = None
+    fast_step: bool = True
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -80,6 +92,8 @@ class SolverOptions:
                 and self.max_wall_time > 0):
             raise ValueError(f"max_wall_time must be a positive number of seconds, got "
                              f"{self.max_wall_time!r}")
+        if not isinstance(self.fast_step, bool):
+            raise ValueError(f"fast_step must be True or False, got {self.fast_step!r}")
         if self.hessian not in ("exact", "limited-memory"):
             raise ValueError(f"hessian must be 'exact' or 'limited-memory', got {self.hessian!r}")
         if self.linear_solver not in ("mumps", "spral"):
@@ -102,6 +116,9 @@ class SolveOutcome:
     time_solve_s: float
     lam_g: np.ndarray
     lam_x: np.ndarray | None = None  # IPOPT's bound multipliers (for a warm start)
+    # the fast-step solve ended in this status and was repeated with refinement on (its
+    # time and iterations are included); None: no retry
+    fast_step_retry: str | None = None
 
 
 class _Progress(ca.Callback):
@@ -212,7 +229,31 @@ def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = Solv
 
     ``lam_g0`` (ng,) and ``lam_x0`` (nw,): initial constraint and bound multipliers (a warm
     start, used by IPOPT with ``warm_start_init_point yes`` in ``options.extra``).
+    With ``options.fast_step`` (the default), a solve that ends in one of
+    :data:`NUMERICAL_FAILURES` is run once more from ``w0`` with IPOPT's residual check and
+    iterative refinement on (within what is left of ``max_wall_time``); the outcome is the
+    second run's, with both runs' time and iterations, and ``fast_step_retry`` naming the
+    first run's status.
     """
+    fast = options.fast_step and "fast_step_computation" not in options.extra
+    first = _solve_once(nlp, w0, options, fast, label, lam_g0, lam_x0)
+    if not fast or first.status not in NUMERICAL_FAILURES:
+        return first
+    wall = options.max_wall_time
+    if wall is not None:
+        if wall - first.time_solve_s <= 0:
+            return first
+        options = replace(options, max_wall_time=wall - first.time_solve_s)
+    second = _solve_once(nlp, w0, options, False, label, lam_g0, lam_x0)
+    return replace(second, iterations=first.iterations + second.iterations,
+                   time_solve_s=first.time_solve_s + second.time_solve_s,
+                   fast_step_retry=first.status)
+
+
+def _solve_once(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions, fast: bool,
+                label: str, lam_g0: np.ndarray | None,
+                lam_x0: np.ndarray | None) -> SolveOutcome:
+    """One IPOPT run (``fast``: ``fast_step_computation yes``)."""
     opts = {
         "jac_g": nlp.jac_g, "grad_f": nlp.grad_f, "print_time": False,
         "ipopt.print_level": 0, "ipopt.sb": "yes",
@@ -228,6 +269,7 @@ def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = Solv
         # is never used here (p holds constants), and it needs an `nlp` that CasADi can
         # differentiate: compiled element functions (.element_cache) have no derivatives
         "no_nlp_grad": True, "calc_lam_p": False,
+        "ipopt.fast_step_computation": "yes" if fast else "no",
     }
     scale = objective_scale(nlp, options.objective_scaling)
     if scale is not None:
