@@ -34,6 +34,8 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
+from .disk_cache import cached_function
+from .fingerprint import mechanism_fingerprint
 from .mechanism import Mechanism, joint_axis, loop_residual
 
 
@@ -66,13 +68,17 @@ class _Pose:
 
 
 def _built_once(method):
-    """Cache a no-argument method's result on the instance (a casadi.Function built once)."""
+    """Cache a no-argument method's result (a casadi.Function) on the instance, and on disk
+    (:func:`fivebar_pin.disk_cache.cached_function`, keyed by the mechanism's fingerprint
+    and the method's name): a later process reads it back instead of deriving it again."""
     key = "_built_" + method.__name__
 
     @functools.wraps(method)
     def wrapper(self):
         if key not in self.__dict__:
-            self.__dict__[key] = method(self)
+            material = {"function": f"SymbolicDynamics.{method.__name__}",
+                        "mechanism": self.fingerprint}
+            self.__dict__[key] = cached_function(material, lambda: method(self))
         return self.__dict__[key]
 
     return wrapper
@@ -104,10 +110,20 @@ class SymbolicDynamics:
         self._a = ca.SX.sym("a", self.nv)
         self._tau = ca.SX.sym("tau", self.nu)
         self._passive = getattr(mechanism, "passive", None)  # None: no springs, no damping
+        self._fingerprint: str | None = None
         armature = np.array(model.armature, float)
         self._armature = armature if np.any(armature != 0.0) else None
 
+    @property
+    def fingerprint(self) -> str:
+        """The mechanism's fingerprint (:mod:`fivebar_pin.fingerprint`), computed once: what
+        the functions depend on, the key of their on-disk cache."""
+        if self._fingerprint is None:
+            self._fingerprint = mechanism_fingerprint(self.mechanism)
+        return self._fingerprint
+
     # ------------------------------------------------------------------ kinematics
+
     def _joint_pose(self, jid: int, q) -> _Pose:
         """Placement of joint jid's frame in its parent joint's frame: placement * X_J(q)."""
         ax = self._axes[jid - 1]

@@ -16,8 +16,10 @@ library is never loaded), the transcription settings (method, scheme, N, Nc, len
 ...), the element length h [s], the objective and its Joule coefficient, the goal rows of
 tangent-space goals, the CasADi version and the compiler flags.
 
-Where: ``$FIVEBAR_PIN_CACHE`` (a directory; ``off`` disables the cache), else
-``$XDG_CACHE_HOME/fivebar_pin/elements``, else ``~/.cache/fivebar_pin/elements``. Each key
+Where (:func:`fivebar_pin.disk_cache.cache_dir`): ``$FIVEBAR_PIN_CACHE`` (a directory;
+``off`` disables the cache), else ``$XDG_CACHE_HOME/fivebar_pin/elements``, else
+``~/.cache/fivebar_pin/elements``; the serialised dynamics functions of
+:mod:`fivebar_pin.disk_cache` share it (its ``functions/`` subdirectory). Each key
 is one directory ``<key>/`` holding ``elements.so`` and ``meta.json``, built in a temporary
 directory and renamed into place (atomic: concurrent workers that compile the same key at
 once keep the first complete one). A library whose SHA-256 does not match its record, or
@@ -29,7 +31,6 @@ and its first error line, and the symbolic functions (slower, same result).
 from __future__ import annotations
 
 import contextlib
-import functools
 import hashlib
 import json
 import os
@@ -42,7 +43,8 @@ from pathlib import Path
 
 import casadi as ca
 
-ENV = "FIVEBAR_PIN_CACHE"
+from ..disk_cache import ENV, CacheWarning, cache_dir, code_version
+
 #: bump when the layout of a cache entry or the meaning of its record changes
 FORMAT = 1
 #: gcc flags. -O1 against -O2/-O3/-O0 (docs/performance.md): -O1 compiles in about 2.2 s and
@@ -69,36 +71,8 @@ COMPILE_TIMEOUT_S = 300.0
 compile_count = 0
 
 
-class ElementCacheWarning(RuntimeWarning):
+class ElementCacheWarning(CacheWarning):
     """The element cache could not be used (no compiler, failed compile, bad entry)."""
-
-
-def cache_dir() -> Path | None:
-    """The cache directory, or None when ``FIVEBAR_PIN_CACHE=off`` (read at every call)."""
-    value = os.environ.get(ENV, "").strip()
-    if value.lower() in ("off", "0", "no", "false", "none"):
-        return None
-    if value:
-        return Path(value).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME", "").strip() or str(Path.home() / ".cache")
-    return Path(base) / "fivebar_pin" / "elements"
-
-
-@functools.cache
-def code_version() -> str:
-    """SHA-256 over the package's Python sources (path and bytes of every .py file).
-
-    Deliberately broad: any module may take part in writing the element's expressions (the
-    dynamics, the transcriptions, the objectives, a mechanism's springs), and a library
-    compiled from other code must never be loaded. An edit anywhere costs one recompile.
-    """
-    root = Path(__file__).resolve().parents[1]  # the fivebar_pin package
-    h = hashlib.sha256(b"fivebar_pin sources")
-    for path in sorted(root.rglob("*.py")):
-        h.update(str(path.relative_to(root)).encode() + b"\0")
-        h.update(path.read_bytes())
-        h.update(b"\0")
-    return h.hexdigest()
 
 
 def compiler() -> str | None:

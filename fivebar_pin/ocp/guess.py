@@ -23,6 +23,7 @@ the two disagree. Example 1: 0.9-1.4 s -> about 0.07 s, the same family and the 
 
 from __future__ import annotations
 
+import functools
 import weakref
 from dataclasses import dataclass
 
@@ -30,6 +31,7 @@ import casadi as ca
 import numpy as np
 
 from ..assembly import SINGULAR_RCOND, Assembler
+from ..disk_cache import cached_function
 from ..errors import AssemblyError
 from ..mechanism import other_indices
 from ..result import TrajectoryResult
@@ -175,6 +177,15 @@ def singularity_measures(matrices: np.ndarray, row_scale=None, col_scale=None) -
     return out
 
 
+def _eta_and_jacobian(dynamics) -> ca.Function:
+    """q (nv) -> [eta, J] (nc, 1 + nv): the closure residual [m] and its Jacobian, side by
+    side (one output: one conversion to numpy per batched call)."""
+    q = ca.SX.sym("q", dynamics.nv)
+    eta = dynamics.closure_expr(q)
+    return ca.Function("eta_J", [q], [ca.horzcat(eta, ca.densify(ca.jacobian(eta, q)))],
+                       ["q"], ["eta_J"], {"cse": True})
+
+
 class BatchAssembler:
     """Newton assembly of many configurations at once, with vectorised lifts.
 
@@ -197,10 +208,9 @@ class BatchAssembler:
         self.independent = (np.asarray(independent, int) if independent is not None
                             else mech.actuated_indices())
         self.passive = other_indices(mech.nv, self.independent)
-        q = ca.SX.sym("q", mech.nv)
-        eta = dynamics.closure_expr(q)
-        self._eta_jac = ca.Function("eta_J", [q], [eta, ca.densify(ca.jacobian(eta, q))],
-                                    {"cse": True})
+        self._eta_jac = cached_function(
+            {"function": "BatchAssembler.eta_J", "mechanism": dynamics.fingerprint},
+            functools.partial(_eta_and_jacobian, dynamics))
         self._maps: dict = {}
         self._actuation: np.ndarray | None = None  # B (nv, m), found on first use
         rows, cols = mech.closure_scales()  # the singularity test's, as Assembler's
@@ -238,10 +248,9 @@ class BatchAssembler:
         Qp = np.asarray(Q, float)
         if size > B:
             Qp = np.vstack([Qp, np.repeat(Qp[:1], size - B, axis=0)])
-        eta, jac = self._mapped(self._eta_jac, size)(Qp.T)
-        eta = np.array(eta).reshape(self.nc, size).T[:B]
-        jac = np.array(jac).reshape(self.nc, size, self.nv).transpose(1, 0, 2)[:B]
-        return eta, jac
+        both = np.array(self._mapped(self._eta_jac, size)(Qp.T))  # (nc, size (1 + nv))
+        both = both.reshape(self.nc, size, 1 + self.nv).transpose(1, 0, 2)[:B]
+        return both[:, :, 0], both[:, :, 1:]
 
     def input_mode_measure(self, Q: np.ndarray) -> np.ndarray:
         """det J_p (B,) at configurations Q (B, nv)."""
