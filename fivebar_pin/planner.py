@@ -216,8 +216,13 @@ def _coarse_then_fine(problem: SwitchProblem, nlp: CollocationNLP, n_coarse: int
     """
     settings = replace(nlp.settings, N=n_coarse)
     _log(f"coarse mesh first: N = {n_coarse}, then N = {nlp.settings.N}", quiet)
+    # The coarse stage keeps IPOPT's KKT refinement (SolverOptions.fast_step off): its
+    # systems are a tenth of the fine ones, so the shortcut would save next to nothing,
+    # while its iterates decide which local optimum the fine stage refines (Example 2 from
+    # Case II: 0.1126 J with refinement, 0.1322 J without; docs/performance.md).
     try:
-        coarse = plan_switch(problem, settings, guess, options, continuation=False,
+        coarse = plan_switch(problem, settings, guess, replace(options, fast_step=False),
+                             continuation=False,
                              coarse_to_fine=None, quiet=quiet, time_limit_s=deadline.remaining())
     except FivebarPinError as exc:  # e.g. no Case I arc assembles on the coarse grid
         _log(f"coarse mesh abandoned: {exc}", quiet)
