@@ -33,6 +33,7 @@ import hashlib
 import json
 import os
 import tempfile
+import time
 import warnings
 from pathlib import Path
 from typing import Callable
@@ -152,9 +153,16 @@ def _store_function(directory: Path, path: Path, key: str, fun: ca.Function,
     _prune_functions(directory)
 
 
-def _prune_functions(directory: Path, limit: int | None = None) -> None:
-    """Delete the least recently used files beyond ``limit`` (default MAX_FUNCTIONS)."""
+def _prune_functions(directory: Path, limit: int | None = None,
+                     stale_age_s: float = 3600.0) -> None:
+    """Delete the least recently used files beyond ``limit`` (default MAX_FUNCTIONS), and
+    temporary files older than ``stale_age_s`` (left by a process killed while writing)."""
     limit = MAX_FUNCTIONS if limit is None else limit
+    now = time.time()
+    for tmp in directory.glob("*.tmp"):
+        with contextlib.suppress(OSError):
+            if now - tmp.stat().st_mtime > stale_age_s:
+                tmp.unlink()
     files = []
     for path in directory.glob("*.json"):
         with contextlib.suppress(OSError):

@@ -5,6 +5,7 @@ mechanism; a damaged file is rebuilt with a warning; ``off`` writes nothing."""
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -97,11 +98,15 @@ def test_an_unwritable_directory_is_a_warning_and_the_function_still_built(tmp_p
 
 
 def test_the_least_recently_used_files_beyond_the_limit_are_deleted(cache):
+    """And temporary files of killed writers once they are an hour old."""
     cache.mkdir(parents=True)
     for i in range(5):
         (cache / f"{i:064x}.json").write_text("{}")
-        import os
         os.utime(cache / f"{i:064x}.json", (1000 + i, 1000 + i))
+    (cache / "old.tmp").write_text("")
+    os.utime(cache / "old.tmp", (1000, 1000))
+    (cache / "fresh.tmp").write_text("")
     disk_cache._prune_functions(cache, limit=3)
     assert sorted(p.name[-6:] for p in cache.glob("*.json")) == \
         ["2.json", "3.json", "4.json"]
+    assert sorted(p.name for p in cache.glob("*.tmp")) == ["fresh.tmp"]
