@@ -226,8 +226,8 @@ class BatchAssembler:
         if n != jp.shape[2]:
             return singularity_measures(jp, rows, cols) < SINGULAR_RCOND
         scaled_det = np.abs(det) * abs(np.prod(rows) * np.prod(cols))
-        frob = np.sqrt(np.einsum("bij,bij->b", jp * rows[None, :, None] * cols[None, None, :],
-                                 jp * rows[None, :, None] * cols[None, None, :]))
+        scaled = jp * rows[None, :, None] * cols[None, None, :]
+        frob = np.sqrt(np.einsum("bij,bij->b", scaled, scaled))
         with np.errstate(divide="ignore", invalid="ignore"):
             clear = np.isfinite(det) & (scaled_det >= SINGULAR_RCOND * frob**n) & (frob > 0)
         out = np.zeros(len(jp), bool)
@@ -335,7 +335,7 @@ class BatchAssembler:
                     f"this branch (|eta| = {np.linalg.norm(eta_last[b]):.3g} m)"
                     for b, st in zip(rows_go[big], step[big], strict=True)])
                 moved = rows_go[~big]
-                cur[np.ix_(moved, pas)] -= step[~big]
+                cur[moved[:, None], pas] -= step[~big]
                 it[moved] += 1
                 slow = moved[it[moved] > max_iter]
                 fail(slow, [f"no convergence in {max_iter} Newton steps (|eta| = "
@@ -346,7 +346,7 @@ class BatchAssembler:
             sample[adv] += 1
             it[adv] = 0
             more = adv[sample[adv] < K]
-            cur[np.ix_(more, ind)] = th[more, sample[more]]
+            cur[more[:, None], ind] = th[more, sample[more]]
             done = (failed_at >= 0) | (sample >= K)
             live = live[~done[live]]
         return Q, det, jac_out, reasons, failed_at
