@@ -76,6 +76,24 @@ def robustness(mech, result):
     return (exact, damped), {f"{k}, damped": run for k, run in damped_runs.items()}
 
 
+#: results.md from this line on is written by hand (other issues' tables, measured by their
+#: scripts) and kept as it is when the generated part above it is rewritten
+HAND_WRITTEN_MARKER = ("<!-- Sections below are written by hand; scripts/reproduce_paper.py "
+                       "keeps them as they are. -->")
+
+
+def with_hand_written(generated: str, previous: Path) -> str:
+    """``generated`` followed by the hand-written part of ``previous`` (from
+    :data:`HAND_WRITTEN_MARKER` to its end), or by the marker alone when there is none."""
+    kept = HAND_WRITTEN_MARKER + "\n"
+    if previous.is_file():
+        old = previous.read_text()
+        at = old.find(HAND_WRITTEN_MARKER)
+        if at >= 0:
+            kept = old[at:]
+    return generated.rstrip("\n") + "\n\n" + kept
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--N", type=int, default=ex.N_ELEMENTS)
@@ -129,7 +147,7 @@ def main(argv=None) -> int:
         for svg in fig_dir.glob("*.svg"):  # the docs embed the PNGs; SVGs stay local
             svg.unlink()
     text = render(st, r1, r1p, r2, r2d, rob, figures, args.N, out, survey, r2w)
-    (out / "results.md").write_text(text)
+    (out / "results.md").write_text(with_hand_written(text, out / "results.md"))
     (out / "results.json").write_text(json.dumps(
         {"statics": st, "example1": r1.summary, "example1_paper_arc": r1p.summary,
          "example2": r2.summary, "example2_direct": r2d.summary,

@@ -30,9 +30,16 @@ def test_make_fivebar_urdf_reproduces_the_shipped_model(tmp_path):
 
 def test_reproduce_paper_small(tmp_path):
     """N = 10: statics, three solves, the robustness study and the figures; results.md has
-    every section and the numbers it was given."""
+    every section and the numbers it was given, and keeps the previous file's hand-written
+    part (from the marker on) unchanged at its end."""
+    marker = ("<!-- Sections below are written by hand; scripts/reproduce_paper.py keeps them "
+              "as they are. -->")
+    hand = f"{marker}\n\n## A table of another issue\n\n| a | b |\n|---|---|\n| 1 | 2 |\n"
+    (tmp_path / "results.md").write_text("## Statics\nold generated text\n\n" + hand)
     run_script(ROOT / "scripts" / "reproduce_paper.py", "--N", 10, "--out", tmp_path)
     text = (tmp_path / "results.md").read_text()
+    assert text.endswith(hand) and text.count(marker) == 1
+    assert "old generated text" not in text
     for heading in ("## Statics", "## Example 1 (Case I)", "## Example 2 (Case II guess, coarse",
                     "## Example 2 (Case II guess, directly",
                     "## Example 2: which local minimum, by coarse mesh",
