@@ -62,8 +62,8 @@ class SolverOptions:
             MUMPS, without computing its residual and refining the solution (about 10 %
             of an Example 1 solve; docs/performance.md). A solve that ends in one of
             :data:`NUMERICAL_FAILURES` is run again from the same start with refinement
-            on (``SolveOutcome.fast_step_retry`` says so), so the shortcut never turns a
-            solvable problem into a failed one. False: refinement from the start.
+            on (``SolveOutcome.fast_step_retry`` says so), so that a numerical failure of
+            the shortcut is never what the solve reports. False: refinement from the start.
         extra: further IPOPT options, passed through unchanged (``fast_step_computation``
             there overrides ``fast_step``, without the retry).
     """
@@ -244,6 +244,10 @@ def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = Solv
         if wall - first.time_solve_s <= 0:
             return first
         options = replace(options, max_wall_time=wall - first.time_solve_s)
+    if options.progress:
+        print(f"{label}IPOPT without KKT refinement (fast step) ended in {first.status} "
+              f"after {first.iterations} iterations; solving again from the same start with "
+              "refinement on", file=sys.stderr, flush=True)
     second = _solve_once(nlp, w0, options, False, label, lam_g0, lam_x0)
     return replace(second, iterations=first.iterations + second.iterations,
                    time_solve_s=first.time_solve_s + second.time_solve_s,
