@@ -110,3 +110,28 @@ def test_the_least_recently_used_files_beyond_the_limit_are_deleted(cache):
     assert sorted(p.name[-6:] for p in cache.glob("*.json")) == \
         ["2.json", "3.json", "4.json"]
     assert sorted(p.name for p in cache.glob("*.tmp")) == ["fresh.tmp"]
+
+
+def test_a_plan_from_read_back_functions_is_the_same_plan(cache):
+    """Example 1 on N = 20 planned twice (new mechanism objects, so the second plan's guess
+    and verification read their functions from disk): nothing built the second time, and
+    the same trajectory bit for bit, verified alike."""
+    from fivebar_pin.examples import example_configurations
+    from fivebar_pin.ocp.problem import SwitchProblem
+    from fivebar_pin.ocp.transcription import TranscriptionSettings
+    from fivebar_pin.planner import plan_switch
+
+    def plan():
+        mech = load_fivebar()
+        q_f = example_configurations(mech)["example1_q_F"].q
+        problem = SwitchProblem(mech, np.zeros(8), np.r_[q_f, np.zeros(4)], horizon=1.5)
+        return plan_switch(problem, TranscriptionSettings(N=20), quiet=True)
+
+    first = plan()
+    before = disk_cache.function_builds
+    second = plan()
+    assert disk_cache.function_builds == before
+    assert first.accepted and second.accepted
+    np.testing.assert_array_equal(second.arrays["w"], first.arrays["w"])
+    for key in ("joule_energy_J", "energy_balance_max_J", "resim_max_error_q"):
+        assert second.summary[key] == first.summary[key]
