@@ -114,6 +114,18 @@ def _result_name(text: str) -> str:
     return text
 
 
+def _model_name(text: str) -> str:
+    """A joint, frame, keyframe or element name: UTF-8 text (what model files hold). A
+    command-line byte that is not UTF-8 reaches Python as a lone surrogate, which Pinocchio
+    and the XML readers cannot encode: refused here, naming the option, not deep inside."""
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not valid UTF-8 text (model names are UTF-8)") from None
+    return text
+
+
 # ---------------------------------------------------------------------- shared checks
 def _readable_file(path: Path, what: str, error=ModelError) -> Path:
     if not path.exists():
@@ -541,17 +553,17 @@ def _add_model_args(p) -> None:
                         "element (default: models/fivebar.urdf)")
     p.add_argument("--fixed-base", action="store_true",
                    help="weld a free (floating) joint to the world (MJCF: at the keyframe pose)")
-    p.add_argument("--keyframe", metavar="NAME",
+    p.add_argument("--keyframe", metavar="NAME", type=_model_name,
                    help="MJCF <key> to assemble from (name or index; default qpos0)")
-    p.add_argument("--lock", nargs="+", metavar="JOINT",
+    p.add_argument("--lock", nargs="+", metavar="JOINT", type=_model_name,
                    help="joints fixed at their reference value (e.g. idle spins)")
-    p.add_argument("--actuated", nargs="+", metavar="NAME",
+    p.add_argument("--actuated", nargs="+", metavar="NAME", type=_model_name,
                    help="actuated joints (default: those with a <transmission>)")
     p.add_argument("--gravity", nargs=3, type=FINITE, metavar=("GX", "GY", "GZ"),
                    help="world gravity [m/s^2] (default: the file's: URDF 0 0 -9.81 (REP 103, "
                         "z up), 0 -9.81 0 for a mechanism planar in the xy plane; MJCF its "
                         "<option gravity>; the first output line says which)")
-    p.add_argument("--ignore", nargs="+", metavar="TAG",
+    p.add_argument("--ignore", nargs="+", metavar="TAG", type=_model_name,
                    help="model elements to drop knowingly (otherwise an element describing a "
                         "closure, coupling or mimic that is not understood stops the load)")
     p.add_argument("--strict-inertia", action="store_true",
@@ -611,7 +623,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--branch", nargs="+", type=COORDINATE, metavar="Q",
                    help="configuration (Pinocchio order) Newton starts from: picks the assembly "
                         "branch (default: the reference configuration)")
-    p.add_argument("--end-effector", metavar="FRAME", help="frame for output singularities")
+    p.add_argument("--end-effector", metavar="FRAME", type=_model_name,
+                   help="frame for output singularities")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_statics)
 
@@ -771,7 +784,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("result")
     p.add_argument("--html", metavar="FILE", help="write a self-contained HTML replay instead")
     p.add_argument("--port", type=_integer(1, MAX_PORT), help="Meshcat server port (1..65535)")
-    p.add_argument("--end-effector", metavar="FRAME",
+    p.add_argument("--end-effector", metavar="FRAME", type=_model_name,
                    help="frame whose path is drawn (default: link_payload, else the last body)")
     p.add_argument("--no-browser", action="store_true", help="do not open a browser tab")
     p.add_argument("--no-wait", action="store_true", help="return after starting the server")

@@ -306,3 +306,28 @@ def test_compare_example_dual_panda_defaults(capsys, monkeypatch):
     assert json.loads(out)["time_limit_s"] == 240.0
     run(capsys, "compare", "--example", "dual-panda", "--time-limit", "50", "--json")
     assert seen["limit"] == 50.0
+
+
+@pytest.mark.parametrize("argv,option", [
+    (["statics", "--end-effector", "\udcff"], "--end-effector"),
+    (["statics", "--actuated", "A0", "\udcfe"], "--actuated"),
+    (["statics", "--lock", "\udcff"], "--lock"),
+])
+def test_a_name_that_is_not_utf8_is_bad_input(capsys, argv, option):
+    """A command-line byte that is not UTF-8 (a lone surrogate in Python) given as a model
+    name: exit 2 with one line naming the option (it used to reach Pinocchio's existFrame,
+    an internal error; found by test_fuzz_statics)."""
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2
+    assert_one_line_error(code, err, option, "not valid UTF-8")
+
+
+@pytest.mark.parametrize("address", ["foo", "\udcff"])
+def test_a_malformed_scheduler_address_is_bad_input(capsys, tmp_path, address):
+    code = main(["switch", "--example", "1", "--N", "10", "--starts", "2", "--scheduler",
+                 address, "--out", str(tmp_path), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert_one_line_error(code, err, "--scheduler", "cannot connect to a Dask scheduler")
+    assert not list(tmp_path.iterdir())  # nothing solved, nothing written

@@ -31,6 +31,7 @@ import traceback
 from dataclasses import dataclass, field
 from typing import Callable
 
+from ..errors import ProblemError
 from .store import TaskStore
 
 WORKER_ENV = {"FIVEBAR_PIN_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
@@ -71,7 +72,15 @@ class Engine:
         with dask.config.set({"distributed.scheduler.allowed-failures": self.allowed_failures,
                               "distributed.worker.daemon": False}):
             if self.address:
-                client = Client(self.address)
+                try:
+                    client = Client(self.address)
+                except (ValueError, TypeError, OSError, UnicodeError) as exc:
+                    # a malformed address (ValueError), no scheduler there (OSError after
+                    # distributed's connect timeout): the user's input, said in one line
+                    raise ProblemError(f"--scheduler {self.address!r}: cannot connect to a "
+                                       f"Dask scheduler there ({type(exc).__name__}: "
+                                       f"{str(exc).splitlines()[0] if str(exc) else exc!r}); "
+                                       "give tcp://HOST:PORT of a running scheduler") from None
                 try:
                     yield client
                 finally:
