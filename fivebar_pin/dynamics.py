@@ -123,7 +123,6 @@ class SymbolicDynamics:
         return self._fingerprint
 
     # ------------------------------------------------------------------ kinematics
-
     def _joint_pose(self, jid: int, q) -> _Pose:
         """Placement of joint jid's frame in its parent joint's frame: placement * X_J(q)."""
         ax = self._axes[jid - 1]
