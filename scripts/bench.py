@@ -16,6 +16,7 @@ with re-projection and verification) and compared with a cold solve of the moved
 Usage: python scripts/bench.py [--runs 3] [--N 100] [--examples 1 2]
            [--env KEY=VALUE ...] [--switch-args "..."] [--cold-cache | --no-warmup]
            [--replan [--replan-mm 2] [--ab-cache]]
+       python scripts/bench.py --ab - "fast_step_computation=no" [--replan] --runs 10
 
 --env and --switch-args measure variants the same way (the ablations in docs/performance.md),
 e.g. --switch-args "--objective-scaling none" or --env FIVEBAR_PIN_MALLOPT=0.
@@ -51,6 +52,23 @@ REPLAN_TARGET_S = 0.1
 
 
 PYCACHE = os.path.join(tempfile.gettempdir(), "fivebar_pin-bench-pycache")
+
+
+def machine_reference() -> float:
+    """Median time [ms] of a fixed pure-Python workload (sum of 10^6 squares, 5 times).
+
+    The load average does not show contention on the host of a virtual machine: on the 2
+    cores this project is measured on, the same code's Example 1 solve measured 0.22 s and
+    0.36 s an hour apart, both at load 0.5 (docs/performance.md, "Stop 10"). This number is
+    printed beside each table so that tables taken at different moments can be compared by
+    the machine's speed at the time.
+    """
+    times = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        sum(i * i for i in range(10**6))
+        times.append(1e3 * (time.perf_counter() - t0))
+    return statistics.median(times)
 
 
 def child_env(env=None, cold_cache: str | None = None) -> dict:
@@ -108,7 +126,14 @@ def main(argv=None) -> int:
                              "in one process (two Replanners) and compare them")
     parser.add_argument("--replan-mm", type=float, default=2.0,
                         help="goal move [mm] for --replan (default 2)")
+    parser.add_argument("--ab", nargs="+", metavar="OPTIONS",
+                        help="paired A/B of IPOPT settings in one process: each OPTIONS is "
+                             "space-separated NAME=VALUE IPOPT options, or - for the "
+                             "defaults; Example 1's cold solve (with --replan: the replan) "
+                             "alternated per round, --runs rounds")
     args = parser.parse_args(argv)
+    if args.ab:
+        return bench_ab(args.ab, args.runs, args.N, args.replan, args.replan_mm)
     if args.replan:
         if args.ab_cache:
             return bench_replan_ab(args.runs, args.N, args.replan_mm)
@@ -128,7 +153,8 @@ def main(argv=None) -> int:
     bytecode = ("not written (PYTHONDONTWRITEBYTECODE)" if probe.get("PYTHONDONTWRITEBYTECODE")
                 else f"cached in {probe.get('PYTHONPYCACHEPREFIX') or '__pycache__'}")
     print(f"median of {args.runs} runs, N = {args.N}, Nc = 4, load average "
-          f"{os.getloadavg()[0]:.2f} (peak_MB: largest child resident set so far); element "
+          f"{os.getloadavg()[0]:.2f}, reference workload {machine_reference():.1f} ms "
+          f"(peak_MB: largest child resident set so far); element "
           f"cache {cache}; bytecode {bytecode}"
           + (f"; env {env}" if env else "") + (f"; switch {args.switch_args}" if extra else ""))
     print(f"{'example':8s} " + " ".join(f"{c:>13s}" for c in cols) + "  accepted  joule_J")
@@ -196,7 +222,8 @@ def bench_replan(runs: int, N: int, move_mm: float) -> int:
     rel = max(abs(row[4] / cold.summary["joule_energy_J"] - 1) for row in to_moved)
     compiled = planner._nlp.compiled
     print(f"replan Example 1, N = {N}: goal moved {move_mm:g} mm in x and back, {runs} runs, "
-          f"load average {os.getloadavg()[0]:.2f}, element functions "
+          f"load average {os.getloadavg()[0]:.2f}, reference workload "
+          f"{machine_reference():.1f} ms, element functions "
           + (f"compiled ({compiled.path})" if compiled is not None else "symbolic"))
     print(f"cold solve of the moved goal: {cold.summary['iterations']} iterations, "
           f"{cold.summary['time_solve_s']:.3f} s, {cold.summary['joule_energy_J']:.6f} J")
@@ -256,6 +283,79 @@ def bench_replan_ab(runs: int, N: int, move_mm: float) -> int:
               f"{min(x[0] for x in r):.3f}), whole call {statistics.median(x[1] for x in r):.3f}"
               f" s, CPU of the call {statistics.median(x[2] for x in r):.3f} s, iterations "
               f"{statistics.median(x[3] for x in r):g}, J {r[0][4]:.10f}")
+    return 0
+
+
+def _ipopt_options(text: str) -> dict:
+    """"mumps_pivot_order=0 mu_init=1e-3" -> {"mumps_pivot_order": 0, "mu_init": 0.001};
+    "-" -> {} (the defaults)."""
+    def value(v: str):
+        for kind in (int, float):
+            try:
+                return kind(v)
+            except ValueError:
+                pass
+        return v
+    if text.strip() == "-":
+        return {}
+    pairs = [item.split("=", 1) for item in text.split()]
+    if any(len(pair) != 2 or not pair[0] for pair in pairs):
+        raise SystemExit(f"--ab: {text!r} is not NAME=VALUE ... or -")
+    return {k: value(v) for k, v in pairs}
+
+
+def bench_ab(configs: list[str], runs: int, N: int, replan: bool, move_mm: float) -> int:
+    """Paired A/B of IPOPT settings in one process (docs/performance.md, "Stop 10").
+
+    Cold: Example 1's NLP and guess are built once, then each round solves it once per
+    setting, the order reversed every other round. Replan: one Replanner per setting, each
+    round moves the goal by ``move_mm`` and back. Prints per setting the minimum and median
+    IPOPT time and the median of the per-round ratios to the first setting (the comparison
+    the machine's drift blurs least), iterations and the objective.
+    """
+    from fivebar_pin.dynamics import SymbolicDynamics
+    from fivebar_pin.ocp.solve import SolverOptions, solve_nlp
+    from fivebar_pin.ocp.transcription import CollocationNLP, TranscriptionSettings
+    from fivebar_pin.planner import _default_guess, plan_switch
+    from fivebar_pin.replan import Replanner
+
+    extras = [_ipopt_options(c) for c in configs]
+    settings = TranscriptionSettings(N=N)
+    base, moved = _replan_problems(move_mm)
+    if replan:
+        first = plan_switch(base, settings, quiet=True)
+        planners = [Replanner(first, options=SolverOptions(progress=False, extra=e))
+                    for e in extras]
+        for planner in planners:
+            planner.replan(base)  # builds the NLP (counted once, as in a loop)
+
+        def run(i):
+            r = planners[i].replan(moved)
+            planners[i].replan(base)
+            return r.summary["time_solve_s"], r.summary["iterations"], r.summary["joule_energy_J"]
+    else:
+        nlp = CollocationNLP(base, settings, SymbolicDynamics(base.mechanism))
+        w0 = _default_guess(nlp, True).w
+
+        def run(i):
+            o = solve_nlp(nlp, w0, SolverOptions(progress=False, extra=extras[i]))
+            return o.time_solve_s, o.iterations, o.objective
+    times = [[] for _ in configs]
+    last = [None] * len(configs)
+    for r in range(runs):
+        order = range(len(configs)) if r % 2 == 0 else reversed(range(len(configs)))
+        for i in order:
+            t, its, obj = run(i)
+            times[i].append(t)
+            last[i] = (its, obj)
+    print(f"A/B of IPOPT settings, Example 1, N = {N}, "
+          + (f"replan ({move_mm:g} mm and back)" if replan else "cold solve")
+          + f", {runs} rounds, load average {os.getloadavg()[0]:.2f}, reference workload "
+          f"{machine_reference():.1f} ms")
+    for i, config in enumerate(configs):
+        ratio = statistics.median(a / b for a, b in zip(times[i], times[0], strict=True))
+        print(f"{config:50s} min {min(times[i]):.4f} s  median {statistics.median(times[i]):.4f}"
+              f" s  paired ratio {ratio:.3f}  iterations {last[i][0]}  J {last[i][1]:.10f}")
     return 0
 
 
