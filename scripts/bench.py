@@ -54,22 +54,6 @@ REPLAN_TARGET_S = 0.1
 PYCACHE = os.path.join(tempfile.gettempdir(), "fivebar_pin-bench-pycache")
 
 
-def machine_reference() -> float:
-    """Median time [ms] of a fixed pure-Python workload (sum of 10^6 squares, 5 times).
-
-    The load average does not show contention on the host of a virtual machine: on the 2
-    cores this project is measured on, the same code's Example 1 solve measured 0.22 s and
-    0.36 s an hour apart, both at load 0.5 (docs/performance.md, "Stop 10"). This number is
-    printed beside each table so that tables taken at different moments can be compared by
-    the machine's speed at the time.
-    """
-    times = []
-    for _ in range(5):
-        t0 = time.perf_counter()
-        sum(i * i for i in range(10**6))
-        times.append(1e3 * (time.perf_counter() - t0))
-    return statistics.median(times)
-
 
 def child_env(env=None, cold_cache: str | None = None) -> dict:
     """The measured process' environment: bytecode cached under PYCACHE (unless ``env``
@@ -153,8 +137,7 @@ def main(argv=None) -> int:
     bytecode = ("not written (PYTHONDONTWRITEBYTECODE)" if probe.get("PYTHONDONTWRITEBYTECODE")
                 else f"cached in {probe.get('PYTHONPYCACHEPREFIX') or '__pycache__'}")
     print(f"median of {args.runs} runs, N = {args.N}, Nc = 4, load average "
-          f"{os.getloadavg()[0]:.2f}, reference workload {machine_reference():.1f} ms "
-          f"(peak_MB: largest child resident set so far); element "
+          f"{os.getloadavg()[0]:.2f} (peak_MB: largest child resident set so far); element "
           f"cache {cache}; bytecode {bytecode}"
           + (f"; env {env}" if env else "") + (f"; switch {args.switch_args}" if extra else ""))
     print(f"{'example':8s} " + " ".join(f"{c:>13s}" for c in cols) + "  accepted  joule_J")
@@ -222,8 +205,7 @@ def bench_replan(runs: int, N: int, move_mm: float) -> int:
     rel = max(abs(row[4] / cold.summary["joule_energy_J"] - 1) for row in to_moved)
     compiled = planner._nlp.compiled
     print(f"replan Example 1, N = {N}: goal moved {move_mm:g} mm in x and back, {runs} runs, "
-          f"load average {os.getloadavg()[0]:.2f}, reference workload "
-          f"{machine_reference():.1f} ms, element functions "
+          f"load average {os.getloadavg()[0]:.2f}, element functions "
           + (f"compiled ({compiled.path})" if compiled is not None else "symbolic"))
     print(f"cold solve of the moved goal: {cold.summary['iterations']} iterations, "
           f"{cold.summary['time_solve_s']:.3f} s, {cold.summary['joule_energy_J']:.6f} J")
@@ -350,8 +332,7 @@ def bench_ab(configs: list[str], runs: int, N: int, replan: bool, move_mm: float
             last[i] = (its, obj)
     print(f"A/B of IPOPT settings, Example 1, N = {N}, "
           + (f"replan ({move_mm:g} mm and back)" if replan else "cold solve")
-          + f", {runs} rounds, load average {os.getloadavg()[0]:.2f}, reference workload "
-          f"{machine_reference():.1f} ms")
+          + f", {runs} rounds, load average {os.getloadavg()[0]:.2f}")
     for i, config in enumerate(configs):
         ratio = statistics.median(a / b for a, b in zip(times[i], times[0], strict=True))
         print(f"{config:50s} min {min(times[i]):.4f} s  median {statistics.median(times[i]):.4f}"

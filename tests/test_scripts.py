@@ -64,3 +64,21 @@ def test_bench_small(example):
     assert lines[1].split()[:3] == ["example", "wall_s", "time_build_s"]
     row = lines[2].split()
     assert row[0] == str(example) and all(float(x) > 0 for x in row[1:5])
+
+
+def test_bench_ab_small():
+    """--ab on N = 10, 2 rounds: one line per setting, the first's paired ratio exactly 1,
+    both at the same optimum (the refinement changes the steps' accuracy, not the KKT
+    point); a malformed setting is refused."""
+    proc = run_script(ROOT / "scripts" / "bench.py", "--ab", "-", "fast_step_computation=no",
+                      "--runs", 2, "--N", 10)
+    lines = proc.stdout.splitlines()
+    assert lines[0].startswith("A/B of IPOPT settings, Example 1, N = 10, cold solve")
+    rows = [line.split() for line in lines[1:]]
+    assert [r[0] for r in rows] == ["-", "fast_step_computation=no"]
+    assert rows[0][rows[0].index("ratio") + 1] == "1.000"
+    objectives = [float(r[r.index("J") + 1]) for r in rows]
+    assert objectives[1] == pytest.approx(objectives[0], rel=1e-8)
+    bad = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench.py"), "--ab", "nonsense"],
+                         capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert bad.returncode != 0 and "NAME=VALUE" in bad.stderr
