@@ -92,23 +92,25 @@ class Assembler:
                 f"{mech.name}: {len(self.passive)} passive coordinates but "
                 f"{mech.n_constraints} closure rows; assembly by Newton needs as many "
                 f"independent coordinates as degrees of freedom")
-        q = ca.SX.sym("q", mech.nv)
-        eta = dynamics.closure_expr(q)
-        jac = ca.jacobian(eta, q)
-        self._eta_jac = ca.Function("eta_J", [q], [eta, jac])
+        self._eta_jac = dynamics.closure_with_jacobian_fun()
         self._drift = dynamics.closure_drift_fun()
         rows, cols = mech.closure_scales()
         self._scales = (rows, cols[self.passive])
 
+    def _closure(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """eta(q) (nc,) [m, rad] and J(q) (nc, nv)."""
+        both = np.array(self._eta_jac(q))
+        return both[:, 0], both[:, 1:]
+
     def is_input_singular(self, q: np.ndarray, rtol: float = SINGULAR_RCOND) -> bool:
         """Is J_p(q) singular (:func:`is_singular` with the mechanism's scales)?"""
-        _, jac = self._eta_jac(q)
-        return is_singular(np.array(jac)[:, self.passive], rtol, *self._scales)
+        _, jac = self._closure(q)
+        return is_singular(jac[:, self.passive], rtol, *self._scales)
 
     def input_mode_measure(self, q: np.ndarray) -> float:
         """det(J_p(q)): zero at input singularities, its sign is the assembly branch."""
-        _, jac = self._eta_jac(q)
-        return float(np.linalg.det(np.array(jac)[:, self.passive]))
+        _, jac = self._closure(q)
+        return float(np.linalg.det(jac[:, self.passive]))
 
     def assemble(self, q_independent: np.ndarray, q_start: np.ndarray, tol: float = 1e-12,
                  max_iter: int = 30, max_step: float = 0.5, continuation_steps: int = 64,
@@ -125,7 +127,7 @@ class Assembler:
             return self.newton(q_independent, q_start, tol, max_iter, max_step)
         except AssemblyError:
             q0 = np.asarray(q_start, float)
-            if continuation_steps < 1 or np.max(np.abs(np.array(self._eta_jac(q0)[0])), initial=0) > 1e-9:
+            if continuation_steps < 1 or np.max(np.abs(self._closure(q0)[0]), initial=0) > 1e-9:
                 raise
         target = np.asarray(q_independent, float)
         start = q0[self.independent]
@@ -148,11 +150,11 @@ class Assembler:
         q = np.array(q_start, float)
         q[self.independent] = q_independent
         for it in range(max_iter + 1):
-            eta, jac = self._eta_jac(q)
-            eta, jp = np.array(eta).ravel(), np.array(jac)[:, self.passive]
+            eta, jac = self._closure(q)
+            jp = jac[:, self.passive]
             det = float(np.linalg.det(jp)) if jp.size else 1.0
             if np.max(np.abs(eta), initial=0.0) < tol:
-                return AssemblyReport(q, it, float(np.linalg.norm(eta)), det, np.array(jac))
+                return AssemblyReport(q, it, float(np.linalg.norm(eta)), det, jac)
             if is_singular(jp, SINGULAR_RCOND, *self._scales):
                 raise AssemblyError(
                     f"singular passive Jacobian at q = {np.array2string(q, precision=4)} "
@@ -172,7 +174,7 @@ class Assembler:
     def lift_velocity(self, q: np.ndarray, v_independent: np.ndarray,
                       jacobian: np.ndarray | None = None) -> np.ndarray:
         """Full v with J v = 0 given the independent velocities (``jacobian``: J(q) if known)."""
-        jac = np.array(self._eta_jac(q)[1]) if jacobian is None else jacobian
+        jac = self._closure(q)[1] if jacobian is None else jacobian
         v = np.zeros(jac.shape[1])
         v[self.independent] = v_independent
         v[self.passive] = -np.linalg.solve(jac[:, self.passive],
@@ -182,7 +184,7 @@ class Assembler:
     def lift_acceleration(self, q: np.ndarray, v: np.ndarray, a_independent: np.ndarray,
                           jacobian: np.ndarray | None = None) -> np.ndarray:
         """Full a with J a + Jdot v = 0 given the independent accelerations."""
-        jac = np.array(self._eta_jac(q)[1]) if jacobian is None else jacobian
+        jac = self._closure(q)[1] if jacobian is None else jacobian
         drift = np.array(self._drift(q, v)).ravel()
         a = np.zeros(jac.shape[1])
         a[self.independent] = a_independent

@@ -435,6 +435,17 @@ class SymbolicDynamics:
         return ca.Function("J", [q], [ca.densify(self.closure_jacobian_expr(q))], ["q"], ["J"])
 
     @_built_once
+    def closure_with_jacobian_fun(self) -> ca.Function:
+        """q -> [eta, J] (nc, 1 + nv): the closure residual [m, rad] (Eq. 5) and d eta/dq
+        side by side, one output (one conversion to numpy per call): what Newton's method
+        on eta(q) = 0 evaluates (:class:`fivebar_pin.assembly.Assembler`, the guess's
+        batched assembly)."""
+        q = self._q
+        eta = self.closure_expr(q)
+        return ca.Function("eta_J", [q], [ca.horzcat(eta, ca.densify(ca.jacobian(eta, q)))],
+                           ["q"], ["eta_J"], {"cse": True})
+
+    @_built_once
     def closure_drift_fun(self) -> ca.Function:
         """Jdot(q, v) v (nc,) [m/s^2]: the loop frames' relative acceleration at a = 0."""
         q, v = self._q, self._v

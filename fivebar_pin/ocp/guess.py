@@ -23,15 +23,12 @@ the two disagree. Example 1: 0.9-1.4 s -> about 0.07 s, the same family and the 
 
 from __future__ import annotations
 
-import functools
 import weakref
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 
 from ..assembly import SINGULAR_RCOND, Assembler
-from ..disk_cache import cached_function
 from ..errors import AssemblyError
 from ..mechanism import other_indices
 from ..result import TrajectoryResult
@@ -177,15 +174,6 @@ def singularity_measures(matrices: np.ndarray, row_scale=None, col_scale=None) -
     return out
 
 
-def _eta_and_jacobian(dynamics) -> ca.Function:
-    """q (nv) -> [eta, J] (nc, 1 + nv): the closure residual [m] and its Jacobian, side by
-    side (one output: one conversion to numpy per batched call)."""
-    q = ca.SX.sym("q", dynamics.nv)
-    eta = dynamics.closure_expr(q)
-    return ca.Function("eta_J", [q], [ca.horzcat(eta, ca.densify(ca.jacobian(eta, q)))],
-                       ["q"], ["eta_J"], {"cse": True})
-
-
 class BatchAssembler:
     """Newton assembly of many configurations at once, with vectorised lifts.
 
@@ -208,9 +196,7 @@ class BatchAssembler:
         self.independent = (np.asarray(independent, int) if independent is not None
                             else mech.actuated_indices())
         self.passive = other_indices(mech.nv, self.independent)
-        self._eta_jac = cached_function(
-            {"function": "BatchAssembler.eta_J", "mechanism": dynamics.fingerprint},
-            functools.partial(_eta_and_jacobian, dynamics))
+        self._eta_jac = dynamics.closure_with_jacobian_fun()
         self._maps: dict = {}
         self._actuation: np.ndarray | None = None  # B (nv, m), found on first use
         rows, cols = mech.closure_scales()  # the singularity test's, as Assembler's
