@@ -89,11 +89,17 @@ def _warn(msg: str) -> None:
     warnings.warn(msg, CacheWarning, stacklevel=4)
 
 
-def function_key(material: dict) -> str:
-    """SHA-256 of ``material`` (JSON-serialisable) + format, CasADi and code versions."""
-    full = {**material, "format": FUNCTION_FORMAT, "casadi": ca.__version__,
+def cache_key(material: dict, entry_format: int) -> str:
+    """SHA-256 of ``material`` (JSON-serialisable) + the entry format, the CasADi version
+    and the code version: the key recipe of both kinds of entries."""
+    full = {**material, "format": entry_format, "casadi": ca.__version__,
             "code": code_version()}
     return hashlib.sha256(json.dumps(full, sort_keys=True).encode()).hexdigest()
+
+
+def function_key(material: dict) -> str:
+    """The key of a serialised function (:func:`cache_key`, :data:`FUNCTION_FORMAT`)."""
+    return cache_key(material, FUNCTION_FORMAT)
 
 
 def _load_function(path: Path, key: str) -> ca.Function | None:
@@ -195,5 +201,5 @@ def cached_function(material: dict, build: Callable[[], ca.Function]) -> ca.Func
     return fun
 
 
-__all__ = ["CacheWarning", "ENV", "cache_dir", "cached_function", "code_version",
-           "function_key"]
+__all__ = ["CacheWarning", "ENV", "cache_dir", "cache_key", "cached_function",
+           "code_version", "function_key"]

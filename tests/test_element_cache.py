@@ -218,7 +218,9 @@ def test_the_key_follows_what_the_element_depends_on(problem, monkeypatch):
     keys = {element_cache.key_of(n._element_key_material()) for n in others}
     assert len(keys) == len(others) and key not in keys
     # a change of any source file (dynamics.py, ...) changes the code version
-    monkeypatch.setattr(element_cache, "code_version", lambda: "0" * 64)
+    from fivebar_pin import disk_cache
+
+    monkeypatch.setattr(disk_cache, "code_version", lambda: "0" * 64)
     assert element_cache.key_of(base._element_key_material()) != key
 
 

@@ -43,7 +43,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from ..disk_cache import ENV, CacheWarning, cache_dir, code_version
+from ..disk_cache import ENV, CacheWarning, cache_dir, cache_key, code_version
 
 #: bump when the layout of a cache entry or the meaning of its record changes
 FORMAT = 1
@@ -84,10 +84,9 @@ def compiler() -> str | None:
 
 
 def key_of(material: dict) -> str:
-    """SHA-256 of the key material (+ format, CasADi version, code version, flags)."""
-    full = {**material, "format": FORMAT, "casadi": ca.__version__, "code": code_version(),
-            "cflags": list(CFLAGS)}
-    return hashlib.sha256(json.dumps(full, sort_keys=True).encode()).hexdigest()
+    """SHA-256 of the key material + the compiler flags (:func:`fivebar_pin.disk_cache.
+    cache_key`: + format, CasADi version, code version)."""
+    return cache_key({**material, "cflags": list(CFLAGS)}, FORMAT)
 
 
 def _sha256_file(path: Path) -> str:
