@@ -159,22 +159,35 @@ def _store_function(directory: Path, path: Path, key: str, fun: ca.Function,
     _prune_functions(directory)
 
 
+def least_recently_used(paths, keep: int) -> list[Path]:
+    """``paths`` beyond the ``keep`` most recently modified (those gone meanwhile skipped):
+    what a cache deletes to stay within its size."""
+    dated = []
+    for path in paths:
+        with contextlib.suppress(OSError):
+            dated.append((path.stat().st_mtime, path))
+    dated.sort(reverse=True)
+    return [path for _, path in dated[keep:]]
+
+
+def older_than(paths, age_s: float) -> list[Path]:
+    """``paths`` last modified more than ``age_s`` seconds ago: the temporary files or
+    directories of a process killed while writing."""
+    now, out = time.time(), []
+    for path in paths:
+        with contextlib.suppress(OSError):
+            if now - path.stat().st_mtime > age_s:
+                out.append(path)
+    return out
+
+
 def _prune_functions(directory: Path, limit: int | None = None,
                      stale_age_s: float = 3600.0) -> None:
     """Delete the least recently used files beyond ``limit`` (default MAX_FUNCTIONS), and
     temporary files older than ``stale_age_s`` (left by a process killed while writing)."""
     limit = MAX_FUNCTIONS if limit is None else limit
-    now = time.time()
-    for tmp in directory.glob("*.tmp"):
-        with contextlib.suppress(OSError):
-            if now - tmp.stat().st_mtime > stale_age_s:
-                tmp.unlink()
-    files = []
-    for path in directory.glob("*.json"):
-        with contextlib.suppress(OSError):
-            files.append((path.stat().st_mtime, path))
-    files.sort(reverse=True)
-    for _, path in files[limit:]:
+    for path in (older_than(directory.glob("*.tmp"), stale_age_s)
+                 + least_recently_used(directory.glob("*.json"), limit)):
         with contextlib.suppress(OSError):
             path.unlink()
 

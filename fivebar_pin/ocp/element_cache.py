@@ -43,7 +43,8 @@ from pathlib import Path
 
 import casadi as ca
 
-from ..disk_cache import ENV, CacheWarning, cache_dir, cache_key, code_version
+from ..disk_cache import (ENV, CacheWarning, cache_dir, cache_key, code_version,
+                          least_recently_used, older_than)
 
 #: bump when the layout of a cache entry or the meaning of its record changes
 FORMAT = 1
@@ -166,23 +167,15 @@ def _prune(directory: Path, keep: str, limit: int | None = None) -> None:
     """Delete the least recently used entries beyond ``limit`` (default MAX_ENTRIES),
     never ``keep``."""
     limit = MAX_ENTRIES if limit is None else limit
-    entries = []
-    for record in directory.glob(f"*/{RECORD}"):
-        with contextlib.suppress(OSError):
-            entries.append((record.stat().st_mtime, record.parent))
-    entries.sort(reverse=True)
-    for _, entry in entries[limit:]:
-        if entry.name != keep:
-            _discard(entry)
+    for record in least_recently_used(directory.glob(f"*/{RECORD}"), limit):
+        if record.parent.name != keep:
+            _discard(record.parent)
 
 
 def _remove_stale(directory: Path, age_s: float = 3600.0) -> None:
     """Delete build directories left by killed processes (``*.tmp-*``, older than 1 h)."""
-    now = time.time()
-    for path in directory.glob("*.tmp-*"):
-        with contextlib.suppress(OSError):
-            if now - path.stat().st_mtime > age_s:
-                shutil.rmtree(path, ignore_errors=True)
+    for path in older_than(directory.glob("*.tmp-*"), age_s):
+        shutil.rmtree(path, ignore_errors=True)
 
 
 def store(directory: Path, key: str, functions: list, meta: dict) -> CompiledElements | None:
