@@ -50,7 +50,6 @@ import casadi as ca
 import numpy as np
 
 from ..dynamics import SymbolicDynamics
-from ..fingerprint import mechanism_fingerprint
 from ..gravity import describe as describe_gravity
 from ..verify import ACCEPT_JUMP
 from .budget import ResourceEstimate, check_budget, estimate
@@ -329,7 +328,7 @@ class CollocationNLP:
         :func:`.element_cache.key_of` adds): mechanism, settings, h, objective, goal rows."""
         prob, dyn = self.problem, self.dynamics
         material = {
-            "mechanism": mechanism_fingerprint(dyn.mechanism),
+            "mechanism": dyn.fingerprint,
             "dynamics": f"{type(dyn).__module__}.{type(dyn).__qualname__}",
             "transcription": f"{type(self.transcription).__module__}."
                              f"{type(self.transcription).__qualname__}",
