@@ -84,6 +84,19 @@ def _built_once(method):
     return wrapper
 
 
+def minimum_norm_solve(b, jac_t, rhs):
+    """[tau; lambda; mu] of min 1/2 |tau|^2 subject to b tau + jac_t lambda = rhs (MX; b
+    (nv, m) the actuation, jac_t (nv, nc) = J^T): the KKT system
+    [I 0 B^T; 0 0 J; B J^T 0] [tau; lambda; mu] = [0; 0; rhs] of redundant actuation
+    (:mod:`fivebar_pin.ocp.redundancy`), by LAPACK QR."""
+    nv, m = b.shape
+    nc = jac_t.shape[1]
+    kkt = ca.blockcat([[ca.MX.eye(m), ca.MX(m, nc), b.T],
+                       [ca.MX(nc, m), ca.MX(nc, nc), jac_t.T],
+                       [b, jac_t, ca.MX(nv, nv)]])
+    return ca.solve(kkt, ca.vertcat(ca.MX(m + nc, 1), rhs), "lapackqr")
+
+
 def _const_pose(m: pin.SE3) -> _Pose:
     return _Pose(ca.SX(ca.DM(m.rotation)), ca.SX(ca.DM(m.translation)))
 
@@ -555,11 +568,7 @@ class SymbolicDynamics:
         if m + nc == nv:
             sol = ca.solve(basis, rhs, "lapackqr")
         elif m + nc > nv:  # redundant actuation: the minimum-norm torques
-            b, jac_t = basis[:, :m], basis[:, m:]
-            kkt = ca.blockcat([[ca.MX.eye(m), ca.MX(m, nc), b.T],
-                               [ca.MX(nc, m), ca.MX(nc, nc), jac_t.T],
-                               [b, jac_t, ca.MX(nv, nv)]])
-            sol = ca.solve(kkt, ca.vertcat(ca.MX(m + nc, 1), rhs), "lapackqr")
+            sol = minimum_norm_solve(basis[:, :m], basis[:, m:], rhs)
         else:
             sol = ca.solve(basis.T @ basis, basis.T @ rhs, "lapackqr")
         return ca.Function("inverse_dynamics", [qm, vm, am], [sol[:m], sol[m: m + nc]],

@@ -26,7 +26,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from ..dynamics import SymbolicDynamics
+from ..dynamics import SymbolicDynamics, minimum_norm_solve
 
 
 def is_redundant(mechanism) -> bool:
@@ -49,11 +49,7 @@ def minimum_norm_inverse_dynamics_fun(dynamics: SymbolicDynamics) -> ca.Function
     parts = ca.Function("kkt_parts", [q, v, a], [jac, rhs])
     qm, vm, am = (ca.MX.sym(s, nv) for s in "qva")
     J, h = parts(qm, vm, am)
-    B = ca.DM(mech.actuation_matrix)
-    kkt = ca.blockcat([[ca.MX.eye(m), ca.MX(m, nc), B.T],
-                       [ca.MX(nc, m), ca.MX(nc, nc), J],
-                       [B, J.T, ca.MX(nv, nv)]])
-    sol = ca.solve(kkt, ca.vertcat(ca.MX(m + nc, 1), h), "lapackqr")
+    sol = minimum_norm_solve(ca.MX(ca.DM(mech.actuation_matrix)), J.T, h)
     return ca.Function("minimum_norm_inverse_dynamics", [qm, vm, am],
                        [sol[:m], sol[m: m + nc]], ["q", "v", "a"], ["tau", "lam"])
 
