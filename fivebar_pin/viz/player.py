@@ -49,6 +49,7 @@ import pinocchio as pin
 from meshcat.animation import Animation
 
 from ..errors import FivebarPinError
+from ..formats._xml import origin_of
 from ..result import atomic_write
 
 MARKER_COLORS = {"output": 0xFF00FF, "input": 0x00FFFF}  # magenta, cyan
@@ -117,15 +118,14 @@ def _mesh_visuals(tree_xml: str, model_path):
     for joint in root.findall("joint"):
         parent = joint.find("parent")
         if parent is not None and parent.get("link") in children:
-            origin = joint.find("origin")
-            xyz = (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()
-            children[parent.get("link")].append(np.array([float(v) for v in xyz]))
+            xyz, _ = origin_of(joint.find("origin"), f"{model_path}: joint {joint.get('name')}")
+            children[parent.get("link")].append(np.array(xyz))
     for link in root.findall("link"):
         origin = link.find("inertial/origin")
         if link.get("name") in children and not children[link.get("name")] and \
                 origin is not None:
-            children[link.get("name")].append(
-                np.array([float(v) for v in origin.get("xyz", "0 0 0").split()]))
+            xyz, _ = origin_of(origin, f"{model_path}: link {link.get('name')} <inertial>")
+            children[link.get("name")].append(np.array(xyz))
     return (ET.tostring(root, encoding="unicode") if missing or "<mesh" in tree_xml
             else tree_xml), missing, children
 
