@@ -66,29 +66,50 @@ def child_env(env=None, cold_cache: str | None = None) -> dict:
     return out
 
 
-def one_run(example: int, N: int, extra_args=(), env=None, cold_cache: bool = False) -> dict:
+def env_pairs(parser: argparse.ArgumentParser, items: list[str]) -> dict:
+    """``--env KEY=VALUE ...`` as a dict (``parser.error`` names a malformed item)."""
+    bad = [item for item in items if "=" not in item or item.startswith("=")]
+    if bad:
+        parser.error(f"--env wants KEY=VALUE, got {', '.join(map(repr, bad))}")
+    return dict(item.split("=", 1) for item in items)
+
+
+def run_switch(switch_args, env: dict, python_flags=(), cwd=None,
+               timeout_s: float = 600.0) -> tuple[dict, str, dict]:
+    """One fresh ``python -m fivebar_pin.cli switch ARGS --out TMP --json --quiet`` process
+    with environment ``env`` (exit 0 or 1, else RuntimeError with its stderr): its JSON
+    summary, its stderr, and {wall_s, cpu_s (user + system), peak_MB (largest child
+    resident set so far)}."""
     with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, "-m", "fivebar_pin.cli", "switch", "--example", str(example),
-               "--N", str(N), "--out", tmp, "--json", "--quiet", *extra_args]
-        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+        cmd = [sys.executable, *python_flags, "-m", "fivebar_pin.cli", "switch", *switch_args,
+               "--out", tmp, "--json", "--quiet"]
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600,
-                              env=child_env(env, os.path.join(tmp, "elements") if cold_cache
-                                            else None))
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=env,
+                              cwd=cwd)
         wall = time.perf_counter() - t0
-        peak_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-        if proc.returncode not in (0, 1):
-            raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stderr}")
-        s = json.loads(proc.stdout)
-        warned = [ln for ln in proc.stderr.splitlines() if "ElementCacheWarning" in ln
-                  or "element cache" in ln or "element functions" in ln]
-        if warned:
-            print(f"(run warned: {warned[0].strip()})", file=sys.stderr)
-        return {"wall_s": wall, "time_build_s": s["time_build_s"],
-                "time_guess_s": s["time_guess_s"], "time_solve_s": s["time_solve_s"],
-                "iterations": s["iterations"], "per_iter_ms": 1e3 * s["time_per_iteration_s"],
-                "peak_MB": max(peak_kb, before) / 1024, "accepted": s["accepted"],
-                "joule_J": s["joule_energy_J"]}
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if proc.returncode not in (0, 1):
+        raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stderr}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return json.loads(proc.stdout), proc.stderr, {"wall_s": wall, "cpu_s": cpu,
+                                                   "peak_MB": after.ru_maxrss / 1024}
+
+
+def one_run(example: int, N: int, extra_args=(), env=None, cold_cache: bool = False) -> dict:
+    with tempfile.TemporaryDirectory() as cache:
+        s, stderr, times = run_switch(
+            ["--example", str(example), "--N", str(N), *extra_args],
+            child_env(env, os.path.join(cache, "elements") if cold_cache else None))
+    warned = [ln for ln in stderr.splitlines() if "ElementCacheWarning" in ln
+              or "element cache" in ln or "element functions" in ln]
+    if warned:
+        print(f"(run warned: {warned[0].strip()})", file=sys.stderr)
+    return {"wall_s": times["wall_s"], "time_build_s": s["time_build_s"],
+            "time_guess_s": s["time_guess_s"], "time_solve_s": s["time_solve_s"],
+            "iterations": s["iterations"], "per_iter_ms": 1e3 * s["time_per_iteration_s"],
+            "peak_MB": times["peak_MB"], "accepted": s["accepted"],
+            "joule_J": s["joule_energy_J"]}
 
 
 def main(argv=None) -> int:
@@ -122,10 +143,7 @@ def main(argv=None) -> int:
         if args.ab_cache:
             return bench_replan_ab(args.runs, args.N, args.replan_mm)
         return bench_replan(args.runs, args.N, args.replan_mm)
-    bad = [item for item in args.env if "=" not in item or item.startswith("=")]
-    if bad:
-        parser.error(f"--env wants KEY=VALUE, got {', '.join(map(repr, bad))}")
-    env = dict(item.split("=", 1) for item in args.env)
+    env = env_pairs(parser, args.env)
     extra = shlex.split(args.switch_args)
     cols = ["wall_s", "time_build_s", "time_guess_s", "time_solve_s", "iterations",
             "per_iter_ms", "peak_MB"]

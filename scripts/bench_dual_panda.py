@@ -24,53 +24,41 @@ Usage: python scripts/bench_dual_panda.py [--runs 1] [--explicit] [--env KEY=VAL
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import resource
 import shlex
 import statistics
-import subprocess
 import sys
-import tempfile
-import time
 from pathlib import Path
+
+from bench import env_pairs, run_switch  # scripts/bench.py, beside this file
 
 REPO = Path(__file__).resolve().parents[1]
 TARGETS = {"time_build_s": 10.0, "time_solve_s": 60.0}  # issue 13, "Done when"
 
 
 def explicit_args() -> list[str]:
-    """The example's settings spelled out (fivebar_pin.examples.DUAL_PANDA)."""
-    models = REPO / "models"
-    start = (models / "dual_panda_start.txt").read_text().split()
-    goal = (models / "dual_panda_goal.txt").read_text().split()
-    return ["--urdf", str(models / "dual_panda.urdf"), "--gravity", "0", "0", "-9.81",
-            "--from", *start, "--to", *goal, "--guess", "linear", "--N", "10", "--Nc", "3",
-            "--T", "3"]
+    """The example's settings spelled out (:data:`fivebar_pin.examples.DUAL_PANDA`)."""
+    from fivebar_pin.examples import DUAL_PANDA as ex
+
+    # the configurations as the files write them (fixed point: "-1.23e-13" would be read by
+    # argparse as an option)
+    return ["--urdf", str(ex.urdf), "--gravity", *map(str, ex.gravity),
+            "--from", *ex.start_file.read_text().split(),
+            "--to", *ex.goal_file.read_text().split(),
+            "--guess", ex.guess, "--N", str(ex.N), "--Nc", str(ex.Nc), "--T", str(ex.horizon_s)]
 
 
 def one_run(explicit: bool, extra=(), env=None, timeout_s: float = 1800.0) -> dict:
-    with tempfile.TemporaryDirectory() as tmp:
-        how = explicit_args() if explicit else ["--example", "dual-panda"]
-        # -P: the working directory is not put on sys.path, so PYTHONPATH (--env) picks the
-        # code measured (else the installed package)
-        cmd = [sys.executable, "-P", "-m", "fivebar_pin.cli", "switch", *how, "--out", tmp,
-               "--json", "--quiet", *extra]
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        t0 = time.perf_counter()
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s,
-                              env={**os.environ, **(env or {})}, cwd=REPO)
-        wall = time.perf_counter() - t0
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        if proc.returncode not in (0, 1):
-            raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stderr}")
-        s = json.loads(proc.stdout)
-        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-        return {"wall_s": wall, "cpu_s": cpu, "time_build_s": s["time_build_s"],
-                "time_guess_s": s["time_guess_s"], "time_solve_s": s["time_solve_s"],
-                "iterations": s["iterations"],
-                "per_iter_ms": 1e3 * s["time_per_iteration_s"], "accepted": s["accepted"],
-                "joule_J": s["joule_energy_J"]}
+    how = explicit_args() if explicit else ["--example", "dual-panda"]
+    # -P: the working directory is not put on sys.path, so PYTHONPATH (--env) picks the code
+    # measured (else the installed package)
+    s, _, times = run_switch([*how, *extra], {**os.environ, **(env or {})},
+                             python_flags=("-P",), cwd=REPO, timeout_s=timeout_s)
+    return {"wall_s": times["wall_s"], "cpu_s": times["cpu_s"],
+            "time_build_s": s["time_build_s"], "time_guess_s": s["time_guess_s"],
+            "time_solve_s": s["time_solve_s"], "iterations": s["iterations"],
+            "per_iter_ms": 1e3 * s["time_per_iteration_s"], "accepted": s["accepted"],
+            "joule_J": s["joule_energy_J"]}
 
 
 def main(argv=None) -> int:
@@ -82,12 +70,9 @@ def main(argv=None) -> int:
                         help="environment of the measured processes")
     parser.add_argument("--switch-args", default="", help="extra `fivebar-pin switch` arguments")
     args = parser.parse_args(argv)
-    bad = [item for item in args.env if "=" not in item or item.startswith("=")]
-    if bad:
-        parser.error(f"--env wants KEY=VALUE, got {', '.join(map(repr, bad))}")
+    env = env_pairs(parser, args.env)
     if args.runs < 1:
         parser.error("--runs must be >= 1")
-    env = dict(item.split("=", 1) for item in args.env)
     extra = shlex.split(args.switch_args)
     cols = ["wall_s", "cpu_s", "time_build_s", "time_guess_s", "time_solve_s", "iterations",
             "per_iter_ms"]
