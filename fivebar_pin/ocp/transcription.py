@@ -544,9 +544,8 @@ class CollocationNLP:
         hess_vals = ca.vec(mapped(self._f_hess, Z, *P, ca.repmat(lam_f, 1, N), lam_elements))
         hess_parts = [(self._sp_hess, hess_vals, N, lambda k, r: index[r, k], index)]
         if self._f_knot is not None:  # objective terms across the knots
-            kidx = self._knot_index()
+            kidx, ZK = self._knot_arguments(w)
             K = N - 1
-            ZK = ca.reshape(w[kidx.ravel(order="F").tolist()], kidx.shape[0], K)
             krows = self._sp_knot_grad.get_triplet()[0]
             ksp = ca.Sparsity.triplet(1, kidx.shape[0], [0] * len(krows), list(krows))
             grad_parts.append((ksp, ca.vec(mapped(self._f_knot_grad, ZK, count=K)), K,
@@ -574,6 +573,12 @@ class CollocationNLP:
         Z = ca.reshape(w[index.ravel(order="F").tolist()], index.shape[0], N)
         return Z, ([ca.reshape(p, self.n_param, N)] if self.n_param else [])
 
+    def _knot_arguments(self, w):
+        """The knot index (nk, N - 1) and the MX knot variables ZK it picks from w."""
+        kidx = self._knot_index()
+        return kidx, ca.reshape(w[kidx.ravel(order="F").tolist()], kidx.shape[0],
+                                self.settings.N - 1)
+
     def _objective_and_constraints(self, f_g, f_cost, w, Z, P):
         """MX f and g of the whole NLP from the element functions ``f_g`` and ``f_cost``
         (the kept rows of every element; the knot terms added to f)."""
@@ -583,9 +588,8 @@ class CollocationNLP:
         g = G[np.flatnonzero(self._keep.ravel()).tolist()]
         f = ca.sum2(_mapped_function(f_cost, N, threads)(Z))
         if self._f_knot is not None:
-            kidx = self._knot_index()
-            ZK = ca.reshape(w[kidx.ravel(order="F").tolist()], kidx.shape[0], N - 1)
-            f = f + ca.sum2(_mapped_function(self._f_knot, N - 1, threads)(ZK))
+            f = f + ca.sum2(_mapped_function(self._f_knot, N - 1, threads)(
+                self._knot_arguments(w)[1]))
         return f, g
 
     @property
