@@ -66,6 +66,16 @@ def singularity_measure(matrix: np.ndarray, row_scale=None, col_scale=None) -> f
     return float(s[-1] / s[0]) if s[0] > 0 else 0.0
 
 
+def format_vector(values) -> str:
+    """A configuration for a message: "[-0.8338, 1.3644]" (4 decimals, as rad or m).
+
+    Used by every assembly failure message (:meth:`Assembler.newton` and the batched
+    :class:`fivebar_pin.ocp.guess.BatchAssembler`, which must word them alike): the Case I
+    scan formats one for each arc it rejects, where ``np.array2string`` cost about 0.1 ms
+    a call."""
+    return "[" + ", ".join(f"{float(v):.4f}" for v in np.ravel(values)) + "]"
+
+
 def is_singular(matrix: np.ndarray, rtol: float = SINGULAR_RCOND, row_scale=None,
                 col_scale=None) -> bool:
     """singularity_measure(A, row_scale, col_scale) < rtol (False for an empty A)."""
@@ -157,19 +167,19 @@ class Assembler:
                 return AssemblyReport(q, it, float(np.linalg.norm(eta)), det, jac)
             if is_singular(jp, SINGULAR_RCOND, *self._scales):
                 raise AssemblyError(
-                    f"singular passive Jacobian at q = {np.array2string(q, precision=4)} "
+                    f"singular passive Jacobian at q = {format_vector(q)} "
                     f"(input singularity); cannot assemble there")
             step = np.linalg.solve(jp, eta)
             if np.max(np.abs(step)) > max_step:
                 raise AssemblyError(
                     f"Newton step of {np.max(np.abs(step)):.3g} rad from q = "
-                    f"{np.array2string(q, precision=4)}: the independent coordinates "
-                    f"{np.array2string(np.asarray(q_independent), precision=4)} are not "
+                    f"{format_vector(q)}: the independent coordinates "
+                    f"{format_vector(np.asarray(q_independent))} are not "
                     f"reachable on this branch (|eta| = {np.linalg.norm(eta):.3g} m)")
             q[self.passive] -= step
         raise AssemblyError(
             f"no convergence in {max_iter} Newton steps (|eta| = {np.linalg.norm(eta):.3g} m) "
-            f"for independent coordinates {np.array2string(np.asarray(q_independent), precision=4)}")
+            f"for independent coordinates {format_vector(np.asarray(q_independent))}")
 
     def lift_velocity(self, q: np.ndarray, v_independent: np.ndarray,
                       jacobian: np.ndarray | None = None) -> np.ndarray:
@@ -210,10 +220,10 @@ def project_configuration(dynamics: SymbolicDynamics, q_approx: np.ndarray,
     if not converged:
         eta = mechanism.closure_residual(q)
         raise AssemblyError(f"projection onto the closure manifold did not converge from "
-                            f"q = {np.array2string(q0, precision=4)} (|eta| = {np.linalg.norm(eta):.3g} m)")
+                            f"q = {format_vector(q0)} (|eta| = {np.linalg.norm(eta):.3g} m)")
     dist = float(np.linalg.norm(q - q0))
     if dist > max_distance:
-        raise AssemblyError(f"q = {np.array2string(q0, precision=4)} is {dist:.3g} from the closure "
+        raise AssemblyError(f"q = {format_vector(q0)} is {dist:.3g} from the closure "
                             f"manifold (more than {max_distance:g}): not an assembled configuration")
     return q, dist
 

@@ -28,8 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..assembly import SINGULAR_RCOND, Assembler
+from ..assembly import SINGULAR_RCOND, Assembler, format_vector
 from ..errors import AssemblyError
+from ..fast_call import BufferedFunction
 from ..mechanism import other_indices
 from ..result import TrajectoryResult
 from .transcription import CollocationNLP
@@ -201,6 +202,10 @@ class BatchAssembler:
         self._actuation: np.ndarray | None = None  # B (nv, m), found on first use
         rows, cols = mech.closure_scales()  # the singularity test's, as Assembler's
         self._scales = (rows, cols[self.passive])
+        # for _singular's determinant test (square J_p): diag(rows) J_p diag(cols) entrywise,
+        # and |det| of the scaled matrix = |det J_p| prod(rows) prod(cols)
+        self._scale_matrix = rows[:, None] * cols[self.passive][None, :]
+        self._det_scale = abs(np.prod(rows) * np.prod(cols[self.passive]))
 
     def _singular(self, jp: np.ndarray, det: np.ndarray) -> np.ndarray:
         """Assembler's test (scaled sigma_min / sigma_max < SINGULAR_RCOND) for a stack of
@@ -211,20 +216,21 @@ class BatchAssembler:
         n = jp.shape[1]
         if n != jp.shape[2]:
             return singularity_measures(jp, rows, cols) < SINGULAR_RCOND
-        scaled_det = np.abs(det) * abs(np.prod(rows) * np.prod(cols))
-        scaled = jp * rows[None, :, None] * cols[None, None, :]
+        scaled_det = np.abs(det) * self._det_scale
+        scaled = jp * self._scale_matrix
         frob = np.sqrt(np.einsum("bij,bij->b", scaled, scaled))
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(over="ignore", invalid="ignore"):
             clear = np.isfinite(det) & (scaled_det >= SINGULAR_RCOND * frob**n) & (frob > 0)
         out = np.zeros(len(jp), bool)
         if not np.all(clear):
             out[~clear] = singularity_measures(jp[~clear], rows, cols) < SINGULAR_RCOND
         return out
 
-    def _mapped(self, fun, size: int):
+    def _mapped(self, fun, size: int) -> BufferedFunction:
+        """``fun`` mapped over ``size`` columns, evaluated on preallocated buffers."""
         key = (fun.name(), size)
         if key not in self._maps:
-            self._maps[key] = fun.map(size)
+            self._maps[key] = BufferedFunction(fun.map(size))
         return self._maps[key]
 
     def eta_jacobian(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -234,7 +240,7 @@ class BatchAssembler:
         Qp = np.asarray(Q, float)
         if size > B:
             Qp = np.vstack([Qp, np.repeat(Qp[:1], size - B, axis=0)])
-        both = np.array(self._mapped(self._eta_jac, size)(Qp.T))  # (nc, size (1 + nv))
+        both, = self._mapped(self._eta_jac, size)(Qp.T)  # (nc, size (1 + nv))
         both = both.reshape(self.nc, size, 1 + self.nv).transpose(1, 0, 2)[:B]
         return both[:, :, 0], both[:, :, 1:]
 
@@ -307,7 +313,7 @@ class BatchAssembler:
             if jp.size:
                 sing[~conv] = self._singular(jp[~conv], d[~conv])
             fail(live[sing], [f"singular passive Jacobian at q = "
-                              f"{np.array2string(cur[b], precision=4)} (input singularity); "
+                              f"{format_vector(cur[b])} (input singularity); "
                               "cannot assemble there" for b in live[sing]])
             go = ~conv & ~sing
             rows_go = live[go]
@@ -316,8 +322,8 @@ class BatchAssembler:
                 big = np.max(np.abs(step), axis=1) > max_step
                 fail(rows_go[big], [
                     f"Newton step of {np.max(np.abs(st)):.3g} rad from q = "
-                    f"{np.array2string(cur[b], precision=4)}: the independent coordinates "
-                    f"{np.array2string(th[b, sample[b]], precision=4)} are not reachable on "
+                    f"{format_vector(cur[b])}: the independent coordinates "
+                    f"{format_vector(th[b, sample[b]])} are not reachable on "
                     f"this branch (|eta| = {np.linalg.norm(eta_last[b]):.3g} m)"
                     for b, st in zip(rows_go[big], step[big], strict=True)])
                 moved = rows_go[~big]
@@ -326,7 +332,7 @@ class BatchAssembler:
                 slow = moved[it[moved] > max_iter]
                 fail(slow, [f"no convergence in {max_iter} Newton steps (|eta| = "
                             f"{np.linalg.norm(eta_last[b]):.3g} m) for independent coordinates "
-                            f"{np.array2string(th[b, sample[b]], precision=4)}" for b in slow])
+                            f"{format_vector(th[b, sample[b]])}" for b in slow])
             # converged paths move on to their next sample, from the solution just found
             adv = rows[failed_at[rows] < 0]
             sample[adv] += 1
@@ -344,7 +350,7 @@ class BatchAssembler:
         tau = np.zeros((B, dyn.mechanism.n_actuated)) if tau is None else tau
         r_dyn, r_acc = self._mapped(dyn.implicit_dynamics_fun(), B)(
             Q.T, V.T, A.T, tau.T, np.zeros((self.nc, B)))
-        return np.array(r_dyn).reshape(self.nv, B).T, np.array(r_acc).reshape(self.nc, B).T
+        return r_dyn.reshape(self.nv, B).T, r_acc.reshape(self.nc, B).T
 
     def lift(self, Q, jac, v_independent, a_independent):
         """Full velocities and accelerations (B, nv) with J v = 0 and J a + Jdot v = 0.
