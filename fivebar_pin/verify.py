@@ -36,6 +36,7 @@ from dataclasses import asdict, dataclass
 import casadi as ca
 import numpy as np
 
+from .disk_cache import cached_function
 from .dynamics import SymbolicDynamics
 from .ocp.collocation import lagrange_basis  # pure polynomial algebra, no package imports
 
@@ -101,13 +102,30 @@ class Verifier:
         mech = dynamics.mechanism
         self.n, self.m = mech.nv, mech.n_actuated
         self.act = mech.actuated_indices()
-        nc = len(self.tau_nodes)
-        f = dynamics.forward_dynamics_fun()
+        mech_key = {"mechanism": dynamics.fingerprint}
+        # both are derived once per mechanism (and nodes) and kept on disk with the
+        # dynamics' functions: building them costs about 28 ms of every verification
+        self._resim = cached_function(
+            {"function": "Verifier.resimulate_element", **mech_key,
+             "nodes": [float(s) for s in self.tau_nodes], "substeps": int(substeps)},
+            lambda: self._resimulation(substeps))
+        self._gears = None if np.all(mech.gears == 1.0) else np.asarray(mech.gears, float)
+        damped = mech.passive is not None and mech.passive.has_damping
+        self._dissipation = dynamics.dissipation_fun() if damped else None
+        self._e = cached_function({"function": "Verifier.energy_residual", **mech_key},
+                                  self._energy_residual)
+        self._fc = dynamics.constraint_expr_fun()
+        self._energy = dynamics.energy_fun()
+
+    def _resimulation(self, substeps: int) -> ca.Function:
+        """x_{k+1} of one element: RK4 with ``substeps`` steps on f(x, tau) under the
+        element's torque polynomial (Lagrange through the collocation torques)."""
+        f = self.dynamics.forward_dynamics_fun()
         x0 = ca.MX.sym("x0", 2 * self.n)
-        taus = ca.MX.sym("tau_points", self.m, nc)
+        taus = ca.MX.sym("tau_points", self.m, len(self.tau_nodes))
         h = ca.MX.sym("h")
         x = x0
-        for i in range(substeps):  # RK4 under the element's torque polynomial
+        for i in range(substeps):
             s0, s1 = i / substeps, (i + 1) / substeps
             sm = 0.5 * (s0 + s1)
             t0, tm, t1 = (taus @ ca.DM(lagrange_basis(self.tau_nodes, s)) for s in (s0, sm, s1))
@@ -117,20 +135,19 @@ class Verifier:
             k3 = f(x + dt / 2 * k2, tm)[0]
             k4 = f(x + dt * k3, t1)[0]
             x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        self._resim = ca.Function("resimulate_element", [x0, taus, h], [x])
+        return ca.Function("resimulate_element", [x0, taus, h], [x])
+
+    def _energy_residual(self) -> ca.Function:
+        """e(q, v, tau) = dE/dt - P_actuators (+ the dampers' power) [W] along Eq. (8)."""
+        dynamics = self.dynamics
         qs, vs, ts = ca.MX.sym("q", self.n), ca.MX.sym("v", self.n), ca.MX.sym("tau", self.m)
-        xdot, _ = f(ca.vertcat(qs, vs), ts)
-        self._gears = None if np.all(mech.gears == 1.0) else np.asarray(mech.gears, float)
+        xdot, _ = dynamics.forward_dynamics_fun()(ca.vertcat(qs, vs), ts)
         power_k = ca.dot(ts if self._gears is None else ts * ca.DM(self._gears),
                          vs[self.act.tolist()])
         e_k = dynamics.energy_rate_fun()(qs, vs, xdot[self.n:]) - power_k
-        damped = mech.passive is not None and mech.passive.has_damping
-        self._dissipation = dynamics.dissipation_fun() if damped else None
-        if damped:  # dE/dt = P_actuators - v^T D v: the dampers' power is not a residual
+        if self._dissipation is not None:  # dE/dt = P_actuators - v^T D v: not a residual
             e_k = e_k + self._dissipation(vs)
-        self._e = ca.Function("energy_residual", [qs, vs, ts], [e_k])
-        self._fc = dynamics.constraint_expr_fun()
-        self._energy = dynamics.energy_fun()
+        return ca.Function("energy_residual", [qs, vs, ts], [e_k])
 
     def verify(self, t, q, v, tau, X_points, tau_points, x_tilde=None,
                check_jump: bool = True) -> Verification:

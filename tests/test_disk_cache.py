@@ -135,3 +135,27 @@ def test_a_plan_from_read_back_functions_is_the_same_plan(cache):
     np.testing.assert_array_equal(second.arrays["w"], first.arrays["w"])
     for key in ("joule_energy_J", "energy_balance_max_J", "resim_max_error_q"):
         assert second.summary[key] == first.summary[key]
+
+
+def test_the_verifier_functions_are_keyed_by_nodes_and_substeps(cache):
+    """The re-simulation depends on the collocation nodes and the RK4 steps: another
+    choice of either is built, not read back, and integrates differently."""
+    from fivebar_pin.ocp.collocation import CollocationScheme, collocation
+    from fivebar_pin.verify import Verifier
+
+    dyn = SymbolicDynamics(load_fivebar())
+    radau = collocation(CollocationScheme.RADAU, 4)
+    first = Verifier(dyn, radau.tau, radau.w, substeps=20)
+    before = disk_cache.function_builds
+    again = Verifier(SymbolicDynamics(load_fivebar()), radau.tau, radau.w, substeps=20)
+    assert disk_cache.function_builds == before  # both read back
+    _same_values(first._resim, again._resim)
+    coarser = Verifier(dyn, radau.tau, radau.w, substeps=5)
+    legendre = collocation(CollocationScheme.LEGENDRE, 4)
+    other_nodes = Verifier(dyn, legendre.tau, legendre.w, substeps=20)
+    assert disk_cache.function_builds == before + 2
+    args = _inputs(first._resim, seed=1)
+    args[2] = np.array(0.05)  # one element of h = 50 ms
+    x20 = np.array(first._resim(*args))
+    assert not np.array_equal(x20, np.array(coarser._resim(*args)))
+    assert not np.array_equal(x20, np.array(other_nodes._resim(*args)))
