@@ -292,7 +292,8 @@ def cmd_switch(args) -> int:
                                          baumgarte_alpha=args.baumgarte_gains[0],
                                          baumgarte_beta=args.baumgarte_gains[1])
         options = SolverOptions(max_iter=args.max_iter, progress=not args.quiet,
-                                objective_scaling=args.objective_scaling)
+                                objective_scaling=args.objective_scaling,
+                                fast_step=not args.kkt_refinement)
     except ValueError as exc:
         raise ProblemError(str(exc)) from None
     mech = _example_mechanism(args)
@@ -697,6 +698,10 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="hessian|none|FACTOR",
                    help="IPOPT objective scaling: hessian (default, unit mean torque Hessian), "
                         "none, or a positive factor")
+    p.add_argument("--kkt-refinement", action="store_true",
+                   help="solve every KKT system with IPOPT's residual check and iterative "
+                        "refinement (slower; by default they are skipped, and a solve that "
+                        "fails numerically without them is repeated with them)")
     p.add_argument("--out", default="results", help="output directory (default results/)")
     p.add_argument("--name", type=_result_name,
                    help="result file name, kept whole, .npz appended (default exampleK or "

@@ -89,6 +89,21 @@ SWITCH_KEYS = ("status", "accepted", "iterations", "time_build_s", "time_solve_s
                "r_v_mps", "e_W", "max_projection_jump", "result_file")
 
 
+def test_switch_kkt_refinement(capsys, tmp_path):
+    """--kkt-refinement turns IPOPT's fast step off (recorded in the solver options) and
+    reaches the default's optimum (1e-9 relative)."""
+    runs = {}
+    for flag in ((), ("--kkt-refinement",)):
+        code, out, err = run(capsys, "switch", "--example", 1, "--N", 20, "--json", "--out",
+                             tmp_path / str(len(flag)), "--quiet", *flag)
+        assert code == 0, err
+        runs[flag] = json.loads(out)
+    default, refined = runs[()], runs[("--kkt-refinement",)]
+    assert default["solver_options"]["fast_step"] is True
+    assert refined["solver_options"]["fast_step"] is False
+    assert refined["joule_energy_J"] == pytest.approx(default["joule_energy_J"], rel=1e-9)
+
+
 def test_switch_example1_json(capsys, tmp_path):
     code, out, err = run(capsys, "switch", "--example", 1, "--N", 20, "--json", "--out", tmp_path,
                          "--quiet")

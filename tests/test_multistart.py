@@ -163,3 +163,30 @@ def test_cli_switch_with_two_starts(tmp_path, winding):
     assert s["winding"]["choice"] == winding
     assert s["winding"]["goal_shift_rad"][0] == pytest.approx(2 * np.pi)
     assert (proc.returncode == 0) == s["accepted"]
+
+
+def test_refinement_reaches_every_start_and_keys_the_store(fivebar, tmp_path):
+    """fast_step=False (switch --kkt-refinement --starts K) is what every start solves with:
+    the winner's solver options say so, the starts are other store records than the
+    default's (nothing reused), and the optimum is the fast step's (1e-9 relative)."""
+    problem = _example(fivebar, 1)
+    settings = TranscriptionSettings(N=10)
+    fast = multistart(problem, settings, 1, Engine(workers=1, **THREADS), tmp_path, quiet=True)
+    refined = multistart(problem, settings, 1, Engine(workers=1, **THREADS), tmp_path,
+                         quiet=True, fast_step=False)
+    assert fast.summary["solver_options"]["fast_step"] is True
+    assert refined.summary["solver_options"]["fast_step"] is False
+    assert refined.summary["multistart"]["computed"] == 1
+    assert refined.summary["multistart"]["reused"] == 0
+    assert refined.summary["joule_energy_J"] == pytest.approx(fast.summary["joule_energy_J"],
+                                                              rel=1e-9)
+
+
+def test_starts_refuse_an_objective_scaling_they_would_not_use(fivebar):
+    from fivebar_pin.batch.multistart import plan_with_starts
+    from fivebar_pin.errors import ProblemError
+    from fivebar_pin.ocp.solve import SolverOptions
+
+    with pytest.raises(ProblemError, match="drop --objective-scaling"):
+        plan_with_starts(_example(fivebar, 1), TranscriptionSettings(N=10), "auto",
+                         SolverOptions(objective_scaling=None), quiet=True, starts=2)

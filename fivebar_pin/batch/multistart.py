@@ -159,6 +159,7 @@ class StartTask:
     start: Start
     max_iter: int = 3000
     time_limit_s: float = DEFAULT_TIME_LIMIT_S
+    fast_step: bool = True  # SolverOptions.fast_step (False: IPOPT's KKT refinement always)
     version: int = field(default=1)  # bump when solve_start's meaning changes
 
     def key(self) -> str:
@@ -275,7 +276,8 @@ def solve_start(task: StartTask) -> dict:
         problem = task.problem.build(mech, x_goal)
         settings = _settings(task.settings)
         options = SolverOptions(max_iter=task.max_iter, progress=False,
-                                objective_scaling=start.objective_scaling)
+                                objective_scaling=start.objective_scaling,
+                                fast_step=task.fast_step)
         kw = dict(options=options, quiet=True, time_limit_s=task.time_limit_s)
         if start.guess in ("arc+", "arc-"):
             result = plan_switch(problem, settings, _signed_arcs(1 if start.guess == "arc+"
@@ -330,7 +332,8 @@ def _describe(record: dict) -> str:
 
 def multistart(problem, settings, k: int, engine: Engine | None = None,
                store_dir: str | Path | None = None, max_iter: int = 3000,
-               time_limit_s: float = DEFAULT_TIME_LIMIT_S, quiet: bool = False):
+               time_limit_s: float = DEFAULT_TIME_LIMIT_S, quiet: bool = False,
+               fast_step: bool = True):
     """Solve the first ``k`` starts of :func:`portfolio` in parallel; the least accepted
     Joule energy wins (if none is accepted: the least objective among the solved, else the
     first start), returned as a TrajectoryResult whose summary's ``multistart`` entry lists
@@ -351,7 +354,8 @@ def multistart(problem, settings, k: int, engine: Engine | None = None,
     spec = ProblemSpec.of(problem)
     tasks = {}
     for st in starts:
-        task = StartTask(model, spec, _settings_dict(settings), st, max_iter, time_limit_s)
+        task = StartTask(model, spec, _settings_dict(settings), st, max_iter, time_limit_s,
+                         fast_step)
         tasks[task.key()] = task
     store = TaskStore(store_dir, "starts") if store_dir is not None else None
     progress = None if quiet else stderr_progress("start", _describe)
@@ -407,10 +411,15 @@ def plan_with_starts(problem, settings, guess="auto", options=None, quiet: bool 
     if starts > 1:
         if not isinstance(guess, str) or guess != "auto":
             raise ProblemError("--starts builds its own portfolio of guesses; drop --guess")
+        if options is not None and options.objective_scaling != "hessian":
+            raise ProblemError("--starts chooses the objective scaling per start (the "
+                               "portfolio has scaled and unscaled starts); drop "
+                               "--objective-scaling")
         result = multistart(problem, settings, starts, engine, store_dir,
                             max_iter=(options.max_iter if options else 3000),
                             time_limit_s=min(time_limit_s or DEFAULT_TIME_LIMIT_S,
-                                             DEFAULT_TIME_LIMIT_S), quiet=quiet)
+                                             DEFAULT_TIME_LIMIT_S), quiet=quiet,
+                            fast_step=options.fast_step if options else True)
     else:
         result = plan_switch(problem, settings, guess=guess, options=options, quiet=quiet,
                              time_limit_s=time_limit_s)
