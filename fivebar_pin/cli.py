@@ -317,7 +317,11 @@ def cmd_switch(args) -> int:
     from .batch.engine import Engine  # the winding, then one solve or a multi-start (Dask)
     from .batch.multistart import plan_with_starts
 
-    result = plan_with_starts(problem, settings, guess, options, args.quiet, args.time_limit,
+    from .batch.multistart import DEFAULT_TIME_LIMIT_S as START_TIME_LIMIT_S
+
+    time_limit = args.time_limit if args.time_limit is not None else (
+        START_TIME_LIMIT_S if args.starts > 1 else DEFAULT_TIME_LIMIT_S)
+    result = plan_with_starts(problem, settings, guess, options, args.quiet, time_limit,
                               args.starts, args.winding,
                               Engine(workers=args.workers, address=args.scheduler),
                               writable_directory(Path(args.store), "--store")
@@ -691,9 +695,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "reported)")
     p.add_argument("--max-iter", type=_integer(0), default=3000,
                    help="IPOPT iterations per solve (default 3000)")
-    p.add_argument("--time-limit", type=POSITIVE, default=DEFAULT_TIME_LIMIT_S, metavar="S",
+    p.add_argument("--time-limit", type=POSITIVE, metavar="S",
                    help=f"wall-clock limit of the planning [s] (default {DEFAULT_TIME_LIMIT_S:g});"
-                        " an NLP whose first iterations would not fit is refused up front")
+                        " with --starts, of each start (default 60); an NLP whose first "
+                        "iterations would not fit is refused up front")
     p.add_argument("--objective-scaling", default="hessian", type=_objective_scaling,
                    metavar="hessian|none|FACTOR",
                    help="IPOPT objective scaling: hessian (default, unit mean torque Hessian), "

@@ -190,3 +190,23 @@ def test_starts_refuse_an_objective_scaling_they_would_not_use(fivebar):
     with pytest.raises(ProblemError, match="drop --objective-scaling"):
         plan_with_starts(_example(fivebar, 1), TranscriptionSettings(N=10), "auto",
                          SolverOptions(objective_scaling=None), quiet=True, starts=2)
+
+
+@pytest.mark.parametrize("given, per_start", [(None, 60.0), ("30", 30.0), ("2000", 2000.0)])
+def test_each_start_gets_the_time_limit_given(monkeypatch, tmp_path, given, per_start):
+    """switch --starts 2 [--time-limit S]: each start's limit is S (it was capped at 60 s
+    without saying so), 60 s when omitted."""
+    from fivebar_pin.batch import multistart as ms
+    from fivebar_pin.cli import main
+
+    seen = {}
+
+    def fake(problem, settings, k, engine=None, store_dir=None, **kw):
+        seen.update(kw)
+        raise KeyboardInterrupt  # stop here: nothing is solved
+
+    monkeypatch.setattr(ms, "multistart", fake)
+    argv = ["switch", "--example", "1", "--N", "10", "--starts", "2", "--quiet",
+            "--out", str(tmp_path)] + (["--time-limit", given] if given else [])
+    main(argv)  # "interrupted; nothing was written"
+    assert seen["time_limit_s"] == per_start

@@ -392,7 +392,8 @@ def plan_with_starts(problem, settings, guess="auto", options=None, quiet: bool 
     """What ``fivebar-pin switch`` runs: the goal's winding (``winding``, one of
     :data:`~.winding.WINDING_CHOICES`), then one :func:`plan_switch` (``starts == 1``) or a
     :func:`multistart` of ``starts`` starts. The summary's ``winding`` entry says which
-    representation was used and how far the goal's angles moved [rad]."""
+    representation was used and how far the goal's angles moved [rad]. ``time_limit_s``:
+    the one planning's limit, or each start's (None: :data:`DEFAULT_TIME_LIMIT_S`)."""
     from ..errors import ProblemError
     from ..planner import plan_switch
     from ..result import TrajectoryResult
@@ -417,8 +418,7 @@ def plan_with_starts(problem, settings, guess="auto", options=None, quiet: bool 
                                "--objective-scaling")
         result = multistart(problem, settings, starts, engine, store_dir,
                             max_iter=(options.max_iter if options else 3000),
-                            time_limit_s=min(time_limit_s or DEFAULT_TIME_LIMIT_S,
-                                             DEFAULT_TIME_LIMIT_S), quiet=quiet,
+                            time_limit_s=time_limit_s or DEFAULT_TIME_LIMIT_S, quiet=quiet,
                             fast_step=options.fast_step if options else True)
     else:
         result = plan_switch(problem, settings, guess=guess, options=options, quiet=quiet,
