@@ -14,7 +14,7 @@ Paper Sec. III-C and IV. Units: torques [N m], energies [J], time [s].
 
 from __future__ import annotations
 
-from typing import Callable, Mapping
+from typing import Mapping
 
 import numpy as np
 
@@ -56,11 +56,10 @@ def sign_crossings(times: np.ndarray, values: np.ndarray) -> list[float]:
     return out
 
 
-def crossings(times: np.ndarray, q: np.ndarray,
-              measures: Mapping[str, Callable[[np.ndarray], float]]) -> dict[str, list[float]]:
-    """For each named signed measure of q, the times at which it changes sign."""
+def crossings(times: np.ndarray, values: Mapping[str, np.ndarray]) -> dict[str, list[float]]:
+    """For each named signed measure, sampled at ``times`` [s] (any order; name -> values
+    (K,), e.g. :meth:`fivebar_pin.modes.base.ModeKinematics.crossing_values`), the times at
+    which it changes sign."""
     order = np.argsort(times, kind="stable")
     t = np.asarray(times)[order]
-    qs = np.asarray(q)[order]
-    return {name: sign_crossings(t, np.array([fun(qi) for qi in qs]))
-            for name, fun in measures.items()}
+    return {name: sign_crossings(t, np.asarray(v, float)[order]) for name, v in values.items()}

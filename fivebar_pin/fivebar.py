@@ -106,6 +106,7 @@ __all__ = [
     "input_singularity_measure",
     "input_mode_measure",
     "output_mode_measures",
+    "mode_measures_along",
     "input_mode",
     "output_mode",
     "modes",
@@ -822,17 +823,32 @@ def input_singularity_measure(q, geometry: FiveBarGeometry | None = None) -> flo
     return float(np.linalg.det(dg_dP(q, geometry)))
 
 
+def _mode_sines(phi, psi, rho, theta, g: FiveBarGeometry):
+    """(m_A, m_B, m_in) of :func:`output_mode_measures` and :func:`input_mode_measure`, for
+    scalar angles or arrays of them (rad)."""
+    m_a = np.sin((rho + _angle(g.P0 - g.C0)) - (phi + _angle(g.C0 - g.A0)))
+    m_b = np.sin((theta + _angle(g.F0 - g.D0)) - (psi + _angle(g.D0 - g.B0)))
+    m_in = np.sin((theta + _angle(g.F0 - g.D0)) - (rho + _angle(g.F0 - g.C0)))
+    return m_a, m_b, m_in
+
+
+def mode_measures_along(q_paths, geometry: FiveBarGeometry | None = None):
+    """(m_A, m_B, m_in), each (K,), at the K configurations ``q_paths`` (4, K) [rad]: the
+    measures of :func:`output_mode_measures` and :func:`input_mode_measure` at once (the
+    crossings of a whole trajectory, without a Python call per sample)."""
+    q = np.asarray(q_paths, dtype=float)
+    if q.ndim != 2 or q.shape[0] != 4:
+        raise ProblemError(f"q_paths must have shape (4, K), got shape {q.shape}")
+    return _mode_sines(*q, _geom(geometry))
+
+
 def input_mode_measure(q, geometry: FiveBarGeometry | None = None) -> float:
     """``sin`` of the angle from F - C to F - D, from the link angles rho and theta.
 
     Equals ``cross(F-C, F-D) / (l_CF l_DF)`` on the manifold, i.e.
     ``det(dg/dP) / (4 l_CF l_DF)``. Dimensionless, in [-1, 1].
     """
-    g = _geom(geometry)
-    _, _, rho, theta = _as_q(q)
-    a_cf = rho + _angle(g.F0 - g.C0)
-    a_df = theta + _angle(g.F0 - g.D0)
-    return math.sin(a_df - a_cf)
+    return float(_mode_sines(*_as_q(q), _geom(geometry))[2])
 
 
 def output_mode_measures(q, geometry: FiveBarGeometry | None = None) -> tuple[float, float]:
@@ -842,11 +858,8 @@ def output_mode_measures(q, geometry: FiveBarGeometry | None = None) -> tuple[fl
     ``m_B = sin(angle from D-B0 to F-D) = cross(D-B0, F-D) / (l_B0D l_DF)``;
     ``det(dg/dTheta) = 4 l_A0C l_CP l_B0D l_DF m_A m_B`` on the manifold.
     """
-    g = _geom(geometry)
-    phi, psi, rho, theta = _as_q(q)
-    m_a = math.sin((rho + _angle(g.P0 - g.C0)) - (phi + _angle(g.C0 - g.A0)))
-    m_b = math.sin((theta + _angle(g.F0 - g.D0)) - (psi + _angle(g.D0 - g.B0)))
-    return m_a, m_b
+    m_a, m_b, _ = _mode_sines(*_as_q(q), _geom(geometry))
+    return float(m_a), float(m_b)
 
 
 def _sign(value: float, atol: float, what: str, q) -> int:

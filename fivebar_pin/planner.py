@@ -104,7 +104,7 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
     times = np.concatenate([t_knots, t_points.ravel()])
     qs = np.vstack([parts["x"][:, :n], parts["X"][:, :, :n].reshape(-1, n)])
     if mech.n_actuated == mech.nv - mech.n_constraints:  # J_p square: modes are defined
-        measures = modes.crossing_measures()
+        measures = modes.crossing_values(qs)
     else:
         measures = {}
     solved = outcome.success
@@ -143,7 +143,7 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
         **torque_metrics(tau_knots),
         "guess_rms_torque_Nm": torque_metrics(arrays["guess_tau"])["rms_torque_Nm"],
         **check.as_dict(),
-        "crossings_s": crossings(times, qs, measures),
+        "crossings_s": crossings(times, measures),
         "guess": {"case": guess.case, "arc_gamma_deg": (None if guess.arc_gamma_rad is None
                                                          else float(np.rad2deg(guess.arc_gamma_rad))),
                   "arc_family": [_family_entry(c) for c in guess.family]},

@@ -150,6 +150,30 @@ def test_generic_inverse_kinematics_matches_the_fivebar_closed_form(five):
             assert generic.working_modes(q_gen) == mode
 
 
+@pytest.mark.parametrize("which", ["closed form", "generic"])
+def test_crossing_values_are_the_measures_row_by_row(five, which):
+    """crossing_values(Q) (the five-bar's array arithmetic, and the generic default) equals
+    each crossing measure called per configuration, to rounding (1e-15)."""
+    mech, generic, closed = five
+    modes = closed if which == "closed form" else generic
+    Q = np.array([q for _, q in _fivebar_configurations(mech, 30)])
+    values = modes.crossing_values(Q)
+    measures = modes.crossing_measures()
+    assert list(values) == list(measures)
+    for name, fun in measures.items():
+        row_by_row = np.array([fun(q) for q in Q])
+        assert values[name].shape == (len(Q),)
+        np.testing.assert_allclose(values[name], row_by_row, rtol=0, atol=1e-15)
+        assert np.all(np.sign(values[name]) == np.sign(row_by_row))
+
+
+def test_mode_measures_along_refuses_a_wrong_shape():
+    from fivebar_pin.errors import ProblemError
+
+    with pytest.raises(ProblemError, match=r"shape \(4, K\), got shape \(3, 2\)"):
+        fb.mode_measures_along(np.zeros((3, 2)))
+
+
 def test_rr_leg_measure_is_the_sine_of_its_closed_form(rrr):
     """A closing RR leg (A_i, B_i -> C_i): measure = cross(B - A, C - B) / (|C - A| |C - B|)
     (the two joint screws' columns E(C - A), E(C - B) normalised), from the joint positions

@@ -127,6 +127,13 @@ class ModeKinematics(ABC):
         out["input_assembly"] = self.input_measure
         return out
 
+    def crossing_values(self, Q: np.ndarray) -> dict[str, np.ndarray]:
+        """Every :meth:`crossing_measures` measure at the configurations ``Q`` (K, nv):
+        name -> (K,). This default calls each measure per row; a mechanism with closed-form
+        measures overrides it with array arithmetic (the same numbers)."""
+        return {name: np.array([fun(q) for q in Q], dtype=float)
+                for name, fun in self.crossing_measures().items()}
+
     @abstractmethod
     def task_coordinates(self, q: np.ndarray) -> np.ndarray:
         """The output's task coordinates at q (see :attr:`task_labels`)."""

@@ -68,6 +68,11 @@ class FiveBarModes(ModeKinematics):
                 "output_B0DF": lambda q: float(self.leg_measures(q)[1]),
                 "input_CFD": self.input_measure}
 
+    def crossing_values(self, Q) -> dict[str, np.ndarray]:
+        """:meth:`crossing_measures` at the rows of ``Q`` (K, nv) at once."""
+        m_a, m_b, m_in = fb.mode_measures_along(self.paper(np.asarray(Q, float).T))
+        return {"output_A0CP": m_a, "output_B0DF": m_b, "input_CFD": m_in}
+
     def task_coordinates(self, q) -> np.ndarray:
         return fb.end_effector(self.paper(q))
 
