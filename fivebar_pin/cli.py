@@ -315,9 +315,8 @@ def cmd_switch(args) -> int:
                             use_model_limits=not args.ignore_limits, objective=args.objective,
                             horizon_bounds=args.T_bounds)
     from .batch.engine import Engine  # the winding, then one solve or a multi-start (Dask)
-    from .batch.multistart import plan_with_starts
-
     from .batch.multistart import DEFAULT_TIME_LIMIT_S as START_TIME_LIMIT_S
+    from .batch.multistart import plan_with_starts
 
     time_limit = args.time_limit if args.time_limit is not None else (
         START_TIME_LIMIT_S if args.starts > 1 else DEFAULT_TIME_LIMIT_S)

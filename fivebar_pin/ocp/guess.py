@@ -17,8 +17,10 @@ per-arc decisions as :meth:`fivebar_pin.assembly.Assembler.newton` (tolerance, s
 singularity test, messages); the winner's full transcription grid is assembled in one batch
 from the scan's samples and checked against a second batch from the next sample (the same
 branch), falling back to the sequential continuation of :func:`actuator_path_states` when
-the two disagree. Example 1: 0.9-1.4 s -> about 0.07 s, the same family and the same arc
-(tests/test_guess.py).
+the two disagree. Example 1: 0.9-1.4 s -> about 0.05 s, the same family and the same arc
+(tests/test_guess.py); the mapped CasADi calls go through preallocated buffers
+(:class:`fivebar_pin.fast_call.BufferedFunction`), since converting their arguments and
+results cost more than evaluating them.
 """
 
 from __future__ import annotations
