@@ -19,7 +19,9 @@ Usage: python scripts/bench.py [--runs 3] [--N 100] [--examples 1 2]
        python scripts/bench.py --ab - "fast_step_computation=no" [--replan] --runs 10
 
 --env and --switch-args measure variants the same way (the ablations in docs/performance.md),
-e.g. --switch-args "--objective-scaling none" or --env FIVEBAR_PIN_MALLOPT=0.
+e.g. --switch-args "--objective-scaling none" or --env FIVEBAR_PIN_MALLOPT=0; another version
+of the code with --env PYTHONPATH=<its tree> (e.g. a `git worktree` of an older commit; the
+measured processes run in a temporary directory, so the tree there is imported).
 
 Element cache (fivebar_pin.ocp.element_cache): by default the measured processes use the
 user's cache ($FIVEBAR_PIN_CACHE or ~/.cache/fivebar_pin/elements) and one untimed run per
@@ -79,8 +81,11 @@ def run_switch(switch_args, env: dict, python_flags=(), cwd=None,
     """One fresh ``python -m fivebar_pin.cli switch ARGS --out TMP --json --quiet`` process
     with environment ``env`` (exit 0 or 1, else RuntimeError with its stderr): its JSON
     summary, its stderr, and {wall_s, cpu_s (user + system), peak_MB (largest child
-    resident set so far)}."""
+    resident set so far)}. It runs in ``cwd`` (default: the temporary directory TMP, so that
+    ``python -m`` does not put a source tree in the working directory ahead of an
+    ``--env PYTHONPATH=<other tree>``: that is how two versions of the code are compared)."""
     with tempfile.TemporaryDirectory() as tmp:
+        cwd = tmp if cwd is None else cwd
         cmd = [sys.executable, *python_flags, "-m", "fivebar_pin.cli", "switch", *switch_args,
                "--out", tmp, "--json", "--quiet"]
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
