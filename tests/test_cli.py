@@ -338,6 +338,25 @@ def test_a_name_that_is_not_utf8_is_bad_input(capsys, argv, option):
     assert_one_line_error(code, err, option, "not valid UTF-8")
 
 
+def test_a_scheduler_address_nobody_listens_on_fails_at_once(capsys, tmp_path):
+    """tcp://127.0.0.1:PORT with nothing listening (a port just freed): exit 2 in one line,
+    in well under distributed's 30 s connect timeout (it retries a refused connection)."""
+    import socket
+    import time
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    t0 = time.perf_counter()
+    code = main(["switch", "--example", "1", "--N", "10", "--starts", "2", "--scheduler",
+                 f"tcp://127.0.0.1:{port}", "--out", str(tmp_path), "--quiet"])
+    elapsed = time.perf_counter() - t0
+    err = capsys.readouterr().err
+    assert_one_line_error(code, err, "--scheduler", "ConnectionRefusedError")
+    assert elapsed < 10, elapsed
+    assert not list(tmp_path.iterdir())
+
+
 @pytest.mark.parametrize("address", ["foo", "\udcff"])
 def test_a_malformed_scheduler_address_is_bad_input(capsys, tmp_path, address):
     code = main(["switch", "--example", "1", "--N", "10", "--starts", "2", "--scheduler",

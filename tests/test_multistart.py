@@ -210,3 +210,22 @@ def test_each_start_gets_the_time_limit_given(monkeypatch, tmp_path, given, per_
             "--out", str(tmp_path)] + (["--time-limit", given] if given else [])
     main(argv)  # "interrupted; nothing was written"
     assert seen["time_limit_s"] == per_start
+
+
+def test_starts_run_on_a_scheduler_given_by_address(fivebar):
+    """Engine(address=...) (switch --scheduler): the starts run on that cluster (here an
+    in-process LocalCluster's scheduler, reached over TCP) and give the same result as the
+    default engine."""
+    from distributed import LocalCluster
+
+    problem = _example(fivebar, 1)
+    settings = TranscriptionSettings(N=10)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp",
+                      dashboard_address=":0") as cluster:
+        assert cluster.scheduler_address.startswith("tcp://")
+        remote = multistart(problem, settings, 1, Engine(address=cluster.scheduler_address),
+                            None, quiet=True)
+    local = multistart(problem, settings, 1, Engine(workers=1, **THREADS), None, quiet=True)
+    assert remote.accepted and remote.summary["multistart"]["computed"] == 1
+    assert remote.summary["joule_energy_J"] == pytest.approx(local.summary["joule_energy_J"],
+                                                             rel=1e-12)

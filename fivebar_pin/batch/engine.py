@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import socket
 import sys
 import time
 import traceback
@@ -72,15 +73,16 @@ class Engine:
         with dask.config.set({"distributed.scheduler.allowed-failures": self.allowed_failures,
                               "distributed.worker.daemon": False}):
             if self.address:
+                _refuse_unreachable(self.address)
+                failure = None
                 try:
                     client = Client(self.address)
                 except (ValueError, TypeError, OSError, UnicodeError) as exc:
                     # a malformed address (ValueError), no scheduler there (OSError after
                     # distributed's connect timeout): the user's input, said in one line
-                    raise ProblemError(f"--scheduler {self.address!r}: cannot connect to a "
-                                       f"Dask scheduler there ({type(exc).__name__}: "
-                                       f"{str(exc).splitlines()[0] if str(exc) else exc!r}); "
-                                       "give tcp://HOST:PORT of a running scheduler") from None
+                    failure = _cannot_connect(self.address, exc)
+                if failure is not None:  # raised here, not in the handler: no __context__,
+                    raise failure  # which would keep the half-made Client (and its loop) alive
                 try:
                     yield client
                 finally:
@@ -98,6 +100,40 @@ class Engine:
             finally:
                 client.close()
                 cluster.close()
+
+
+def _cannot_connect(address: str, exc: BaseException) -> ProblemError:
+    reason = str(exc).splitlines()[0] if str(exc) else repr(exc)
+    return ProblemError(f"--scheduler {address!r}: cannot connect to a Dask scheduler there "
+                        f"({type(exc).__name__}: {reason}); give tcp://HOST:PORT of a running "
+                        "scheduler")
+
+
+def _refuse_unreachable(address: str) -> None:
+    """A ``tcp://HOST:PORT`` that refuses a connection (nothing listens there) or whose host
+    does not resolve: ProblemError at once. distributed itself retries a refused connection
+    until its connect timeout (``distributed.comm.timeouts.connect``, 30 s by default),
+    which this probe also waits at most. Other schemes, and addresses it cannot parse, are
+    left to ``Client`` (which says why)."""
+    import dask
+    from dask.utils import parse_timedelta
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    try:
+        scheme, location = parse_address(address)
+        host, port = parse_host_port(location)
+    except (ValueError, TypeError, UnicodeError):
+        return
+    if scheme != "tcp":
+        return
+    timeout = parse_timedelta(dask.config.get("distributed.comm.timeouts.connect"), "s")
+    failure = None
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except (OSError, UnicodeError) as exc:
+        failure = _cannot_connect(address, exc)
+    if failure is not None:
+        raise failure
 
 
 def failure_record(key: str, exc: BaseException) -> dict:
