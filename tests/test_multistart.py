@@ -208,7 +208,7 @@ def test_each_start_gets_the_time_limit_given(monkeypatch, tmp_path, given, per_
     monkeypatch.setattr(ms, "multistart", fake)
     argv = ["switch", "--example", "1", "--N", "10", "--starts", "2", "--quiet",
             "--out", str(tmp_path)] + (["--time-limit", given] if given else [])
-    main(argv)  # "interrupted; nothing was written"
+    assert main(argv) == 130  # "interrupted (SIGINT); nothing was written"
     assert seen["time_limit_s"] == per_start
 
 
