@@ -21,6 +21,7 @@ import numpy as np
 
 from .dynamics import SymbolicDynamics
 from .errors import AssemblyError
+from .fast_call import BufferedFunction
 from .mechanism import other_indices
 
 SINGULAR_RCOND = 1e-10  # singularity_measure (scaled 1 / cond(J_p)) below this: singular
@@ -102,14 +103,14 @@ class Assembler:
                 f"{mech.name}: {len(self.passive)} passive coordinates but "
                 f"{mech.n_constraints} closure rows; assembly by Newton needs as many "
                 f"independent coordinates as degrees of freedom")
-        self._eta_jac = dynamics.closure_with_jacobian_fun()
+        self._eta_jac = BufferedFunction(dynamics.closure_with_jacobian_fun())
         self._drift = dynamics.closure_drift_fun()
         rows, cols = mech.closure_scales()
         self._scales = (rows, cols[self.passive])
 
     def _closure(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """eta(q) (nc,) [m, rad] and J(q) (nc, nv)."""
-        both = np.array(self._eta_jac(q))
+        both, = self._eta_jac(q)
         return both[:, 0], both[:, 1:]
 
     def is_input_singular(self, q: np.ndarray, rtol: float = SINGULAR_RCOND) -> bool:

@@ -5,7 +5,10 @@ A plain call ``fun(x)`` converts every numpy argument to a ``DM`` and every resu
 (:class:`fivebar_pin.ocp.guess.BatchAssembler`, about 300 calls of a map of 8-72
 closure evaluations) that conversion cost more than the evaluation: 0.16-0.2 ms per call
 against about 0.04 ms through :meth:`casadi.Function.buffer`, which evaluates directly on
-caller-owned contiguous arrays (docs/performance.md, "Stop 11").
+caller-owned contiguous arrays (docs/performance.md, "Stop 11"). The sequential
+:class:`fivebar_pin.assembly.Assembler` (one configuration per call, every Newton step of
+the task-space guesses and the continuation) goes through it too: 37 us -> 4 us a call on
+the 3-RRR.
 
 :class:`BufferedFunction` owns those arrays: one per input and output, holding the
 nonzeros in CasADi's column-major order. Values are bit-identical to a plain call (the same
