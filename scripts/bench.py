@@ -56,7 +56,6 @@ REPLAN_TARGET_S = 0.1
 PYCACHE = os.path.join(tempfile.gettempdir(), "fivebar_pin-bench-pycache")
 
 
-
 def child_env(env=None, cold_cache: str | None = None) -> dict:
     """The measured process' environment: bytecode cached under PYCACHE (unless ``env``
     says otherwise), ``env`` on top, a fresh element cache for --cold-cache."""
