@@ -359,9 +359,17 @@ def test_a_scheduler_address_nobody_listens_on_fails_at_once(capsys, tmp_path):
 
 @pytest.mark.parametrize("address", ["foo", "\udcff"])
 def test_a_malformed_scheduler_address_is_bad_input(capsys, tmp_path, address):
+    """No port: refused before a Client is made (a Client that fails to connect leaves its
+    IO-loop thread running until the garbage collector finds it)."""
+    import threading
+
+    before = set(threading.enumerate())
     code = main(["switch", "--example", "1", "--N", "10", "--starts", "2", "--scheduler",
                  address, "--out", str(tmp_path), "--quiet"])
     err = capsys.readouterr().err
     assert code == 2
     assert_one_line_error(code, err, "--scheduler", "cannot connect to a Dask scheduler")
+    assert_one_line_error(code, err, "--scheduler", "missing port number")
     assert not list(tmp_path.iterdir())  # nothing solved, nothing written
+    left = [t.name for t in set(threading.enumerate()) - before if t.is_alive()]
+    assert not left, left

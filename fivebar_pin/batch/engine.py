@@ -113,19 +113,27 @@ def _refuse_unreachable(address: str) -> None:
     """A ``tcp://HOST:PORT`` that refuses a connection (nothing listens there) or whose host
     does not resolve: ProblemError at once. distributed itself retries a refused connection
     until its connect timeout (``distributed.comm.timeouts.connect``, 30 s by default),
-    which this probe also waits at most. Other schemes, and addresses it cannot parse, are
-    left to ``Client`` (which says why)."""
+    which this probe also waits at most. A tcp address without a port is refused here too.
+    Other schemes, and addresses it cannot parse, are left to ``Client`` (which says why)."""
     import dask
     from dask.utils import parse_timedelta
     from distributed.comm.addressing import parse_address, parse_host_port
 
     try:
         scheme, location = parse_address(address)
-        host, port = parse_host_port(location)
     except (ValueError, TypeError, UnicodeError):
         return
     if scheme != "tcp":
         return
+    failure = None
+    try:
+        host, port = parse_host_port(location)
+    except (ValueError, TypeError, UnicodeError) as exc:
+        # no port (``foo``, ``tcp://host``): Client would fail the same way, but only after
+        # starting its IO-loop thread, which the half-made Client then keeps alive
+        failure = _cannot_connect(address, exc)
+    if failure is not None:
+        raise failure
     timeout = parse_timedelta(dask.config.get("distributed.comm.timeouts.connect"), "s")
     failure = None
     try:
