@@ -594,7 +594,7 @@ class SymbolicDynamics:
     def is_redundant(self) -> bool:
         """More actuators than degrees of freedom (m + nc > nv): the torques of Eq. (7) are
         not unique; :meth:`constrained_inverse_dynamics_fun` gives the minimum-norm ones."""
-        return self.nu + self.nc > self.nv
+        return self.mechanism.is_redundant
 
     def static_torques(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Holding torques [Nm or N] and constraint forces at rest: Eq. (8) with x_dot = 0

@@ -827,6 +827,12 @@ class Mechanism:
         return len(self.actuated_joints)
 
     @property
+    def is_redundant(self) -> bool:
+        """More actuators than the closure leaves degrees of freedom (m + nc > nv): the
+        torques of Eq. (7) are not unique (:mod:`fivebar_pin.ocp.redundancy`)."""
+        return self.n_actuated + self.n_constraints > self.nv
+
+    @property
     def actuation_matrix(self) -> np.ndarray:
         """B (nv, m): generalized force = B tau, tau in actuated-joint order [Nm or N]."""
         return self._actuation

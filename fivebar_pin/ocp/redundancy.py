@@ -30,8 +30,9 @@ from ..dynamics import SymbolicDynamics, minimum_norm_solve
 
 
 def is_redundant(mechanism) -> bool:
-    """More actuators than the closure leaves degrees of freedom (m + nc > nv)."""
-    return mechanism.n_actuated + mechanism.n_constraints > mechanism.nv
+    """More actuators than the closure leaves degrees of freedom (m + nc > nv):
+    :attr:`fivebar_pin.mechanism.Mechanism.is_redundant`."""
+    return mechanism.is_redundant
 
 
 def minimum_norm_inverse_dynamics_fun(dynamics: SymbolicDynamics) -> ca.Function:
