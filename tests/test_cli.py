@@ -338,6 +338,18 @@ def test_a_name_that_is_not_utf8_is_bad_input(capsys, argv, option):
     assert_one_line_error(code, err, option, "not valid UTF-8")
 
 
+def _switch_on_scheduler(address, tmp_path, capsys):
+    """``switch --starts 2 --scheduler ADDRESS``: (exit code, stderr, names of the threads it
+    left running)."""
+    import threading
+
+    before = set(threading.enumerate())
+    code = main(["switch", "--example", "1", "--N", "10", "--starts", "2", "--scheduler",
+                 address, "--out", str(tmp_path), "--quiet"])
+    left = [t.name for t in set(threading.enumerate()) - before if t.is_alive()]
+    return code, capsys.readouterr().err, left
+
+
 def test_a_scheduler_address_nobody_listens_on_fails_at_once(capsys, tmp_path):
     """tcp://127.0.0.1:PORT with nothing listening (a port just freed): exit 2 in one line,
     in well under distributed's 30 s connect timeout (it retries a refused connection)."""
@@ -348,28 +360,37 @@ def test_a_scheduler_address_nobody_listens_on_fails_at_once(capsys, tmp_path):
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
     t0 = time.perf_counter()
-    code = main(["switch", "--example", "1", "--N", "10", "--starts", "2", "--scheduler",
-                 f"tcp://127.0.0.1:{port}", "--out", str(tmp_path), "--quiet"])
+    code, err, left = _switch_on_scheduler(f"tcp://127.0.0.1:{port}", tmp_path, capsys)
     elapsed = time.perf_counter() - t0
-    err = capsys.readouterr().err
     assert_one_line_error(code, err, "--scheduler", "ConnectionRefusedError")
     assert elapsed < 10, elapsed
     assert not list(tmp_path.iterdir())
+    assert not left, left
 
 
 @pytest.mark.parametrize("address", ["foo", "\udcff"])
 def test_a_malformed_scheduler_address_is_bad_input(capsys, tmp_path, address):
     """No port: refused before a Client is made (a Client that fails to connect leaves its
     IO-loop thread running until the garbage collector finds it)."""
-    import threading
-
-    before = set(threading.enumerate())
-    code = main(["switch", "--example", "1", "--N", "10", "--starts", "2", "--scheduler",
-                 address, "--out", str(tmp_path), "--quiet"])
-    err = capsys.readouterr().err
+    code, err, left = _switch_on_scheduler(address, tmp_path, capsys)
     assert code == 2
-    assert_one_line_error(code, err, "--scheduler", "cannot connect to a Dask scheduler")
-    assert_one_line_error(code, err, "--scheduler", "missing port number")
+    assert_one_line_error(code, err, "--scheduler", "cannot connect to a Dask scheduler",
+                          "missing port number")
     assert not list(tmp_path.iterdir())  # nothing solved, nothing written
-    left = [t.name for t in set(threading.enumerate()) - before if t.is_alive()]
+    assert not left, left
+
+
+@pytest.mark.parametrize("address, reason", [
+    ("tls://127.0.0.1:1", "TypeError"),  # no TLS configuration
+    ("inproc://foo", "ValueError"),  # not an inproc address
+])
+def test_a_scheduler_address_a_client_cannot_use_is_bad_input(capsys, tmp_path, address,
+                                                              reason):
+    """Left to distributed's Client, which fails after starting its IO-loop thread: exit 2
+    in one line, and no thread left running (the half-made Client is collected)."""
+    code, err, left = _switch_on_scheduler(address, tmp_path, capsys)
+    assert code == 2
+    assert_one_line_error(code, err, "--scheduler", "cannot connect to a Dask scheduler",
+                          reason)
+    assert not list(tmp_path.iterdir())
     assert not left, left

@@ -24,6 +24,7 @@ that K workers use K cores.
 from __future__ import annotations
 
 import contextlib
+import gc
 import os
 import socket
 import sys
@@ -82,7 +83,10 @@ class Engine:
                     # distributed's connect timeout): the user's input, said in one line
                     failure = _cannot_connect(self.address, exc)
                 if failure is not None:  # raised here, not in the handler: no __context__,
-                    raise failure  # which would keep the half-made Client (and its loop) alive
+                    # which would keep the half-made Client alive. Unreferenced, it is a
+                    # cycle: collected now, it stops the IO-loop thread it had started
+                    gc.collect()
+                    raise failure
                 try:
                     yield client
                 finally:
