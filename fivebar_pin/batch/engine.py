@@ -129,23 +129,17 @@ def _refuse_unreachable(address: str) -> None:
         return
     if scheme != "tcp":
         return
-    failure = None
     try:
         host, port = parse_host_port(location)
     except (ValueError, TypeError, UnicodeError) as exc:
         # no port (``foo``, ``tcp://host``): Client would fail the same way, but only after
-        # starting its IO-loop thread, which the half-made Client then keeps alive
-        failure = _cannot_connect(address, exc)
-    if failure is not None:
-        raise failure
+        # starting its IO-loop thread
+        raise _cannot_connect(address, exc) from None
     timeout = parse_timedelta(dask.config.get("distributed.comm.timeouts.connect"), "s")
-    failure = None
     try:
         socket.create_connection((host, port), timeout=timeout).close()
     except (OSError, UnicodeError) as exc:
-        failure = _cannot_connect(address, exc)
-    if failure is not None:
-        raise failure
+        raise _cannot_connect(address, exc) from None
 
 
 def failure_record(key: str, exc: BaseException) -> dict:
