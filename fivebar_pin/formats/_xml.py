@@ -11,6 +11,7 @@ Pinocchio with :func:`xml.etree.ElementTree.tostring`.
 from __future__ import annotations
 
 import math
+import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -113,12 +114,22 @@ def parse_xml(path: str | Path) -> XmlDocument:
 
 
 # ---------------------------------------------------------------------- attribute values
+# The one number grammar of every model file: ASCII decimal with an optional exponent, as
+# C's strtod (urdfdom, MuJoCo) reads it; not Python's extras (``1_0``, non-ASCII digits).
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_NOT_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+
+
 def parse_float(text: str | None, where: str, attr: str) -> float:
-    """One finite number with |x| <= MAGNITUDE_BOUND; ModelError naming ``where`` otherwise."""
-    try:
-        value = float(text)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ModelError(f"{where}: {attr}={text!r} is not a number") from None
+    """One finite number with |x| <= MAGNITUDE_BOUND (:data:`_NUMBER`'s grammar, surrounding
+    whitespace allowed); ModelError naming ``where`` otherwise."""
+    stripped = text.strip() if isinstance(text, str) else ""
+    if _NOT_FINITE.fullmatch(stripped):
+        raise ModelError(f"{where}: {attr}={text!r} is not a finite number of magnitude "
+                         f"<= {MAGNITUDE_BOUND:g}")
+    if not _NUMBER.fullmatch(stripped):
+        raise ModelError(f"{where}: {attr}={text!r} is not a number")
+    value = float(stripped)
     if not math.isfinite(value) or abs(value) > MAGNITUDE_BOUND:
         raise ModelError(f"{where}: {attr}={text!r} is not a finite number of magnitude "
                          f"<= {MAGNITUDE_BOUND:g}")

@@ -15,8 +15,11 @@ anchor>``                              the point of body2 that coincides with it
 ``<equality><weld body1 body2          a weld loop (6 rows), at ``relpose`` or, when its
 relpose anchor>``                      quaternion is zero (the default), at qpos0
 ``<actuator><motor joint gear           an actuated joint; the actuation matrix column is
-ctrlrange>``                           ``gear``: joint torque = gear * motor command tau;
-                                       ``ctrlrange`` bounds tau (the joint's effortLimit)
+ctrlrange forcerange>``                ``gear``: joint torque = gear * motor command tau;
+                                       ``ctrlrange`` and ``forcerange`` bound tau, a joint's
+                                       ``actuatorfrcrange`` bounds gear * tau (the least of
+                                       them is the joint's effortLimit, on tau); each must
+                                       be symmetric about 0 (the NLP bounds abs(tau))
 joint ``range`` / ``limited``          position limits (``compiler angle`` respected)
 joint ``damping``                      a viscous generalized force -damping * v
 joint ``stiffness``, ``springref``      a spring -stiffness * (q - springref), its energy
@@ -56,6 +59,7 @@ import numpy as np
 
 from ..errors import ModelError
 from ._xml import XmlDocument, parse_float, parse_vector3, parse_xml
+from .mjcf_schema import check_schema
 from .specs import IgnoredElement, Vector3
 
 MUJOCO_GRAVITY = (0.0, 0.0, -9.81)  # [m/s^2], <option gravity> when absent
@@ -87,6 +91,7 @@ class MjcfJoint:
     ref: float = 0.0  # [rad or m]
     armature: float = 0.0  # [kg m^2 or kg]
     frictionloss: float = 0.0  # [N m or N], Coulomb friction: ignored with a warning
+    force_bound: float | None = None  # actuatorfrcrange: |joint torque| <= this [N m or N]
 
     @property
     def nq(self) -> int:
@@ -112,12 +117,14 @@ class MjcfEquality:
 
 @dataclass(frozen=True)
 class MjcfMotor:
-    """A ``<motor joint gear ctrlrange>``: joint torque = gear * tau."""
+    """A ``<motor joint gear ctrlrange forcerange>``: joint torque = gear * tau;
+    ``bound``: abs(tau) <= bound [N m or N] from ``ctrlrange`` and ``forcerange`` (None: not
+    limited)."""
 
     name: str
     joint: str
     gear: float
-    ctrlrange: tuple[float, float] | None
+    bound: float | None
     line: int
 
 
@@ -273,6 +280,21 @@ class _Reader:
             raise ModelError(f"{self.doc.where(elem)}: {key}={text!r}: lower > upper")
         return lo, hi
 
+    def symmetric_bound(self, elem, key: str, limited_key: str, tags=None) -> float | None:
+        """b of a ``key="-b b"`` range that ``limited_key`` turns on (None: not limited).
+        The NLP bounds abs(tau): a range not symmetric about 0, or of width 0, is refused."""
+        rng = self.pair(elem, key, tags)
+        if not self.limited(elem, limited_key, rng is not None, tags):
+            return None
+        if rng is None:
+            raise ModelError(f"{self.doc.where(elem)}: {limited_key}=\"true\" without a {key}")
+        lo, hi = rng
+        if lo != -hi or hi <= 0:
+            raise ModelError(f"{self.doc.where(elem)}: {key}={self.attr(elem, key, tags)!r}: "
+                             "only a range symmetric about 0 and wider than 0 (\"-b b\") can "
+                             "be honoured (the planner bounds abs(tau))")
+        return hi
+
     def limited(self, elem, key: str, range_given: bool, tags=None) -> bool:
         text = self.attr(elem, key, tags) or "auto"
         if text not in ("true", "false", "auto"):
@@ -327,6 +349,11 @@ def _drop_ignored(doc: XmlDocument, ignore: Iterable[str]) -> tuple[IgnoredEleme
             continue
         if elem.tag in keys or f"{parent.tag}/{elem.tag}" in keys:
             dropped.append(elem)
+    matched = {e.tag for e in dropped} | {f"{doc.parent(e).tag}/{e.tag}" for e in dropped}
+    unmatched = sorted(keys - matched)
+    if unmatched:
+        raise ModelError(f"{doc.path}: ignore={tuple(unmatched)!r}: no such element in the file "
+                         "(nothing to drop; a misspelt tag would drop nothing)")
     out = []
     for elem in dropped:
         doc.detach(elem)
@@ -422,7 +449,8 @@ def _read_joint(reader: _Reader, elem: ET.Element, body: str, count: int) -> Mjc
         springref=reader.number(elem, "springref", 0.0) * scale,
         ref=reader.number(elem, "ref", 0.0) * scale,
         armature=reader.number(elem, "armature", 0.0, nonnegative=True),
-        frictionloss=reader.number(elem, "frictionloss", 0.0, nonnegative=True))
+        frictionloss=reader.number(elem, "frictionloss", 0.0, nonnegative=True),
+        force_bound=reader.symmetric_bound(elem, "actuatorfrcrange", "actuatorfrclimited"))
 
 
 def _is_number(text: str) -> bool:
@@ -519,12 +547,15 @@ def _motors(reader: _Reader, joints: list[MjcfJoint]) -> list[MjcfMotor]:
             gear = parse_float(parts[0], where, "gear")
             if gear == 0.0:
                 raise ModelError(f"{where}: gear=0 transmits nothing")
-            rng = reader.pair(elem, "ctrlrange", ("motor", "general"))
-            limited = reader.limited(elem, "ctrllimited", rng is not None, ("motor", "general"))
+            bounds = [b for b in (
+                reader.symmetric_bound(elem, "ctrlrange", "ctrllimited", ("motor", "general")),
+                reader.symmetric_bound(elem, "forcerange", "forcelimited", ("motor", "general")))
+                if b is not None]
             name = elem.get("name") or target
             if any(m.joint == target for m in out):
                 raise ModelError(f"{where}: a second motor on joint \"{target}\"")
-            out.append(MjcfMotor(name, target, gear, rng if limited else None, doc.line(elem)))
+            out.append(MjcfMotor(name, target, gear, min(bounds) if bounds else None,
+                                 doc.line(elem)))
     return out
 
 
@@ -624,6 +655,7 @@ def read_mjcf(path: str | Path, ignore: Iterable[str] = ()) -> MjcfSpec:
         raise ModelError(f"{path}: root element is <{doc.root.tag}>, expected <mujoco>")
     ignored = _drop_ignored(doc, ignore)
     _check_tree(doc)
+    check_schema(doc)
     reader = _Reader(doc)
     bodies, joints = _bodies_and_joints(reader)
     if not bodies:
@@ -771,9 +803,14 @@ def build_mjcf_model(spec: MjcfSpec, fixed_base: bool = False, keyframe=None) ->
             new.lowerPositionLimit[idx], new.upperPositionLimit[idx] = lo, hi
             stiffness[idx], springref[idx] = j.stiffness, j.springref
             motor = motors.get(j.name)
-            if motor is not None and motor.ctrlrange is not None:
-                bound = min(abs(motor.ctrlrange[0]), abs(motor.ctrlrange[1]))
-                new.effortLimit[idx], new.lowerEffortLimit[idx] = bound, -bound
+            gear = abs(motor.gear) if motor is not None else 1.0  # a named joint: gear 1
+            bounds = [b for b in (None if motor is None else motor.bound,
+                                  None if j.force_bound is None else j.force_bound / gear)
+                      if b is not None]
+            # on tau, the actuator command (Pinocchio would put actuatorfrcrange, a joint
+            # torque, there); none: unbounded
+            bound = min(bounds) if bounds else math.inf
+            new.effortLimit[idx], new.lowerEffortLimit[idx] = bound, -bound
         for idx in ids:
             damping[idx] = j.damping
             new.armature[idx] = j.armature

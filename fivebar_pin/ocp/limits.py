@@ -1,8 +1,10 @@
 """Joint limits from the model: position, velocity and effort bounds of the NLP.
 
 Pinocchio fills ``model.lowerPositionLimit`` / ``upperPositionLimit`` (nq), ``velocityLimit``
-and ``effortLimit`` (nv) from URDF ``<limit lower upper velocity effort>`` (and MJCF
-``range`` / ``actuatorfrcrange``). Conventions read here:
+and ``effortLimit`` (nv) from URDF ``<limit lower upper velocity effort>``; an MJCF file's
+reader (:mod:`fivebar_pin.formats.mjcf`) writes the joint ``range`` and, as ``effortLimit``,
+the bound on the motor command from ``ctrlrange``, ``forcerange`` and ``actuatorfrcrange``
+over the gear. Conventions read here:
 
 - a bound whose magnitude is >= :data:`UNBOUNDED` (1e9) is no bound: URDF continuous joints
   are loaded as revolute joints with +-1e10 limits (``fivebar_pin.formats``), and Pinocchio
@@ -10,7 +12,8 @@ and ``effortLimit`` (nv) from URDF ``<limit lower upper velocity effort>`` (and 
 - a velocity or effort limit of exactly 0 is no bound either (URDF makes both attributes
   mandatory in ``<limit>``, and files write 0 for "not given"; a true zero effort limit would
   mean an actuator that cannot act);
-- the effort limit of an actuator is the ``effortLimit`` of its joint [N m or N].
+- the effort limit of an actuator is the ``effortLimit`` of its joint [N m or N], a bound on
+  the actuator's own tau (for a geared MJCF motor, the command; joint torque = gear * tau).
 
 Units: positions [rad or m], velocities [rad/s or m/s], efforts [N m or N], in Pinocchio joint
 order (nq == nv here) and actuated order for efforts. Unbounded entries are +-inf.
