@@ -60,6 +60,22 @@ class InertiaWarning(UserWarning):
     """A link's inertia is not that of a rigid body (triangle inequality violated)."""
 
 
+class IgnoredElementWarning(UserWarning):
+    """Elements of the model file were dropped knowingly (``ignore=``, CLI ``--ignore``):
+    the warning lists each one (tag, name, line), so that the drop is never silent."""
+
+
+def _warn_ignored(path, ignored) -> None:
+    if ignored:
+        def label(e) -> str:
+            return f"<{e.tag}>" if e.name is None else f'<{e.tag} name="{e.name}">'
+
+        listed = ", ".join(f"{label(e)} (line {e.line})" for e in ignored)
+        warnings.warn(f"{path}: dropped as asked (ignore): {len(ignored)} element"
+                      f"{'' if len(ignored) == 1 else 's'}: {listed}", IgnoredElementWarning,
+                      stacklevel=3)
+
+
 class FrictionWarning(UserWarning):
     """The file gives Coulomb friction (URDF ``<dynamics friction>``, MJCF ``frictionloss``):
     it is not modelled (the dynamics stay smooth) and is ignored, with this warning."""
@@ -563,10 +579,13 @@ class Mechanism:
         if not actuated_joints:
             raise ModelError(f"{name}: no actuated joint (no <transmission> in the file and none "
                              "given; name them with actuated=[...] or --actuated)")
-        for j in actuated_joints:
+        for k, j in enumerate(actuated_joints):
             if j not in self.joint_names:
                 raise ModelError(f"{name}: actuated joint \"{j}\" does not exist "
                                  f"(joints: {', '.join(self.joint_names)})")
+            if j in actuated_joints[:k]:
+                raise ModelError(f"{name}: actuated joint \"{j}\" is named twice (one "
+                                 "actuator per joint)")
         self.actuated_joints = tuple(actuated_joints)
         gears = np.ones(len(self.actuated_joints)) if gears is None else np.array(gears, float)
         if gears.shape != (len(self.actuated_joints),) or not np.all(np.isfinite(gears)):
@@ -624,6 +643,7 @@ class Mechanism:
         from .formats.mjcf import build_mjcf_model, read_mjcf
 
         spec = read_mjcf(path, ignore=ignore)
+        _warn_ignored(path, spec.ignored)
         built = build_mjcf_model(spec, fixed_base=fixed_base, keyframe=keyframe)
         model = built.model
         model.name = spec.model_name
@@ -709,6 +729,7 @@ class Mechanism:
                              "files only")
         spec = read_urdfplus(path, ignore=ignore, strict_inertia=strict_inertia,
                              fixed_base=fixed_base)
+        _warn_ignored(path, spec.ignored)
         model = _build_model(spec, path, None)
         choice = _gravity_choice(default_gravity("urdf", _plane_normal(model, model.createData())),
                                  gravity, path)
