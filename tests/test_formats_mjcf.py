@@ -29,7 +29,7 @@ from fivebar_pin.dynamics import SymbolicDynamics
 from fivebar_pin.errors import ModelError
 from fivebar_pin.formats import spherical
 from fivebar_pin.formats.mjcf import read_mjcf
-from fivebar_pin.mechanism import Mechanism
+from fivebar_pin.mechanism import IgnoredElementWarning, Mechanism
 from fivebar_pin.statics import generic_statics_report
 
 
@@ -121,7 +121,8 @@ def test_not_understood_is_refused_with_file_line_element(tmp_path, old, new, ta
     elem = tag.split("/")[-1]
     line = next(i for i, text in enumerate(mm.ROD.splitlines(), 1) if old in text)
     assert f"{path}, line {line}: <{elem}" in msg and "ignore=" in msg
-    ignored = Mechanism.from_file(path, ignore=(tag,))  # knowingly dropped
+    with pytest.warns(IgnoredElementWarning, match=rf"1 element: <{elem}"):
+        ignored = Mechanism.from_file(path, ignore=(tag,))  # knowingly dropped, and said
     assert ignored.n_constraints == 3
     assert [i.tag for i in ignored.source.ignored] == [elem]
 

@@ -10,7 +10,7 @@ import pytest
 
 from fivebar_pin.errors import ModelError
 from fivebar_pin.formats import LoopType
-from fivebar_pin.mechanism import Mechanism
+from fivebar_pin.mechanism import IgnoredElementWarning, Mechanism
 from fivebar_pin.urdfplus import read_urdfplus
 
 
@@ -226,7 +226,8 @@ def test_ignore_drops_named_tags_knowingly(fourbar_file):
     spec = read_urdfplus(path, ignore=("drake:collision_filter_group",))
     assert [(i.tag, i.name) for i in spec.ignored] == [("drake:collision_filter_group", "g")]
     assert spec.ignored[0].line == line_of(path, "<drake:collision_filter_group")
-    assert Mechanism.from_urdf(path, ignore=["drake:collision_filter_group"]).n_constraints == 2
+    with pytest.warns(IgnoredElementWarning, match='<drake:collision_filter_group name="g">'):
+        assert Mechanism.from_urdf(path, ignore=["drake:collision_filter_group"]).n_constraints == 2
     # "drake:name" matches Drake's element under any prefix bound to Drake's namespace
     other = fourbar_file(name="d.urdf", extra='<d:collision_filter_group name="g"/>')
     other.write_text(other.read_text().replace(

@@ -29,6 +29,12 @@ DRAKE_NAMESPACE = "http://drake.mit.edu"
 SUPPORTED = ("ball_constraint",)
 _BALL_CHILDREN = ("ball_constraint_body_A", "ball_constraint_body_B",
                   "ball_constraint_p_AP", "ball_constraint_p_BQ")
+# The attributes each element of a <drake:ball_constraint> may have (local names; any other
+# attribute is refused by the URDF+ reader's allow-list). ``name`` on the constraint itself
+# is this reader's: it names the loop (default ``ball_constraint_<index>``).
+BALL_ATTRIBUTES = {"ball_constraint": ("name",),
+                   "ball_constraint_body_A": ("name",), "ball_constraint_body_B": ("name",),
+                   "ball_constraint_p_AP": ("value",), "ball_constraint_p_BQ": ("value",)}
 
 
 def is_drake(doc: XmlDocument, elem: ET.Element) -> bool:

@@ -11,6 +11,13 @@ from enum import Enum
 Vector3 = tuple[float, float, float]
 
 
+class ModelWarning(UserWarning):
+    """The file gives something valid that the model does not use (a URDF
+    ``<safety_controller>`` or ``<calibration>``, a vendor's ``<dynamics>`` parameters): it is
+    loaded without it, and this warning names the file, the line and the element
+    (``ignore=("tag",)`` drops such an element knowingly, without the warning)."""
+
+
 class LoopType(str, Enum):
     """What a loop joint lets its two frames do relative to each other.
 

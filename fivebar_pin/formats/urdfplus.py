@@ -31,20 +31,39 @@ may describe one (a ``<loop>`` of another type, a ``<mimic>``, a ``<coupling>`` 
 type, any other Drake element, a joint declared inside ``<gazebo>``, an unexpanded xacro
 macro, any element named like a loop, constraint, coupling, closure or mimic) stops the load
 with a ModelError naming the file, the line and the element; ``ignore=("tag", ...)`` drops
-named tags knowingly (the dropped elements are listed in ``UrdfPlus.ignored``).
+named tags knowingly (the dropped elements are listed in ``UrdfPlus.ignored``; a tag that
+matches nothing is refused).
 
-Also validated, because Pinocchio would accept it silently: a closing ``<joint>`` whose child
-already has a parent (a corrupted model without error), links not connected to the root,
-non-finite numbers, and the physical data of every ``<inertial>``
-(:mod:`fivebar_pin.formats.inertial`). Continuous joints are handed to Pinocchio as unbounded
-revolute joints, so that every configuration coordinate is an angle (nq == nv).
+Nothing else is dropped silently either: every element and attribute is checked against an
+allow-list (:data:`_ROBOT`): the URDF XML specification (wiki.ros.org/urdf/XML: ``<link>``
+with ``<inertial>``, ``<visual>``, ``<collision>``, the geometries and ``<material>``;
+``<joint>`` with its children; ``<transmission>`` in the ROS and the older form;
+``<material>``; ``<gazebo>``, whose content is another simulator's and is not read), URDF+'s
+elements and ``independent``, and ``<drake:ball_constraint>``; ``version`` and ``xmlns:*`` on
+``<robot>``. A misspelt or unknown attribute (``lowr=``, ``independant=``), an unknown element
+or text where none belongs is a ModelError naming the file, the line, the element and the
+name. Valid elements that are not modelled but may matter (``<safety_controller>``,
+``<calibration>``) and the Franka descriptions' ``<dynamics D K mu_coulomb mu_viscous>`` are
+loaded with a :class:`~fivebar_pin.formats.specs.ModelWarning` (one per kind and file).
+
+Also validated, because Pinocchio would accept it silently or refuse it without a name: a
+closing ``<joint>`` whose child already has a parent (a corrupted model without error), links
+not connected to the root, non-finite numbers, a negative ``<limit effort|velocity>`` or
+``<dynamics damping|friction>``, a ``<coupling>`` ratio of 0, a ``<mechanicalReduction>``
+other than 1 (a transmission is gear 1: the reduction is not modelled), and the physical data
+of every ``<inertial>`` (:mod:`fivebar_pin.formats.inertial`). Continuous joints are handed to
+Pinocchio as unbounded revolute joints, so that every configuration coordinate is an angle
+(nq == nv).
 """
 
 from __future__ import annotations
 
+import difflib
+import warnings
 import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Mapping
 
 import numpy as np
 
@@ -54,7 +73,7 @@ from ._xml import (XmlDocument, local_name, origin_of, parse_float, parse_vector
                    single_child)
 from .inertial import check_inertial
 from .specs import (CouplingSpec, IgnoredElement, InertiaIssue, JointSpec, LoopSpec, LoopType,
-                    UrdfPlus)
+                    ModelWarning, UrdfPlus)
 
 SUPPORTED_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
 LOOP_TYPES = {"revolute": LoopType.REVOLUTE, "continuous": LoopType.REVOLUTE,
@@ -67,6 +86,10 @@ _CLOSURE_TAGS = ("loop", "loop_constraint", "coupling")  # understood, directly 
 _CLOSURE_WORDS = ("loop", "constraint", "coupl", "closure", "mimic")
 _XACRO_URIS = ("http://www.ros.org/wiki/xacro", "http://ros.org/wiki/xacro")
 _SINGLE_JOINT_CHILDREN = ("parent", "child", "origin", "axis", "limit", "dynamics")
+# bounds and coefficients that must be >= 0: (element, attribute, unit of a revolute joint,
+# unit of a prismatic one)
+_NONNEGATIVE = (("limit", "effort", "N m", "N"), ("limit", "velocity", "rad/s", "m/s"),
+                ("dynamics", "damping", "N m s/rad", "N s/m"), ("dynamics", "friction", "N m", "N"))
 
 
 # ---------------------------------------------------------------------- not understood
@@ -123,9 +146,181 @@ def _drop_ignored(doc: XmlDocument, ignore: Iterable[str]) -> tuple[IgnoredEleme
         return ()
     dropped = [e for e in doc.root.iter() if e is not doc.root and (
         e.tag in tags or (drake.is_drake(doc, e) and "drake:" + local_name(e.tag) in tags))]
+    matched = {e.tag for e in dropped} | {_schema_key(doc, e) for e in dropped}
+    unmatched = sorted(tags - matched)
+    if unmatched:
+        raise ModelError(f"{doc.path}: ignore={tuple(unmatched)!r}: no such element in the file "
+                         "(nothing to drop; a misspelt tag would drop nothing)")
     for elem in dropped:
         doc.detach(elem)
     return tuple(IgnoredElement(e.tag, e.get("name"), doc.line(e)) for e in dropped)
+
+
+# ---------------------------------------------------------------------- allow-list
+@dataclass(frozen=True)
+class _Node:
+    """What one element may hold: its attributes, its child elements (by tag; Drake's as
+    ``drake:name`` whatever the prefix), character data (``text``), or anything (``opaque``:
+    another simulator's content, not read). ``reader_checks_children``: an unknown child is
+    reported by the element's own reader (its message names the allowed children)."""
+
+    attributes: tuple[str, ...] = ()
+    children: Mapping[str, "_Node"] = field(default_factory=dict)
+    text: bool = False
+    opaque: bool = False
+    reader_checks_children: bool = False
+
+
+def _node(attributes: str = "", children: Mapping[str, _Node] | None = None,
+          **flags) -> _Node:
+    return _Node(tuple(attributes.split()), dict(children or {}), **flags)
+
+
+# The URDF XML specification (wiki.ros.org/urdf/XML), URDF+'s extensions and the Drake
+# elements drake.py reads. <mimic> is in the specification, but _check_element refuses it first
+# (a coupling that would be dropped).
+_TEXT = _node(text=True)
+_ORIGIN = _node("xyz rpy")
+_GEOMETRY = _node("", {"box": _node("size"), "cylinder": _node("radius length"),
+                       "sphere": _node("radius"), "mesh": _node("filename scale"),
+                       "capsule": _node("radius length")})
+_MATERIAL = _node("name", {"color": _node("rgba"), "texture": _node("filename")})
+_LINK = _node("name", {
+    "inertial": _node("", {"origin": _ORIGIN, "mass": _node("value"),
+                           "inertia": _node("ixx ixy ixz iyy iyz izz")}),
+    "visual": _node("name", {"origin": _ORIGIN, "geometry": _GEOMETRY, "material": _MATERIAL}),
+    "collision": _node("name", {"origin": _ORIGIN, "geometry": _GEOMETRY})})
+# franka_description's (the Panda of example-robot-data, models/dual_panda.urdf): not URDF,
+# loaded with a ModelWarning
+_VENDOR_DYNAMICS = ("D", "K", "mu_coulomb", "mu_viscous")
+_JOINT = _node("name type independent", {
+    "origin": _ORIGIN, "parent": _node("link"), "child": _node("link"), "axis": _node("xyz"),
+    "calibration": _node("rising falling"),
+    "dynamics": _node("damping friction " + " ".join(_VENDOR_DYNAMICS)),
+    "limit": _node("lower upper effort velocity"), "mimic": _node("joint multiplier offset"),
+    "safety_controller": _node("soft_lower_limit soft_upper_limit k_position k_velocity")})
+_TRANSMISSION = _node("name type", {  # ROS's <type> child, and the older type= attribute
+    "type": _TEXT, "joint": _node("name", {"hardwareInterface": _TEXT}),
+    "actuator": _node("name", {"hardwareInterface": _TEXT, "mechanicalReduction": _TEXT}),
+    "mechanicalReduction": _TEXT})
+_LOOP_FRAME = _node("link", {"origin": _ORIGIN}, reader_checks_children=True)
+_BALL = _node(" ".join(drake.BALL_ATTRIBUTES["ball_constraint"]),
+              {"drake:" + tag: _node(" ".join(attrs))
+               for tag, attrs in drake.BALL_ATTRIBUTES.items() if tag != "ball_constraint"},
+              reader_checks_children=True)
+_ROBOT = _node("name version", {
+    "link": _LINK, "joint": _JOINT, "transmission": _TRANSMISSION, "material": _MATERIAL,
+    "gazebo": _node("reference", opaque=True),
+    "loop": _node("name type", {"predecessor": _LOOP_FRAME, "successor": _LOOP_FRAME,
+                                "axis": _node("xyz")}, reader_checks_children=True),
+    "loop_constraint": _node("name", {"parent": _node("link"), "child": _node("link"),
+                                      "parent_origin": _node("xyz"),
+                                      "child_origin": _node("xyz")},
+                             reader_checks_children=True),
+    "coupling": _node("name type", {
+        "predecessor": _node("link", reader_checks_children=True),
+        "successor": _node("link", reader_checks_children=True), "ratio": _node("value")},
+        reader_checks_children=True),
+    "drake:ball_constraint": _BALL})
+# valid, read by nobody, and it may matter to the user: loaded with a ModelWarning
+_NOT_MODELLED = {
+    "safety_controller": "a safety controller's soft limits and gains are not modelled and "
+                         "are ignored (the planner's bounds are the <limit>s)",
+    "calibration": "a calibration (the joint's reference switch positions) is not modelled "
+                   "and is ignored (q = 0 is the <origin> pose)"}
+
+
+def _schema_key(doc: XmlDocument, elem: ET.Element) -> str:
+    return "drake:" + local_name(elem.tag) if drake.is_drake(doc, elem) else elem.tag
+
+
+def _tag_label(elem: ET.Element) -> str:
+    name = elem.get("name")
+    return f"<{elem.tag} name=\"{name}\">" if name is not None else f"<{elem.tag}>"
+
+
+def _chain(doc: XmlDocument, elem: ET.Element) -> str:
+    """``<joint name="crank"> <limit>``: the element after its ancestors up to the nearest
+    named one (or the one under <robot>)."""
+    parts = [_tag_label(elem)]
+    node = elem
+    while node.get("name") is None:
+        parent = doc.parent(node)
+        if parent is None or parent is doc.root:
+            break
+        parts.append(_tag_label(parent))
+        node = parent
+    return " ".join(reversed(parts))
+
+
+def _at(doc: XmlDocument, elem: ET.Element) -> str:
+    """``<path>, line <n>: <joint name="crank"> <limit>``, the element's own line."""
+    return f"{doc.path}, line {doc.line(elem)}: {_chain(doc, elem)}"
+
+
+def _did_you_mean(word: str, choices: Iterable[str]) -> str:
+    close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.75)
+    return f"did you mean {close[0]!r}? " if close else ""
+
+
+def _check_schema(doc: XmlDocument, elem: ET.Element, node: _Node) -> None:
+    """Refuse an attribute, a child element or character data that ``node`` does not allow,
+    in ``elem`` and below."""
+    for attr, value in elem.attrib.items():
+        if attr in node.attributes or attr == "xmlns" or attr.startswith("xmlns:"):
+            continue
+        allowed = ", ".join(node.attributes) or "none"
+        raise ModelError(f"{_at(doc, elem)}: {attr}={value!r} is not understood "
+                         f"({_did_you_mean(attr, node.attributes)}attributes of "
+                         f"<{elem.tag}>: {allowed}); correct or remove it rather than load the "
+                         "file without it")
+    if node.opaque:
+        return
+    if not node.text:
+        for text in [elem.text] + [child.tail for child in elem]:
+            if text and text.strip():
+                raise ModelError(f"{_at(doc, elem)}: text {text.strip()[:40]!r} is not "
+                                 f"understood (<{elem.tag}> holds no text)")
+    for child in elem:
+        key = _schema_key(doc, child)
+        sub = node.children.get(key)
+        if sub is None:
+            if node.reader_checks_children:
+                continue  # the element's reader refuses it (_only_children, drake._children)
+            allowed = ", ".join(f"<{k}>" for k in node.children) or "no elements"
+            raise ModelError(
+                f"{doc.path}, line {doc.line(child)}: {_tag_label(child)} inside "
+                f"{_chain(doc, elem)} is not understood ({_did_you_mean(key, node.children)}"
+                f"allowed there: {allowed}); pass ignore=(\"{child.tag}\",) (command line "
+                f"--ignore {child.tag}) to drop it knowingly")
+        _check_schema(doc, child, sub)
+
+
+def _warn_not_modelled(doc: XmlDocument) -> None:
+    """One ModelWarning per kind of valid element or attribute the model does not use."""
+    found: dict[str, list[ET.Element]] = {}
+    for joint in doc.root.findall("joint"):
+        for tag in _NOT_MODELLED:
+            found.setdefault(tag, []).extend(joint.findall(tag))
+        found.setdefault("dynamics", []).extend(
+            d for d in joint.findall("dynamics") if any(a in d.attrib for a in _VENDOR_DYNAMICS))
+    for tag, elems in found.items():
+        if not elems:
+            continue
+        if tag == "dynamics":
+            names = [a for a in _VENDOR_DYNAMICS if any(a in d.attrib for d in elems)]
+            why = (f"{', '.join(names)} (not URDF attributes: the Franka Panda descriptions' "
+                   "joint elasticity and friction) are not modelled and are ignored")
+            drop = "remove them to load the file without this warning"
+        else:
+            why = _NOT_MODELLED[tag]
+            drop = f"ignore=(\"{tag}\",) (command line --ignore {tag}) drops it knowingly"
+        more = ""
+        if len(elems) > 1:
+            lines = ", ".join(str(doc.line(e)) for e in elems[1:6])
+            more = f" (also on line{'s' if len(elems) > 2 else ''} {lines}" + \
+                (", ..." if len(elems) > 6 else "") + f"; {len(elems)} in all)"
+        warnings.warn(f"{_at(doc, elems[0])}: {why}{more}; {drop}", ModelWarning, stacklevel=4)
 
 
 # ---------------------------------------------------------------------- links and joints
@@ -169,7 +364,7 @@ def _parse_bool(text: str | None, where: str) -> bool | None:
     raise ModelError(f"{where}: independent={text!r} is neither true nor false")
 
 
-def _check_joint_numbers(elem: ET.Element, kind: str, where: str) -> None:
+def _check_joint_numbers(doc: XmlDocument, elem: ET.Element, kind: str, where: str) -> None:
     origin_of(elem.find("origin"), where)
     axis = elem.find("axis")
     if axis is not None and kind != "fixed":
@@ -183,6 +378,15 @@ def _check_joint_numbers(elem: ET.Element, kind: str, where: str) -> None:
         if values.get("lower", 0.0) > values.get("upper", 0.0) and kind != "continuous":
             raise ModelError(f"{where} <limit>: lower={values['lower']:g} > upper="
                              f"{values['upper']:g}")
+    for tag, attr, revolute_unit, prismatic_unit in _NONNEGATIVE:
+        sub = elem.find(tag)
+        text = None if sub is None else sub.get(attr)
+        if text is not None and parse_float(text, f"{where} <{tag}>", attr) < 0.0:
+            # a negative damping or friction adds energy; a negative effort or velocity bound
+            # is an empty range (Pinocchio: "min_effort greater than max_effort", no name)
+            unit = prismatic_unit if kind == "prismatic" else revolute_unit
+            raise ModelError(f"{doc.path}, line {doc.line(sub)}: {_tag_label(elem)} <{tag}>: "
+                             f"{attr}={text!r} must be >= 0 [{unit}]")
 
 
 def _read_joint(doc: XmlDocument, elem: ET.Element, links: set[str],
@@ -211,7 +415,7 @@ def _read_joint(doc: XmlDocument, elem: ET.Element, links: set[str],
     child = _required_link(elem, "child", where, links)
     if parent == child:
         raise ModelError(f"{where}: parent and child are the same link \"{child}\"")
-    _check_joint_numbers(elem, kind, where)
+    _check_joint_numbers(doc, elem, kind, where)
     independent = _parse_bool(elem.get("independent"), where)
     return JointSpec(name, kind, parent, child, independent, doc.line(elem))
 
@@ -338,9 +542,12 @@ def _read_coupling(doc: XmlDocument, elem: ET.Element, links: set[str]) -> Coupl
         raise ModelError(f"{where}: missing <ratio value=\"...\"/>")
     if pred == succ:
         raise ModelError(f"{where}: predecessor and successor are the same link \"{pred}\"")
-    return CouplingSpec(name, kind, pred, succ,
-                        parse_float(ratio.get("value"), where + " <ratio>", "value"),
-                        doc.line(elem))
+    value = parse_float(ratio.get("value"), where + " <ratio>", "value")
+    if value == 0.0:
+        raise ModelError(f"{doc.path}, line {doc.line(ratio)}: <coupling name=\"{name}\"> "
+                         f"<ratio>: value={ratio.get('value')!r}: a ratio of 0 transmits "
+                         f"nothing (it would lock the joints above \"{succ}\")")
+    return CouplingSpec(name, kind, pred, succ, value, doc.line(elem))
 
 
 def _closures(doc: XmlDocument, links: list[str]) -> tuple[list[LoopSpec], list[CouplingSpec]]:
@@ -374,11 +581,32 @@ def _closures(doc: XmlDocument, links: list[str]) -> tuple[list[LoopSpec], list[
     return loops, couplings
 
 
+def _check_reduction(doc: XmlDocument, transmission: ET.Element, red: ET.Element) -> None:
+    """A <mechanicalReduction> must be 1: the actuator torque is the joint torque."""
+    owner = doc.parent(red)
+    label = _tag_label(transmission) + (
+        f" {_tag_label(owner)}" if owner is not None and owner is not transmission else "")
+    where = f"{doc.path}, line {doc.line(red)}: {label} <mechanicalReduction>"
+    text = (red.text or "").strip()
+    try:
+        value = float(text)
+    except ValueError:
+        raise ModelError(f"{where}: {text!r} is not a number (the reduction, 1)") from None
+    if value != 1.0:
+        raise ModelError(
+            f"{where}: {text!r}: a reduction other than 1 is not supported for URDF "
+            "transmissions (joint torque = reduction x actuator torque is not modelled: every "
+            "transmission has gear 1, and <limit effort> bounds the joint torque); write 1 and "
+            "give the joint's torque limit in <limit effort>")
+
+
 def _transmission_joints(doc: XmlDocument, joints: list[JointSpec]) -> list[str]:
     by_name = {j.name: j for j in joints}
     out: list[str] = []
     for elem in doc.root.findall("transmission"):
         where = doc.where(elem)
+        for red in elem.iter("mechanicalReduction"):
+            _check_reduction(doc, elem, red)
         for jelem in elem.findall("joint"):
             jname = jelem.get("name", "")
             if jname not in by_name:
@@ -424,15 +652,23 @@ def read_urdfplus(path: str | Path, ignore: Iterable[str] = (),
 
     Raises:
         ModelError: naming the file, the line, the element and the value: the file is missing
-            or not XML, the root is not ``<robot>``, a joint type is unsupported, a joint
-            closes a loop, a closure is not understood or names an unknown link, a number is
-            not finite, an inertial is not physical (see the module docstring).
+            or not XML, the root is not ``<robot>``, an element or attribute is not in the
+            allow-list, a joint type is unsupported, a joint closes a loop, a closure is not
+            understood or names an unknown link, a number is not finite, a bound or
+            coefficient that must be >= 0 is negative, a coupling ratio is 0, a transmission
+            reduction is not 1, an inertial is not physical (see the module docstring).
+
+    Warns:
+        ModelWarning: valid URDF that is not modelled (``<safety_controller>``,
+            ``<calibration>``, vendor ``<dynamics>`` attributes), one per kind.
     """
     doc = parse_xml(path)
     if doc.root.tag != "robot":
         raise ModelError(f"{path}: root element is <{doc.root.tag}>, expected <robot>")
     ignored = _drop_ignored(doc, ignore)
     _refuse_not_understood(doc)
+    _check_schema(doc, doc.root, _ROBOT)
+    _warn_not_modelled(doc)
     links, issues = _links(doc)
     if strict_inertia and issues:
         raise ModelError(issues[0].describe(str(path)))
