@@ -44,16 +44,24 @@ MAX_PORT = 65535
 
 
 def _print_json(obj) -> None:
+    """``obj`` as strict JSON (RFC 8259 has no NaN or Infinity: a non-finite number, e.g. a
+    re-simulation that diverged, is printed as null)."""
     from .result import json_default
 
-    print(json.dumps(obj, indent=2, default=json_default))
+    loose = json.dumps(obj, default=json_default)
+    strict = json.loads(loose, parse_constant=lambda name: None)  # NaN, Infinity, -Infinity
+    print(json.dumps(strict, indent=2, allow_nan=False))
 
 
 # ---------------------------------------------------------------------- argument types
 # (every number is checked here, by its argparse type: finite, ranged; commands get no NaN)
-def _number(kind: str, max_abs: float | None = None):
-    """An argparse type: a finite float that is 'any', 'positive' or 'nonnegative' (and at
-    most ``max_abs`` in magnitude)."""
+MAX_MAGNITUDE = 1e9  # any number on the command line (SI units): larger is a unit slip, and
+# its squares and products overflow downstream (a gravity of 1e308 m/s^2 printed Infinity)
+
+
+def _number(kind: str, max_abs: float = MAX_MAGNITUDE):
+    """An argparse type: a finite float that is 'any', 'positive' or 'nonnegative', at most
+    ``max_abs`` in magnitude."""
     def parse(text: str) -> float:
         try:
             value = float(text)
@@ -61,7 +69,7 @@ def _number(kind: str, max_abs: float | None = None):
             raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
         if not math.isfinite(value):
             raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
-        if max_abs is not None and abs(value) > max_abs:
+        if abs(value) > max_abs:
             raise argparse.ArgumentTypeError(f"must be within +-{max_abs:g}, got {text!r}")
         if kind == "positive" and not value > 0:
             raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
@@ -155,6 +163,26 @@ def writable_directory(path: Path, what: str = "--out") -> Path:
     except OSError as exc:
         raise ProblemError(f"{what} {path}: cannot write there ({exc.strerror or exc})") from None
     return path
+
+
+TEMPORARY_NAME_EXTRA = 40  # bytes a save adds to a name: ".NAME.<pid>.<random>.tmp", "-2"
+
+
+def _name_fits(directory: Path, file_name: str) -> None:
+    """ProblemError before any work unless ``file_name`` and the save's temporary name
+    (:func:`fivebar_pin.result.place_file`) fit the file system's name length."""
+    probe = Path(directory)
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    try:
+        limit = os.pathconf(probe, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        limit = 255
+    size = len(os.fsencode(file_name))
+    if size + TEMPORARY_NAME_EXTRA > limit:
+        raise ProblemError(f"--name: {file_name!r} is {size} bytes; with the temporary name "
+                           f"of its save it must fit the file system's {limit} (at most "
+                           f"{limit - TEMPORARY_NAME_EXTRA} bytes)")
 
 
 def _mechanism(args):
@@ -285,6 +313,7 @@ def cmd_switch(args) -> int:
     _apply_example(args, SWITCH_MESH_DEFAULTS)
     example_name = args._example.name.replace("-", "_") if args._example else None
     name = args.name or example_name or (f"example{args.example}" if args.example else "switch")
+    _name_fits(out_dir, result_path(name).name)
     try:
         settings = TranscriptionSettings(method=Method(args.transcription), N=args.N, Nc=args.Nc,
                                          scheme=CollocationScheme(args.scheme),
@@ -433,6 +462,8 @@ def cmd_compare(args) -> int:
     rows = compare(problem, args.methods, settings, options, guess=guess, quiet=args.quiet,
                    time_limit_s=args.time_limit)
     wall = time.perf_counter() - t0
+    if rows and all(r.get("refused") for r in rows):  # the input, not a transcription: exit 2
+        raise ProblemError(rows[0]["reasons"][0].removeprefix("ProblemError: "))
     if args.json:
         _print_json({"rows": rows, "N": args.N, "Nc": args.Nc, "scheme": args.scheme,
                      "T_s": args.T, "objective": str(problem.objective),
@@ -441,6 +472,10 @@ def cmd_compare(args) -> int:
     else:
         print(format_table(rows))
         print(f"{len(rows)} methods in {wall:.1f} s")
+    if rows and not any(r["accepted"] for r in rows):  # a table of failures: say so, exit 1
+        print(f"fivebar-pin compare: none of the {len(rows)} methods gave an accepted result "
+              "(statuses and reasons in the table)", file=sys.stderr)
+        return EXIT_REJECTED
     return EXIT_OK
 
 
@@ -467,6 +502,17 @@ def cmd_play(args) -> int:
         writable_directory(html.parent if str(html.parent) else Path("."), "--html")
         if html.is_dir():
             raise ProblemError(f"--html {html}: is a directory; give a file name")
+        from .result import SUFFIX
+
+        if html.suffix == SUFFIX:
+            raise ProblemError(f"--html {html}: {SUFFIX} is the suffix of result files; give "
+                               "the page a .html name")
+        if _is_result_file(html):
+            raise ProblemError(f"--html {html}: is a result file (a zip archive); the page is "
+                               "never written over one")
+        if html.exists() and not args.force:
+            raise ProblemError(f"--html {html}: exists; pass --force to replace it")
+        html.parent.mkdir(parents=True, exist_ok=True)
         path = export_html(mech, result.t, result.q, html, **kw)
         _flush_notes(args)
         print(f"wrote {path} (open it in a browser: it replays with no server)")
@@ -485,6 +531,15 @@ def cmd_play(args) -> int:
     finally:
         stop(vis)  # never leave a Meshcat server behind
     return EXIT_OK
+
+
+def _is_result_file(path: Path) -> bool:
+    """An existing file that starts like a result (a zip archive, as every .npz is)."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(4) == b"PK\x03\x04"
+    except OSError:
+        return False
 
 
 def _raise_interrupted(signum, frame):
@@ -523,9 +578,9 @@ def cmd_plot(args) -> int:
         robustness_study(mech, result, gains=PIGains(kp=args.kp, ki=args.ki, kd=args.kd),
                          joint_damping=args.joint_damping, runs_out=found)
         runs = dict(found)  # labelled "PI, tau_d <signs>" by the plot
-    for path in plot_result(mech, result, out_dir=out_dir, robustness=runs,
-                            stem=Path(args.result).name.removesuffix(".npz")):
-        print(f"wrote {path}")
+    plot_result(mech, result, out_dir=out_dir, robustness=runs,
+                stem=Path(args.result).name.removesuffix(".npz"),
+                on_written=lambda path: print(f"wrote {path}", flush=True))
     return EXIT_OK
 
 
@@ -791,7 +846,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("play", help="Meshcat playback of a result in a browser tab")
     _add_model_args(p)
     p.add_argument("result")
-    p.add_argument("--html", metavar="FILE", help="write a self-contained HTML replay instead")
+    p.add_argument("--html", metavar="FILE", help="write a self-contained HTML replay instead "
+                   "(an existing file is never replaced without --force; a result file never)")
+    p.add_argument("--force", action="store_true", help="replace an existing --html file")
     p.add_argument("--port", type=_integer(1, MAX_PORT), help="Meshcat server port (1..65535)")
     p.add_argument("--end-effector", metavar="FRAME", type=_model_name,
                    help="frame whose path is drawn (default: link_payload, else the last body)")
@@ -838,14 +895,11 @@ def main(argv=None) -> int:
         code = args.func(args)
         _flush_notes(args)
         return code
-    except Interrupted as exc:
-        print(f"fivebar-pin {args.command}: interrupted ({signal.Signals(exc.signum).name}); "
-              "nothing was written", file=sys.stderr)
-        return exc.exit_code
-    except KeyboardInterrupt:
-        print(f"fivebar-pin {args.command}: interrupted (SIGINT); nothing was written",
-              file=sys.stderr)
-        return 128 + signal.SIGINT
+    except KeyboardInterrupt as exc:  # Interrupted (SIGTERM) is one too
+        signum = exc.signum if isinstance(exc, Interrupted) else int(signal.SIGINT)
+        print(f"fivebar-pin {args.command}: interrupted ({signal.Signals(signum).name}); "
+              f"{_after_interrupt(args, exc)}", file=sys.stderr)
+        return 128 + signum
     except SolveError as exc:
         if args.debug:
             raise
@@ -884,6 +938,21 @@ def main(argv=None) -> int:
             sys.stdout.flush()
         except (BrokenPipeError, ValueError, OSError):
             _silence_stdout()
+
+
+def _after_interrupt(args, exc: BaseException) -> str:
+    """What an interrupted command leaves: the result file if its save had already put it in
+    place (``exc.written``, set by :meth:`TrajectoryResult.save`), the store's finished
+    records, else nothing."""
+    written = getattr(exc, "written", None)
+    if written is not None:
+        return (f"the result {_one_line(written)} had been written, complete, before the "
+                "interrupt")
+    store = getattr(args, "store", None)
+    if store:
+        return (f"the records finished so far are kept in --store {_one_line(store)} (the "
+                "same command resumes from them); nothing else was written")
+    return "nothing was written"
 
 
 def _one_line(text) -> str:

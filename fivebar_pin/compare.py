@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 from .dynamics import SymbolicDynamics
-from .errors import FivebarPinError
+from .errors import FivebarPinError, ProblemError
 from .ocp.collocation import CollocationScheme, collocation
 from .ocp.transcription import Method, TranscriptionSettings
 from .ocp.transcriptions import TRANSCRIPTIONS
@@ -138,7 +138,9 @@ def compare(problem, methods=METHODS, settings: TranscriptionSettings | None = N
     rule; one row per method (keys :data:`ROW_KEYS` plus E_K_max, E_D_max, time_build_s).
 
     A method that cannot be built or solved still gets its row: ``solved`` False and the
-    reason in ``reasons`` (never an exception for one method's failure).
+    reason in ``reasons`` (never an exception for one method's failure); ``refused`` is True
+    when the problem was refused as posed (a ProblemError, e.g. a time limit too short for
+    its NLP) rather than failed.
     """
     from .planner import plan_switch
 
@@ -157,7 +159,8 @@ def compare(problem, methods=METHODS, settings: TranscriptionSettings | None = N
             result = plan_switch(problem, s, guess=guess, options=options, quiet=quiet,
                                  time_limit_s=time_limit_s)
         except FivebarPinError as exc:
-            row.update(status="not solved", reasons=[f"{type(exc).__name__}: {exc}"])
+            row.update(status="not solved", reasons=[f"{type(exc).__name__}: {exc}"],
+                       refused=isinstance(exc, ProblemError))
             rows.append(row)
             continue
         sm = result.summary

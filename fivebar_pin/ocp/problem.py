@@ -85,6 +85,10 @@ class SwitchProblem:
                 raise ProblemError(f"{name} must be positive, got {b}")
         object.__setattr__(self, "objective", parse_objective(self.objective))
         if self.horizon_bounds is not None:
+            if not self.objective.free_time:
+                raise ProblemError("horizon_bounds (--T-bounds) bound a free horizon, and the "
+                                   f"objective {str(self.objective)!r} keeps T fixed: give "
+                                   "an objective with a time term (e.g. time, joule+0.1*time)")
             lo, hi = (float(b) for b in self.horizon_bounds)
             if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= self.horizon <= hi):
                 raise ProblemError(f"horizon_bounds must satisfy 0 < T_min <= T <= T_max [s], "

@@ -25,6 +25,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from ..errors import ProblemError
+from ..result import atomic_write
 from ..modes import mode_kinematics
 
 PAPER_INSTANTS_S = {1: (0.36, 0.735, 1.5), 2: (0.135, 0.885, 1.035, 1.5)}  # Figs. 4 and 5
@@ -338,8 +339,12 @@ def _thermal_figure(result, robustness) -> Figure:
 
 
 def plot_result(mechanism, result, out_dir=None, robustness=None, stem: str | None = None,
-                ) -> list[Path]:
+                on_written=None) -> list[Path]:
     """Write the figures of ``result`` as ``<stem>_<figure>.png`` and ``.svg``.
+
+    Each file is written whole or not at all (a temporary file renamed into place,
+    :func:`fivebar_pin.result.atomic_write`): an interrupted or failed plot leaves every
+    earlier figure as it was. ``on_written(path)`` is called as each file lands.
 
     ``stem``: default the name of the file the result was loaded from or saved to
     (``result.path``, without ``.npz``), so that figures are named after the file plotted.
@@ -381,8 +386,10 @@ def plot_result(mechanism, result, out_dir=None, robustness=None, stem: str | No
             fig.patch.set_linewidth(6)
         for ext in ("png", "svg"):
             path = out_dir / f"{stem}_{name}.{ext}"
-            fig.savefig(path, dpi=110)
+            atomic_write(path, lambda f, e=ext, fig=fig: fig.savefig(f, format=e, dpi=110))
             paths.append(path)
+            if on_written is not None:
+                on_written(path)
     return paths
 
 
