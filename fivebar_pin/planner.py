@@ -99,7 +99,8 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
     w_if = work_between(nlp.dynamics, prob.x_start, prob.x_goal)
     joule = joule_energy(parts["tau"], h_sol, nlp.colloc.w, prob.joule_coefficient)
     check = verifier.verify(arrays["t"], arrays["q"], arrays["v"], tau_knots, arrays["X_points"],
-                            parts["tau"], x_tilde, check_jump=nlp.transcription.checks_jump)
+                            parts["tau"], x_tilde, check_jump=nlp.transcription.checks_jump,
+                            a_points=parts["a"], lam_points=parts["lam"])
     guess_joule = joule_energy(guess_parts["tau"], nlp.h, nlp.colloc.w, prob.joule_coefficient)
     times = np.concatenate([t_knots, t_points.ravel()])
     qs = np.vstack([parts["x"][:, :n], parts["X"][:, :, :n].reshape(-1, n)])

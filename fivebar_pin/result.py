@@ -282,7 +282,8 @@ class TrajectoryResult:
                                   f"{settings.get('method')!r}") from None
         verifier = Verifier(SymbolicDynamics(mechanism), col.tau, col.w)
         return verifier.verify(a["t"], a["q"], a["v"], a["tau"], a["X_points"], a["tau_points"],
-                               a["x_tilde"], check_jump=TRANSCRIPTIONS[method].checks_jump)
+                               a["x_tilde"], check_jump=TRANSCRIPTIONS[method].checks_jump,
+                               a_points=a["a_points"], lam_points=a["lam_points"])
 
     def check_mechanism(self, mechanism) -> None:
         """ResultFileError unless this result was computed for ``mechanism``: the same joints,
@@ -396,9 +397,42 @@ SUMMARY_SCHEMA: dict[str, tuple] = {
 }
 
 
+def _text_list(value) -> bool:
+    return isinstance(value, list) and all(isinstance(v, str) for v in value)
+
+
+def _limits_field(value) -> bool:
+    """{"use": {kind: None | {"use": number, "joint": str}}, "enforced": bool, ...}"""
+    use = value.get("use") if isinstance(value, dict) else None
+    return isinstance(use, dict) and isinstance(value.get("enforced", True), bool) and all(
+        u is None or (isinstance(u, dict) and isinstance(u.get("use"), _NUMBER)
+                      and not isinstance(u.get("use"), bool) and isinstance(u.get("joint"), str))
+        for u in use.values())
+
+
+def _gravity_field(value) -> bool:
+    return isinstance(value, dict) and all(isinstance(value.get(k), str)
+                                           for k in ("text", "reason"))
+
+
+# fields a result may lack (older files, other commands) that the tools read when present:
+# each with the check of its shape (extra_rejections feeds acceptance)
+OPTIONAL_SUMMARY_SCHEMA = {
+    "extra_rejections": (_text_list, "a list of texts"),
+    "warnings": (_text_list, "a list of texts"),
+    "limits": (_limits_field, "a map with use {kind: {use, joint}} and enforced"),
+    "gravity": (_gravity_field, "a map with text and reason"),
+}
+
+
 def validate_summary(summary: dict, where: str) -> None:
     """ResultFileError unless every field of SUMMARY_SCHEMA is present with its type (the
-    crossings a {name: [times]} map, torques and times numbers)."""
+    crossings a {name: [times]} map, torques and times numbers), and every field of
+    OPTIONAL_SUMMARY_SCHEMA that is present has its shape."""
+    for key, (ok, shape) in OPTIONAL_SUMMARY_SCHEMA.items():
+        if key in summary and summary[key] is not None and not ok(summary[key]):
+            raise ResultFileError(f"{where}: the summary's {key!r} is {summary[key]!r:.80}, "
+                                  f"not {shape}")
     for key, types in SUMMARY_SCHEMA.items():
         value = summary.get(key, None)
         ok = key in summary and isinstance(value, types) and not (
@@ -465,9 +499,11 @@ def _write_temporary(path: Path, write) -> str:
             write(f)
             f.flush()
             os.fsync(f.fileno())
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.filename is None:  # a full disk: name the file
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
         raise
     return tmp
 
@@ -525,6 +561,7 @@ def place_file(path: Path, data: bytes, replace: bool = False, max_names: int = 
         atomic_write(path, lambda f: f.write(data))
         return path
     tmp = _write_temporary(path, lambda f: f.write(data))
+    placed = None
     try:
         for candidate in itertools.islice(_candidates(path), max_names):
             try:
@@ -535,12 +572,23 @@ def place_file(path: Path, data: bytes, replace: bool = False, max_names: int = 
                 if not _rename_if_free(tmp, candidate):
                     continue
                 tmp = None
+            placed = candidate
             _fsync_dir(path.parent)
             return candidate
         raise FileExistsError(f"{path}: {max_names} results of this name exist already")
+    except KeyboardInterrupt as exc:
+        _mark_written(exc, placed)
+        raise
     finally:
         if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def _mark_written(exc: BaseException, placed: Path | None) -> None:
+    """An interrupt (Ctrl-C, SIGTERM) that came after the file was in place, whole: it
+    carries the path as ``exc.written``, so that the caller says the file exists."""
+    if placed is not None:
+        exc.written = placed
 
 
 def atomic_write(path: Path, write) -> None:
@@ -554,4 +602,8 @@ def atomic_write(path: Path, write) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
-    _fsync_dir(path.parent)
+    try:
+        _fsync_dir(path.parent)
+    except KeyboardInterrupt as exc:
+        _mark_written(exc, path)
+        raise

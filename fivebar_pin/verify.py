@@ -4,29 +4,74 @@ Metrics, at the N+1 knots x_k = [q_k; v_k] with torques tau_k:
 - r_p_k = |eta(q_k)| [m], r_v_k = |J(q_k) v_k| [m/s] (Eq. 10);
 - e_k = dE/dt(x_k) - P_k [W], P_k = tau_k . v_actuated,k, with dE/dt evaluated along the
   analytic dynamics a_k = f(x_k, tau_k) of Eq. (8). This is zero by construction
-  (dE/dt - P reduces to lambda^T J v, which vanishes on the manifold), so two checks that
-  CAN fail are added:
-- energy balance per element: E(x_{k+1}) - E(x_k) - integral of tau . theta_dot dt
-  (Radau quadrature over the element's collocation points) [J], plus the work the model's
-  dampers dissipated over the element, integral v^T D v dt (same quadrature; E includes the
-  springs' energy, the actuator power uses the joint torques gear * tau);
+  (dE/dt - P reduces to lambda^T J v, which vanishes on the manifold);
+and at the N Nc collocation points (X_points, a_points, tau_points, lam_points):
+- the dynamics residual r_kj = M(q) a + C(q, v) v + G(q) - f_p(q, v) - B tau - J(q)^T lambda
+  [N m for a revolute joint's row, N for a prismatic one's], Eq. (7): the first output of
+  :meth:`~fivebar_pin.dynamics.SymbolicDynamics.implicit_dynamics_fun`, the very rows
+  ("dyn") every transcription constrains (``Transcription.dynamics_rows``), mapped over all
+  points in one call. B holds the gears (joint torque = gear * tau), f_p the model's springs
+  and dampers, M the armature, as in the NLP. ``dynamics_residual_max`` is its largest
+  absolute entry. It is the one check that the saved torques (and loop forces) produce the
+  saved motion: the other checks see a torque error only through the work it does;
+and per element:
+- energy balance: E(x_{k+1}) - E(x_k) - integral of tau . theta_dot dt (Radau quadrature
+  over the element's collocation points) [J], plus the work the model's dampers dissipated
+  over the element, integral v^T D v dt (same quadrature; E includes the springs' energy,
+  the actuator power uses the joint torques gear * tau);
 - re-simulation: each element integrated from x_k under the element's torque polynomial
-  (Lagrange through the collocation torques) with RK4 on f(x, tau), compared with x_{k+1}.
+  (Lagrange through the collocation torques) with RK4 on f(x, tau), compared with x_{k+1}
+  (a restart at every knot, not one run from x_0).
+
+The dynamics residual is the same for every transcription, scheme and horizon: plain
+(basic), Baumgarte, local coordinates and projection all constrain Eq. (7) by the same rows
+at every collocation point (Baumgarte changes only the acceleration-level closure rows,
+J a + Jdot v + alpha J v + beta eta, which are not part of it); Gauss-Legendre points are
+collocation points like Radau's; a free final time enters h, which Eq. (7) does not contain;
+with redundant actuation it holds for the torques the NLP chose. With projected collocation
+states (``project_points``) the rows are evaluated at the projected states, which are what a
+result saves as X_points (the unprojected ones are X_points_unprojected), so the residual
+is taken there too.
 
 The paper aggregates with (1/N) sqrt(sum_k r_k^2) ("paper" values); the conventional RMS
-sqrt(mean r_k^2) is reported beside it. Acceptance uses the paper's definition and limits:
-r_p <= 1e-9 m, r_v <= 1e-9 m/s, e <= 1e-4 W, and the projection jump
-max |x_{k+1} - x~_{k+1}| <= 1e-4 (rad, rad/s), which Eq. (19) itself does not bound. A
-converged projection only removes the collocation's local truncation error: measured on
-Example 1, 1.6e-10 at N = 100 and 1.6e-5 at N = 20 (it scales like h^7 for Nc = 4). A jump
-to another assembly branch is orders of magnitude larger than 1e-4.
+sqrt(mean r_k^2) is reported beside it.
 
-One more acceptance test, not in the paper: the element energy balances, summed in absolute
-value, must stay below 1 % of the actuators' work throughput, integral |tau . theta_dot| dt.
-The velocity rows of Eq. (19) can remove (or add) mechanical energy at every knot; where a
-task needs braking (negative work, e.g. a link falling under gravity to a rest state) an
-optimiser can use the projection as a free brake at every knot, within the jump bound, and
-every paper criterion still passes. (A jump at its bound is also reported as a warning.)
+GATED (a result is rejected, with a reason naming the check, when one fails):
+- the paper's limits on its aggregates: r_p <= 1e-9 m, r_v <= 1e-9 m/s, e <= 1e-4 W;
+- the projection jump max |x_{k+1} - x~_{k+1}| <= 1e-4 (rad, rad/s), which Eq. (19) itself
+  does not bound (not for plain collocation, whose continuity rows make it zero). A
+  converged projection only removes the collocation's local truncation error: measured on
+  Example 1, 1.6e-10 at N = 100 and 1.6e-5 at N = 20 (it scales like h^7 for Nc = 4). A
+  jump to another assembly branch is orders of magnitude larger than 1e-4;
+- the element energy balances, summed in absolute value, below 1 % of the actuators' work
+  throughput, integral |tau . theta_dot| dt (not in the paper). The velocity rows of
+  Eq. (19) can remove (or add) mechanical energy at every knot; where a task needs braking
+  (negative work, e.g. a link falling under gravity to a rest state) an optimiser can use
+  the projection as a free brake at every knot, within the jump bound, and every paper
+  criterion still passes. (A jump at its bound is also reported as a warning.);
+- the dynamics residual, dynamics_residual_max <= ACCEPT_DYNAMICS = 1e-8 (N m or N). The
+  rows enter the NLP unscaled (only the closure rows are divided by ``length_scale``), so a
+  solve that IPOPT ends with Solve_Succeeded meets them to its absolute constr_viol_tol
+  (``SolverOptions.constr_viol_tol``, 1e-11) in these very units; the verifier evaluates the
+  same expression again, in another order of operations (rounding of about 1e-16 of the
+  terms, which reach tens of N m for the dual-Panda; measured: 0 to 1.3e-12 on every
+  converged result the test suite plans, 1e-12 for the dual-Panda). 1e-8 leaves a factor of
+  1000 above the solver's tolerance and is far below any torque that matters: on Example 1
+  (N = 100) a 0.05 N m error moves the re-simulated element end by 4.3e-4 rad, so 1e-8 N m
+  moves it by 9e-11 rad, less than the collocation's own truncation error (1.5e-10 rad). It
+  rejects a solve that stopped at IPOPT's "acceptable" level with the dynamics closed only
+  to acceptable_constr_viol_tol (IPOPT's default 1e-2), and a file whose torques were
+  changed after the solve (the energy balance misses a change that does no work);
+- every metric finite: a NaN or inf anywhere (e.g. a re-simulation that blew up on an
+  unstable model) rejects, naming the metric.
+
+REPORTED ONLY (no limit): the conventional RMS and the maxima of r_p, r_v, e; the energy
+balance's maximum and signed sum and the actuators' work; the re-simulation error
+``resim_max_error_q/v``. The re-simulation error is the collocation's local truncation error
+of an element (plus RK4's), which depends on the mesh and the motion (Example 1: 1.5e-10 rad
+at N = 100; 3-RRR at N = 50: 2.1e-5 rad), so no limit independent of the mesh separates a
+good result from a bad one; the cause it would reveal, torques that do not produce the
+motion, is gated directly by the dynamics residual, and a non-finite re-simulation rejects.
 """
 
 from __future__ import annotations
@@ -45,6 +90,15 @@ ACCEPT_R_V = 1e-9  # [m/s]
 ACCEPT_E = 1e-4  # [W]
 ACCEPT_JUMP = 1e-4  # [rad, rad/s]
 ACCEPT_ENERGY_RTOL = 0.01  # summed element energy-balance errors / integral |tau . theta_dot|
+# [N m or N] largest |M a + C v + G - f_p - B tau - J^T lambda| at a collocation point: 1000 x
+# IPOPT's constr_viol_tol (SolverOptions, 1e-11), which holds these unscaled rows (docstring)
+ACCEPT_DYNAMICS = 1e-8
+
+
+def _max_abs(values: np.ndarray) -> float:
+    """Largest absolute entry; NaN if any entry is NaN (np.max propagates it), 0 if empty."""
+    values = np.asarray(values, float)
+    return float(np.max(np.abs(values))) if values.size else 0.0
 
 
 def paper_aggregate(values: np.ndarray, n_elements: int) -> float:
@@ -74,6 +128,7 @@ class Verification:
     actuator_work_abs_J: float  # integral of |tau . theta_dot| dt, the energy flow scale
     resim_max_error_q: float  # [rad]
     resim_max_error_v: float  # [rad/s]
+    dynamics_residual_max: float  # [N m or N] max |Eq. (7) residual| over the collocation points
     accepted: bool
     reasons: tuple[str, ...]
 
@@ -116,6 +171,9 @@ class Verifier:
                                   self._energy_residual)
         self._fc = dynamics.constraint_expr_fun()
         self._energy = dynamics.energy_fun()
+        # the NLP's own dynamics rows (Transcription.dynamics_rows): Eq. (7) with gears,
+        # springs, dampers and armature exactly as the transcription constrains them
+        self._implicit = dynamics.implicit_dynamics_fun()
 
     def _resimulation(self, substeps: int) -> ca.Function:
         """x_{k+1} of one element: RK4 with ``substeps`` steps on f(x, tau) under the
@@ -149,9 +207,28 @@ class Verifier:
             e_k = e_k + self._dissipation(vs)
         return ca.Function("energy_residual", [qs, vs, ts], [e_k])
 
+    def dynamics_residual(self, X_points, a_points, tau_points, lam_points) -> np.ndarray:
+        """(N, Nc, nv) Eq. (7) residual M a + C v + G - f_p - B tau - J^T lambda [N m or N]
+        at every collocation point: the NLP's dynamics rows, mapped over all points at once."""
+        X = np.asarray(X_points, float)
+        n_el, n_pts = X.shape[:2]
+        count = n_el * n_pts
+        flat = X.reshape(count, 2 * self.n)
+
+        def columns(values, width):
+            return np.asarray(values, float).reshape(count, width).T
+
+        r_dyn, _ = self._implicit.map(count)(
+            flat[:, : self.n].T, flat[:, self.n:].T, columns(a_points, self.n),
+            columns(tau_points, self.m), columns(lam_points, self.dynamics.nc))
+        return np.array(r_dyn).T.reshape(n_el, n_pts, self.n)
+
     def verify(self, t, q, v, tau, X_points, tau_points, x_tilde=None,
-               check_jump: bool = True) -> Verification:
-        """Metrics of a trajectory (arrays as in :mod:`fivebar_pin.result`)."""
+               check_jump: bool = True, *, a_points, lam_points) -> Verification:
+        """Metrics of a trajectory (arrays as in :mod:`fivebar_pin.result`): knots t, q, v,
+        tau; collocation states X_points (those where the dynamics rows were evaluated: the
+        projected ones with ``project_points``), accelerations a_points, torques tau_points
+        and loop forces lam_points; x_tilde the unprojected element ends (the jump)."""
         n_el = len(t) - 1
         h = np.diff(t)
         x = np.hstack([q, v])
@@ -186,18 +263,34 @@ class Verifier:
             energy_balance_abs_sum_J=float(np.sum(np.abs(balance))),
             actuator_work_abs_J=float(np.sum(h * (np.abs(power) @ self.w))),
             resim_max_error_q=float(err[:, : self.n].max()),
-            resim_max_error_v=float(err[:, self.n:].max()))
-        reasons = []
-        if not metrics["r_p_m"] <= ACCEPT_R_P:
+            resim_max_error_v=float(err[:, self.n:].max()),
+            dynamics_residual_max=_max_abs(self.dynamics_residual(X, a_points, tau_points,
+                                                                  lam_points)))
+        # a NaN or inf anywhere rejects, naming the metric (and is not compared below: a
+        # comparison with NaN would only repeat it)
+        bad = {k for k, value in metrics.items() if not np.isfinite(value)}
+        reasons = [f"{k} is {metrics[k]} (not finite)" for k in metrics if k in bad]
+
+        def over(key, limit):
+            return key not in bad and not metrics[key] <= limit
+
+        if over("r_p_m", ACCEPT_R_P):
             reasons.append(f"r_p = {metrics['r_p_m']:.3g} m > {ACCEPT_R_P:g}")
-        if not metrics["r_v_mps"] <= ACCEPT_R_V:
+        if over("r_v_mps", ACCEPT_R_V):
             reasons.append(f"r_v = {metrics['r_v_mps']:.3g} m/s > {ACCEPT_R_V:g}")
-        if not metrics["e_W"] <= ACCEPT_E:
+        if over("e_W", ACCEPT_E):
             reasons.append(f"e = {metrics['e_W']:.3g} W > {ACCEPT_E:g}")
-        if check_jump and not jump <= ACCEPT_JUMP * (1 + 1e-6):  # IPOPT meets the bound to ~1e-11
+        if check_jump and over("max_projection_jump", ACCEPT_JUMP * (1 + 1e-6)):
+            # IPOPT meets the bound to ~1e-11
             reasons.append(f"projection jump {jump:.3g} > {ACCEPT_JUMP:g}")
+        if over("dynamics_residual_max", ACCEPT_DYNAMICS):
+            reasons.append(
+                f"dynamics residual {metrics['dynamics_residual_max']:.3g} (N m or N) > "
+                f"{ACCEPT_DYNAMICS:g}: the torques and loop forces do not produce the motion "
+                "(Eq. 7, M a + C v + G - B tau - J^T lambda, at a collocation point)")
         leak, flow = metrics["energy_balance_abs_sum_J"], metrics["actuator_work_abs_J"]
-        if not leak <= ACCEPT_ENERGY_RTOL * flow:
+        if "energy_balance_abs_sum_J" not in bad and "actuator_work_abs_J" not in bad and \
+                not leak <= ACCEPT_ENERGY_RTOL * flow:
             reasons.append(
                 f"energy balance: the elements gain or lose {leak:.3g} J that the actuators did "
                 f"not supply, more than {100 * ACCEPT_ENERGY_RTOL:g} % of the actuators' work "

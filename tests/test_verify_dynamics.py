@@ -1,0 +1,185 @@
+"""The verifier's dynamics residual and its non-finite guard (fivebar_pin/verify.py).
+
+`accepted` must say that the saved torques produce the saved motion: the residual of
+Eq. (7), M a + C v + G - f_p - B tau - J^T lambda, at every collocation point is gated by
+ACCEPT_DYNAMICS. The independent audit's case: a torque of 0.05 N m added at every
+collocation point of Example 1, perpendicular to the joint velocities (it does no work, so
+every energy balance is unchanged), was accepted with no reasons while its re-simulation
+error grew by orders of magnitude. A NaN or inf metric (a re-simulation that blew up) was
+reported with `checks_passed: True`.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from fivebar_pin.cli import main
+from fivebar_pin.dynamics import SymbolicDynamics
+from fivebar_pin.examples import example_configurations, load_fivebar
+from fivebar_pin.ocp.collocation import CollocationScheme, collocation
+from fivebar_pin.ocp.problem import SwitchProblem
+from fivebar_pin.ocp.solve import SolverOptions
+from fivebar_pin.ocp.transcription import TranscriptionSettings
+from fivebar_pin.planner import plan_switch
+from fivebar_pin.result import TrajectoryResult
+from fivebar_pin.verify import ACCEPT_DYNAMICS, Verifier
+
+ACTUATED = [0, 2]  # A0, B0 in Pinocchio order (the five-bar's actuated joints)
+
+
+@pytest.fixture(scope="module")
+def fivebar():
+    return load_fivebar()
+
+
+@pytest.fixture(scope="module")
+def solved(fivebar) -> TrajectoryResult:
+    """Example 1 on N = 20 (as tests/test_fuzz_results.py's original)."""
+    q_f = example_configurations(fivebar)["example1_q_F"].q
+    problem = SwitchProblem(fivebar, np.zeros(8), np.r_[q_f, np.zeros(4)], horizon=1.5)
+    result = plan_switch(problem, TranscriptionSettings(N=20, Nc=4), quiet=True)
+    assert result.accepted, result.rejection_reasons
+    return result
+
+
+def work_free_torques(result: TrajectoryResult, magnitude: float) -> np.ndarray:
+    """tau_points + ``magnitude`` [N m] along the unit vector perpendicular to the actuated
+    joint rates (theta_dot_A, theta_dot_B) at every collocation point: no work is done."""
+    arr = result.arrays
+    n = arr["q"].shape[1]
+    rates = arr["X_points"][:, :, n + np.array(ACTUATED)]
+    perp = np.stack([-rates[..., 1], rates[..., 0]], axis=-1)
+    norm = np.linalg.norm(perp, axis=-1, keepdims=True)
+    unit = np.where(norm > 1e-12, perp / np.maximum(norm, 1e-300), 0.0)
+    return arr["tau_points"] + magnitude * unit
+
+
+def test_the_planned_result_is_accepted_with_a_dynamics_residual_at_round_off(solved, fivebar):
+    """The summary (at solve time) and a recomputation agree; IPOPT closed the dynamics rows
+    to its constr_viol_tol, so the residual is round-off, far below the limit."""
+    s = solved.summary
+    assert s["accepted"] and s["checks_passed"]
+    assert 0.0 <= s["dynamics_residual_max"] < ACCEPT_DYNAMICS
+    assert s["dynamics_residual_max"] < 1e-10  # measured 6.7e-16 (torques up to ~0.6 N m)
+    check = solved.verify(fivebar)
+    assert check.accepted, check.reasons
+    assert check.dynamics_residual_max == pytest.approx(s["dynamics_residual_max"], rel=1e-9,
+                                                        abs=1e-15)
+
+
+def test_the_residual_is_the_nlp_dynamics_rows(solved, fivebar):
+    """Verifier.dynamics_residual is SymbolicDynamics.implicit_dynamics_fun's r_dyn (the
+    rows every transcription constrains) at each point, in (N, Nc, nv)."""
+    dyn = SymbolicDynamics(fivebar)
+    col = collocation(CollocationScheme.RADAU, 4)
+    a = solved.arrays
+    r = Verifier(dyn, col.tau, col.w).dynamics_residual(a["X_points"], a["a_points"],
+                                                         a["tau_points"], a["lam_points"])
+    assert r.shape == a["a_points"].shape
+    k, j = 7, 2
+    X = a["X_points"][k, j]
+    expected = np.array(dyn.implicit_dynamics_fun()(X[:4], X[4:], a["a_points"][k, j],
+                                                    a["tau_points"][k, j],
+                                                    a["lam_points"][k, j])[0]).ravel()
+    np.testing.assert_array_equal(r[k, j], expected)
+
+
+@pytest.mark.parametrize("magnitude", [0.05, 0.01])
+def test_a_work_free_torque_perturbation_is_rejected_by_the_dynamics_residual(
+        solved, fivebar, magnitude):
+    """The audit's perturbation: the energy bookkeeping cannot see it (unchanged to
+    1e-12 J), the re-simulation error grows by orders of magnitude, and the dynamics
+    residual, which is the perturbation in the actuated rows, rejects it."""
+    base = solved.verify(fivebar)
+    arrays = dict(solved.arrays, tau_points=work_free_torques(solved, magnitude))
+    perturbed = TrajectoryResult(arrays, dict(solved.summary))
+    check = perturbed.verify(fivebar)
+    assert check.energy_balance_abs_sum_J == pytest.approx(base.energy_balance_abs_sum_J,
+                                                           abs=1e-12)
+    assert check.resim_max_error_q > 100 * base.resim_max_error_q
+    # the largest entry of a vector of length `magnitude` in the two actuated rows
+    assert magnitude / np.sqrt(2) <= check.dynamics_residual_max <= magnitude * (1 + 1e-9)
+    assert not check.accepted
+    assert len(check.reasons) == 1 and check.reasons[0].startswith("dynamics residual")
+    # and a summary that carries this verification is not accepted
+    rechecked = TrajectoryResult(arrays, dict(solved.summary, **check.as_dict()))
+    assert not rechecked.accepted
+    assert any("dynamics residual" in r for r in rechecked.rejection_reasons)
+
+
+def test_the_limit_lies_above_the_solver_tolerance():
+    """A solve IPOPT calls converged meets the (unscaled) dynamics rows to constr_viol_tol:
+    the limit must leave room for the verifier's own rounding above it."""
+    assert ACCEPT_DYNAMICS >= 100 * SolverOptions().constr_viol_tol
+    assert ACCEPT_DYNAMICS < 1e-6
+
+
+class _NaNResimulation:
+    """Stands in for Verifier._resim: every element's re-simulated end is NaN (as when
+    RK4 on an unstable model overflows)."""
+
+    def __init__(self, nx: int):
+        self.nx = nx
+
+    def map(self, count):
+        return lambda x0, taus, h: np.full((self.nx, count), np.nan)
+
+
+def _verify(verifier, result, **changes):
+    a = dict(result.arrays, **changes)
+    return verifier.verify(a["t"], a["q"], a["v"], a["tau"], a["X_points"], a["tau_points"],
+                           a["x_tilde"], a_points=a["a_points"], lam_points=a["lam_points"])
+
+
+def test_a_nan_re_simulation_rejects_naming_the_metric(solved, fivebar):
+    """Everything else unchanged and within its limit: the NaN alone rejects."""
+    col = collocation(CollocationScheme.RADAU, 4)
+    verifier = Verifier(SymbolicDynamics(fivebar), col.tau, col.w)
+    assert _verify(verifier, solved).accepted
+    verifier._resim = _NaNResimulation(2 * fivebar.nv)
+    check = _verify(verifier, solved)
+    assert np.isnan(check.resim_max_error_q) and np.isnan(check.resim_max_error_v)
+    assert not check.accepted
+    assert check.reasons == ("resim_max_error_q is nan (not finite)",
+                             "resim_max_error_v is nan (not finite)")
+    assert check.as_dict()["checks_passed"] is False
+    summary = dict(solved.summary, **check.as_dict())
+    assert not TrajectoryResult(solved.arrays, summary).accepted
+
+
+def test_every_non_finite_metric_is_named(solved, fivebar):
+    """An infinite torque at one collocation point (handed to the Verifier directly, not
+    through a file, which load refuses): each metric it makes non-finite is named once."""
+    col = collocation(CollocationScheme.RADAU, 4)
+    verifier = Verifier(SymbolicDynamics(fivebar), col.tau, col.w)
+    tau_points = solved.arrays["tau_points"].copy()
+    tau_points[5, 1, 0] = np.inf
+    check = _verify(verifier, solved, tau_points=tau_points)
+    assert not check.accepted
+    named = {r.split(" is ")[0] for r in check.reasons}
+    assert "dynamics_residual_max" in named and "actuator_work_abs_J" in named
+    values = check.as_dict()
+    for key in named:
+        assert not np.isfinite(values[key])
+    assert len(named) == len(check.reasons)  # no second reason from a limit on the same metric
+
+
+def test_a_result_saved_before_the_dynamics_residual_still_loads(solved, fivebar, tmp_path,
+                                                                capsys):
+    """Format-2 files written before this check have no dynamics_residual_max: load, show
+    and verify work; the saved verdict is kept (the file's own checks) and verify computes
+    the residual afresh."""
+    old = {k: v for k, v in solved.summary.items() if k != "dynamics_residual_max"}
+    path = TrajectoryResult(solved.arrays, old).save(tmp_path / "old")
+    loaded = TrajectoryResult.load(path)
+    assert "dynamics_residual_max" not in loaded.summary
+    assert loaded.accepted
+    check = loaded.verify(fivebar)
+    assert check.accepted and check.dynamics_residual_max < ACCEPT_DYNAMICS
+    assert main(["show", str(path)]) == 0
+    assert "accepted    True" in capsys.readouterr().out
+    assert main(["show", "--json", str(path)]) == 0
+    assert "dynamics_residual_max" not in json.loads(capsys.readouterr().out)
