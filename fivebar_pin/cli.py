@@ -387,7 +387,9 @@ def _format_switch(s: dict, path: Path) -> str:
         f"residuals   r_p = {s['r_p_m']:.2e} m, r_v = {s['r_v_mps']:.2e} m/s, e = {s['e_W']:.2e} W"
         f" (paper definition); projection jump {s['max_projection_jump']:.2e}",
         f"checks      element energy balance max {s['energy_balance_max_J']:.2e} J, "
-        f"re-simulation error {s['resim_max_error_q']:.2e} rad",
+        + (f"dynamics residual {s['dynamics_residual_max']:.2e} N m, "
+           if isinstance(s.get("dynamics_residual_max"), (int, float)) else "")
+        + f"re-simulation error {s['resim_max_error_q']:.2e} rad",
         "crossings   " + ", ".join(f"{k}: {[round(t, 3) for t in v]} s"
                                    for k, v in s["crossings_s"].items()),
         *_format_limits(s.get("limits")),

@@ -34,13 +34,21 @@ def work_between(dynamics: SymbolicDynamics, x_start: np.ndarray, x_goal: np.nda
     return float(e(x_goal[:n], x_goal[n:])) - float(e(x_start[:n], x_start[n:]))
 
 
-def torque_metrics(tau_knots: np.ndarray) -> dict:
+def torque_metrics(tau_knots: np.ndarray, tau_points: np.ndarray | None = None) -> dict:
+    """RMS torques over the N+1 knots [N m or N] (conventional and the paper's formula), and
+    the largest |tau| per actuator over the knots and, given them, the collocation torques
+    (N, Nc, m), the optimiser's own samples (a knot torque is an element's torque polynomial
+    at its end, at t = 0 the first element's at its start; an interior peak shows only at
+    the collocation points)."""
     n_el = tau_knots.shape[0] - 1
+    samples = np.abs(tau_knots)
+    if tau_points is not None:
+        samples = np.vstack([samples, np.abs(np.asarray(tau_points).reshape(-1, samples.shape[1]))])
     return {
         "rms_torque_Nm": rms(tau_knots, axis=0).tolist(),
         "rms_torque_paper_formula_Nm": [paper_aggregate(tau_knots[:, i], n_el)
                                         for i in range(tau_knots.shape[1])],
-        "max_abs_torque_Nm": np.max(np.abs(tau_knots), axis=0).tolist(),
+        "max_abs_torque_Nm": np.max(samples, axis=0).tolist(),
     }
 
 

@@ -183,3 +183,14 @@ def test_a_result_saved_before_the_dynamics_residual_still_loads(solved, fivebar
     assert "accepted    True" in capsys.readouterr().out
     assert main(["show", "--json", str(path)]) == 0
     assert "dynamics_residual_max" not in json.loads(capsys.readouterr().out)
+
+
+def test_max_abs_torque_sees_a_peak_between_knots():
+    """An interior peak of the torque shows only at the collocation points (Example 2's B0:
+    0.39946 N m there, 0.39934 at the knots)."""
+    from fivebar_pin.evaluate import torque_metrics
+
+    knots = np.array([[0.1, -0.2], [0.3, 0.1], [0.2, 0.0]])
+    points = np.array([[[0.2, -0.5], [0.3, 0.1]], [[0.4, 0.0], [0.2, 0.0]]])
+    assert torque_metrics(knots)["max_abs_torque_Nm"] == [0.3, 0.2]
+    assert torque_metrics(knots, points)["max_abs_torque_Nm"] == [0.4, 0.5]
