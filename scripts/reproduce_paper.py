@@ -178,8 +178,12 @@ def _example_table(k, s, guess_note=""):
         _row("r_v [m/s]", P["r_v_mps"][k], s["r_v_mps"]),
         _row("e [W]", P["e_W"][k], s["e_W"], "zero by construction (see below)"),
         _row("max projection jump", None, s["max_projection_jump"], "accept ≤ 1e-4"),
-        _row("element energy balance, max [J]", None, s["energy_balance_max_J"], "can fail"),
-        _row("re-simulation error, max [rad]", None, s["resim_max_error_q"], "can fail"),
+        _row("element energy balance, max [J]", None, s["energy_balance_max_J"],
+             "accept: summed ≤ 1 % of the actuators' work"),
+        _row("dynamics residual, max [N m]", None, s["dynamics_residual_max"],
+             "Eq. (7) at every collocation point; accept ≤ 1e-8"),
+        _row("re-simulation error, max [rad]", None, s["resim_max_error_q"],
+             "reported (the mesh's truncation error); NaN rejects"),
         _row("iterations", None, s["iterations"]),
         _row("build / guess / solve [s]", None,
              f"{s['time_build_s']:.2f} / {s['time_guess_s']:.2f} / {s['time_solve_s']:.2f}"),
@@ -302,8 +306,9 @@ EXPLANATIONS = """## Why ours differ from the paper
   arc nearest the paper's guess, the optimum is shown in its own table.
 - **e is zero by construction.** Evaluated with the analytic dynamics at the knots,
   dE/dt - P reduces to λᵀ J q̇, which the knot constraints make zero: the paper's e only
-  measures round-off. The element energy balance and the re-simulation are the checks that
-  can fail.
+  measures round-off. The element energy balance and the dynamics residual (the saved
+  torques and loop forces against Eq. (7) at every collocation point) are the checks that
+  can fail; the re-simulation error is reported beside them (docs/conventions.md, Metrics).
 - **r_p and r_v** are at machine precision because Eq. (20) is enforced exactly at the
   knots and IPOPT converges to 1e-11 in those rows.
 - **RMS.** The paper prints (1/N)√Σ τ², but its table is the conventional √(mean τ²):
