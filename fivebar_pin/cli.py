@@ -427,7 +427,10 @@ def _note(args, text: str) -> None:
 
 def _flush_notes(args) -> None:
     for text in args.__dict__.pop("_notes", []):
-        print(f"fivebar-pin {args.command}: warning: {_one_line(text)}", file=sys.stderr)
+        try:
+            print(f"fivebar-pin {args.command}: warning: {_one_line(text)}", file=sys.stderr)
+        except (OSError, ValueError):  # stderr closed: the warning cannot be shown
+            pass
 
 
 def _rejected_label(result) -> str | None:
@@ -886,7 +889,9 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or a malformed command line (2, one line printed)
         return int(exc.code or 0) if isinstance(exc.code, int) or exc.code is None else 2
-    show_warning, warnings.showwarning = warnings.showwarning, _one_line_warning(args.command)
+    # warnings are held like notes: printed when the command ends without bad input (exit
+    # 0, 1, an interrupt), dropped before an exit-2 error, which stays the only line
+    show_warning, warnings.showwarning = warnings.showwarning, _held_warning(args)
     previous = None
     if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
         try:  # SIGTERM unwinds like Ctrl-C (temporary files removed), exit 143
@@ -898,16 +903,19 @@ def main(argv=None) -> int:
         _flush_notes(args)
         return code
     except KeyboardInterrupt as exc:  # Interrupted (SIGTERM) is one too
+        _flush_notes(args)
         signum = exc.signum if isinstance(exc, Interrupted) else int(signal.SIGINT)
         print(f"fivebar-pin {args.command}: interrupted ({signal.Signals(signum).name}); "
               f"{_after_interrupt(args, exc)}", file=sys.stderr)
         return 128 + signum
     except SolveError as exc:
+        _flush_notes(args)
         if args.debug:
             raise
         print(f"fivebar-pin {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_REJECTED
     except FivebarPinError as exc:
+        args.__dict__.pop("_notes", None)  # bad input: its line is the only one
         if args.debug:
             raise
         print(f"fivebar-pin {args.command}: error: {_one_line(exc)}", file=sys.stderr)
@@ -921,11 +929,13 @@ def main(argv=None) -> int:
         if exc.errno == errno.EPIPE:
             _silence_stdout()
             return EXIT_BROKEN_PIPE
+        _flush_notes(args)
         where = f" ({exc.filename})" if exc.filename else ""
         print(f"fivebar-pin {args.command}: error: {_one_line(exc.strerror or exc)}"
               f"{_one_line(where)}", file=sys.stderr)
         return EXIT_REJECTED
     except Exception as exc:  # a bug: say so, in one line, and how to see the traceback
+        _flush_notes(args)
         if args.debug:
             raise
         print(f"fivebar-pin {args.command}: internal error (a bug, please report it): "
@@ -962,14 +972,11 @@ def _one_line(text) -> str:
     return str(text).replace("\r", "\\r").replace("\n", "\\n")
 
 
-def _one_line_warning(command: str):
-    """warnings.showwarning for the command line: ``fivebar-pin CMD: warning: ...``."""
+def _held_warning(args):
+    """warnings.showwarning for the command line: each warning becomes a note (printed as
+    ``fivebar-pin CMD: warning: ...`` by :func:`_flush_notes`, not before an error line)."""
     def show(message, category, filename, lineno, file=None, line=None):
-        stream = file or sys.stderr
-        try:
-            print(f"fivebar-pin {command}: warning: {_one_line(message)}", file=stream)
-        except (OSError, ValueError):
-            pass
+        _note(args, str(message))
     return show
 
 
