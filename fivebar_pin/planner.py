@@ -34,7 +34,7 @@ from .dynamics import SymbolicDynamics
 from .errors import FivebarPinError, ProblemError, SolveError
 from .fingerprint import mechanism_fingerprint
 from .evaluate import crossings, joule_energy, torque_metrics, work_between
-from .ocp.collocation import lagrange_basis
+from .ocp.collocation import knot_values
 from .modes import mode_kinematics
 from .ocp.guess import Guess, automatic_guess, case_two_guess, warm_start_guess
 from .ocp.guess_taskspace import taskspace_guess
@@ -65,10 +65,7 @@ def _log(msg: str, quiet: bool) -> None:
 def knot_torques(nlp: CollocationNLP, tau_points: np.ndarray) -> np.ndarray:
     """(N+1, m) torques at the knots: each element's torque polynomial (Lagrange through its
     collocation torques) evaluated at the element's end, and the first one's at t = 0."""
-    nodes = nlp.colloc.tau
-    start = lagrange_basis(nodes, 0.0) @ tau_points[0]
-    ends = np.einsum("j,kjm->km", lagrange_basis(nodes, 1.0), tau_points)
-    return np.vstack([start, ends])
+    return knot_values(nlp.colloc.tau, tau_points)
 
 
 def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,

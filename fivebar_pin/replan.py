@@ -108,9 +108,11 @@ def settings_of(result: TrajectoryResult) -> TranscriptionSettings:
 
 
 def _problem_key(problem: SwitchProblem) -> tuple:
-    """What the NLP depends on besides the two boundary states."""
+    """What the NLP depends on besides the two boundary states (the objective's terms and
+    weights too: the cached NLP of another objective would solve the old one)."""
     lim = problem.limits
-    return (id(problem.mechanism), problem.horizon, problem.joule_coefficient,
+    return (id(problem.mechanism), problem.objective.terms, problem.horizon,
+            problem.joule_coefficient,
             problem.torque_bound, problem.velocity_bound,
             getattr(problem, "use_model_limits", True), getattr(problem, "horizon_bounds", None),
             tuple(np.r_[lim.q_lower, lim.q_upper, lim.v_max, lim.tau_max]))

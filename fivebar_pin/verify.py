@@ -62,6 +62,11 @@ GATED (a result is rejected, with a reason naming the check, when one fails):
   rejects a solve that stopped at IPOPT's "acceptable" level with the dynamics closed only
   to acceptable_constr_viol_tol (IPOPT's default 1e-2), and a file whose torques were
   changed after the solve (the energy balance misses a change that does no work);
+- the knot torques: each is its element's torque polynomial (Lagrange through the
+  collocation torques) at the element's end, at t = 0 the first element's at its start, as
+  the planner derives them (:func:`fivebar_pin.ocp.collocation.knot_values`); they are what
+  a result plays, samples and feeds forward, so a mismatch beyond round-off
+  (ACCEPT_KNOT_TORQUE = 1e-9 of the largest torque, at least 1e-9 N m) rejects;
 - every metric finite: a NaN or inf anywhere (e.g. a re-simulation that blew up on an
   unstable model) rejects, naming the metric.
 
@@ -83,7 +88,7 @@ import numpy as np
 
 from .disk_cache import cached_function
 from .dynamics import SymbolicDynamics
-from .ocp.collocation import lagrange_basis  # pure polynomial algebra, no package imports
+from .ocp.collocation import knot_values, lagrange_basis  # pure polynomial algebra
 
 ACCEPT_R_P = 1e-9  # [m]
 ACCEPT_R_V = 1e-9  # [m/s]
@@ -93,6 +98,9 @@ ACCEPT_ENERGY_RTOL = 0.01  # summed element energy-balance errors / integral |ta
 # [N m or N] largest |M a + C v + G - f_p - B tau - J^T lambda| at a collocation point: 1000 x
 # IPOPT's constr_viol_tol (SolverOptions, 1e-11), which holds these unscaled rows (docstring)
 ACCEPT_DYNAMICS = 1e-8
+# knot torques against the collocation torques' polynomials, relative to max(1, max |tau|):
+# the planner computes them by the same formula, so only an edit leaves more than round-off
+ACCEPT_KNOT_TORQUE = 1e-9
 
 
 def _max_abs(values: np.ndarray) -> float:
@@ -129,6 +137,7 @@ class Verification:
     resim_max_error_q: float  # [rad]
     resim_max_error_v: float  # [rad/s]
     dynamics_residual_max: float  # [N m or N] max |Eq. (7) residual| over the collocation points
+    knot_torque_mismatch_max: float  # [N m or N] max |tau_k - element polynomial at the knot|
     accepted: bool
     reasons: tuple[str, ...]
 
@@ -264,6 +273,8 @@ class Verifier:
             actuator_work_abs_J=float(np.sum(h * (np.abs(power) @ self.w))),
             resim_max_error_q=float(err[:, : self.n].max()),
             resim_max_error_v=float(err[:, self.n:].max()),
+            knot_torque_mismatch_max=_max_abs(np.asarray(tau, float)
+                                              - knot_values(self.tau_nodes, tau_points)),
             dynamics_residual_max=_max_abs(self.dynamics_residual(X, a_points, tau_points,
                                                                   lam_points)))
         # a NaN or inf anywhere rejects, naming the metric (and is not compared below: a
@@ -283,6 +294,11 @@ class Verifier:
         if check_jump and over("max_projection_jump", ACCEPT_JUMP * (1 + 1e-6)):
             # IPOPT meets the bound to ~1e-11
             reasons.append(f"projection jump {jump:.3g} > {ACCEPT_JUMP:g}")
+        if over("knot_torque_mismatch_max", ACCEPT_KNOT_TORQUE * max(1.0, _max_abs(tau_points))):
+            reasons.append(
+                f"knot torques differ from the collocation torques' polynomials by "
+                f"{metrics['knot_torque_mismatch_max']:.3g} (N m or N): the knot torques "
+                "(played, sampled, fed forward) are not the solution's")
         if over("dynamics_residual_max", ACCEPT_DYNAMICS):
             reasons.append(
                 f"dynamics residual {metrics['dynamics_residual_max']:.3g} (N m or N) > "

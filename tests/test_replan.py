@@ -220,3 +220,20 @@ def test_replan_of_a_tangent_goal_transcription_reaches_the_new_goal(fivebar, go
     np.testing.assert_allclose(result.arrays["q"][-1], cold.arrays["q"][-1], atol=1e-6)
     assert np.abs(result.arrays["q"][-1] - problem.x_goal[:4]).max() < 2e-3  # drift only
     assert planner.nlp_for(problem)[0].jac_g is planner._nlp.jac_g  # rebuilt once, reused
+
+
+def test_a_replan_with_another_objective_solves_that_objective(fivebar, goal_cfg, first,
+                                                              example1):
+    """The NLP is rebuilt when the objective (or its weights) changes: the replanned result
+    is the cold solve's of the new objective (an audit found the old objective solved)."""
+    from dataclasses import replace
+
+    planner = Replanner(first)
+    smooth = replace(example1, objective="smooth")
+    warm = planner.replan(smooth)
+    cold = plan_switch(smooth, SETTINGS, quiet=True)
+    assert warm.summary["objective"]["expression"] == "smooth"
+    assert warm.accepted and cold.accepted
+    assert warm.summary["objective"]["value"] == pytest.approx(cold.summary["objective"]["value"],
+                                                               rel=1e-6)
+    assert planner.nlp_for(smooth)[0].problem.objective == smooth.objective

@@ -19,7 +19,7 @@ import pytest
 from fivebar_pin.cli import main
 from fivebar_pin.dynamics import SymbolicDynamics
 from fivebar_pin.examples import example_configurations, load_fivebar
-from fivebar_pin.ocp.collocation import CollocationScheme, collocation
+from fivebar_pin.ocp.collocation import CollocationScheme, collocation, knot_values
 from fivebar_pin.ocp.problem import SwitchProblem
 from fivebar_pin.ocp.solve import SolverOptions
 from fivebar_pin.ocp.transcription import TranscriptionSettings
@@ -94,7 +94,9 @@ def test_a_work_free_torque_perturbation_is_rejected_by_the_dynamics_residual(
     1e-12 J), the re-simulation error grows by orders of magnitude, and the dynamics
     residual, which is the perturbation in the actuated rows, rejects it."""
     base = solved.verify(fivebar)
-    arrays = dict(solved.arrays, tau_points=work_free_torques(solved, magnitude))
+    tau_points = work_free_torques(solved, magnitude)  # and the knot torques that follow
+    arrays = dict(solved.arrays, tau_points=tau_points,
+                  tau=knot_values(collocation(CollocationScheme.RADAU, 4).tau, tau_points))
     perturbed = TrajectoryResult(arrays, dict(solved.summary))
     check = perturbed.verify(fivebar)
     assert check.energy_balance_abs_sum_J == pytest.approx(base.energy_balance_abs_sum_J,
@@ -194,3 +196,18 @@ def test_max_abs_torque_sees_a_peak_between_knots():
     points = np.array([[[0.2, -0.5], [0.3, 0.1]], [[0.4, 0.0], [0.2, 0.0]]])
     assert torque_metrics(knots)["max_abs_torque_Nm"] == [0.3, 0.2]
     assert torque_metrics(knots, points)["max_abs_torque_Nm"] == [0.4, 0.5]
+
+
+def test_knot_torques_that_are_not_the_solutions_are_rejected(solved, fivebar):
+    """The audit's edit: tau (the knot torques, played, sampled and fed forward) times 10,
+    everything else untouched: rejected, naming the knot torques; the planned result's own
+    knot torques are its polynomials' to round-off."""
+    assert solved.verify(fivebar).knot_torque_mismatch_max <= 1e-14
+    edited = TrajectoryResult(dict(solved.arrays, tau=10 * solved.arrays["tau"]),
+                              dict(solved.summary))
+    check = edited.verify(fivebar)
+    assert not check.accepted
+    assert [r for r in check.reasons if r.startswith("knot torques differ")] == \
+        [r for r in check.reasons]
+    assert check.knot_torque_mismatch_max == pytest.approx(
+        9 * np.max(np.abs(solved.arrays["tau"])), rel=1e-12)

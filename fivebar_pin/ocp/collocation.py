@@ -91,6 +91,16 @@ def lagrange_basis(nodes: np.ndarray, s: float) -> np.ndarray:
                      for j, a in enumerate(nodes)])
 
 
+def knot_values(nodes: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(N+1, m) values at the knots of quantities sampled at the collocation points (N, Nc,
+    m): each element's Lagrange polynomial through its samples at the element's end
+    (s = 1), and the first element's at its start (s = 0). The knot torques of a result."""
+    points = np.asarray(points, float)
+    start = lagrange_basis(nodes, 0.0) @ points[0]
+    ends = np.einsum("j,kjm->km", lagrange_basis(nodes, 1.0), points)
+    return np.vstack([start, ends])
+
+
 def _int_basis(n: int, s: np.ndarray) -> np.ndarray:
     """``[k, m] -> integral from 0 to s_m of P_k(2t - 1) dt`` for k < n."""
     return np.array([0.5 * L.legval(2 * s - 1, L.legint(np.eye(n)[k], lbnd=-1)) for k in range(n)])
