@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 import pinocchio as pin
 
-from .errors import ModelError
+from .errors import ModelError, ProblemError
 from .gravity import GravityChoice, default_gravity, describe
 from .formats.specs import LoopSpec, LoopType
 from .urdfplus import UrdfPlus, read_urdfplus
@@ -74,6 +74,20 @@ def _warn_ignored(path, ignored) -> None:
         warnings.warn(f"{path}: dropped as asked (ignore): {len(ignored)} element"
                       f"{'' if len(ignored) == 1 else 's'}: {listed}", IgnoredElementWarning,
                       stacklevel=3)
+
+
+def joint_vector(values, size: int, what: str) -> np.ndarray:
+    """``values`` as a new (size,) float array; ProblemError naming ``what`` unless it is a
+    1-D sequence of ``size`` real numbers (a wrong length would reach Pinocchio's C++ checks
+    or be broadcast by numpy)."""
+    try:
+        arr = np.array(values, dtype=float)
+    except (TypeError, ValueError):
+        raise ProblemError(f"{what} must be {size} numbers, got {values!r:.80}") from None
+    if arr.shape != (size,):
+        raise ProblemError(f"{what} must be {size} numbers (a 1-D array), got shape "
+                           f"{arr.shape}")
+    return arr
 
 
 class FrictionWarning(UserWarning):
@@ -343,7 +357,11 @@ def _gravity_choice(default: GravityChoice, gravity, path) -> GravityChoice:
     default named beside it), else the file's ``default``."""
     if gravity is None:
         return default
-    g = np.asarray(gravity, float)
+    try:
+        g = np.asarray(gravity, float)
+    except (TypeError, ValueError):
+        raise ModelError(f"{path}: gravity must be 3 finite numbers [m/s^2], got "
+                         f"{gravity!r:.80}") from None
     if g.shape != (3,) or not np.all(np.isfinite(g)):
         raise ModelError(f"{path}: gravity must be 3 finite numbers [m/s^2], got {gravity!r}")
     vector = (float(g[0]), float(g[1]), float(g[2]))
@@ -610,6 +628,8 @@ class Mechanism:
         default_gravity`: URDF -z, or -y when planar in the xy plane; MJCF the file's
         ``<option gravity>``). Other keyword arguments go to the reader's constructor.
         """
+        if not isinstance(path, (str, Path)) or not str(path):
+            raise ModelError(f"a model file's path (str or Path) is needed, got {path!r:.80}")
         if _root_tag(path) == "mujoco":
             return cls.from_mjcf(path, actuated=actuated, gravity=gravity, **kwargs)
         return cls.from_urdf(path, actuated=actuated, gravity=gravity, **kwargs)
@@ -804,7 +824,12 @@ class Mechanism:
     def _check_closed(self, spec: UrdfPlus, q_check, coincidence_tol) -> None:
         every = q_check is not None or coincidence_tol is not None
         tol = DEFAULT_COINCIDENCE_TOL if coincidence_tol is None else float(coincidence_tol)
-        q = self.neutral() if q_check is None else np.asarray(q_check, float)
+        q = self.neutral() if q_check is None else joint_vector(q_check, self.nv, "q_check")
+        if not np.all(np.isfinite(q)):
+            raise ModelError(f"q_check must be finite, got {q}")
+        if not tol >= 0:
+            raise ModelError(f"coincidence_tol must be >= 0 [m] (math.inf accepts any gap), "
+                             f"got {coincidence_tol!r}")
         at = f"at q = {np.array2string(q, precision=4)} (tolerance {tol:g} m)"
         old_syntax = {lc.name for lc in spec.loops if lc.element == "loop_constraint"}
         for lc in self.loops:
@@ -1032,12 +1057,12 @@ class Mechanism:
 
     def loop_gap(self, q: np.ndarray, lc: LoopConstraint) -> float:
         """Distance [m] between the origins of one loop's two frames at q."""
-        p1, p2 = self._points(np.asarray(q, float), lc)
+        p1, p2 = self._points(joint_vector(q, self.nv, "q"), lc)
         return float(np.linalg.norm(p1 - p2))
 
     def loop_residual(self, q: np.ndarray, lc: LoopConstraint) -> np.ndarray:
         """One loop's residual rows at q [m, rad]."""
-        pin.forwardKinematics(self._model, self._data, np.asarray(q, float))
+        pin.forwardKinematics(self._model, self._data, joint_vector(q, self.nv, "q"))
         return self._loop_rows_now(lc)
 
     def _loop_rows_now(self, lc: LoopConstraint) -> np.ndarray:
@@ -1047,7 +1072,7 @@ class Mechanism:
 
     def closure_residual(self, q: np.ndarray) -> np.ndarray:
         """eta(q) [m, rad]: the loops' rows, then the couplings' (paper Eq. 5)."""
-        q = np.asarray(q, float)
+        q = joint_vector(q, self.nv, "q")
         pin.forwardKinematics(self._model, self._data, q)
         rows = [self._loop_rows_now(lc) for lc in self.loops]
         rows += [np.array([cs.coefficients @ q]) for cs in self.couplings]
@@ -1080,7 +1105,7 @@ class Mechanism:
 
     def closure_jacobian(self, q: np.ndarray) -> np.ndarray:
         """J(q) = d eta / dq, shape (n_constraints, nv) [m/rad or 1]."""
-        q = np.asarray(q, float)
+        q = joint_vector(q, self.nv, "q")
         pin.computeJointJacobians(self._model, self._data, q)
         rows = [self._loop_jacobian(lc) for lc in self.loops]
         rows += [cs.coefficients[None].copy() for cs in self.couplings]
@@ -1125,7 +1150,7 @@ class Mechanism:
 
     def closure_drift(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Jdot(q, v) v [m/s^2, rad/s^2]: the closure's velocity-product acceleration."""
-        q, v = np.asarray(q, float), np.asarray(v, float)
+        q, v = joint_vector(q, self.nv, "q"), joint_vector(v, self.nv, "v")
         pin.forwardKinematics(self._model, self._data, q, v, np.zeros(self.nv))
         out = [self._loop_drift(lc) for lc in self.loops]
         out += [np.zeros(1) for _ in self.couplings]  # linear rows
@@ -1138,7 +1163,7 @@ class Mechanism:
         Returns (q, converged): converged when max |eta| < ``tol`` [m or rad] within
         ``max_iter``; not converged (and the last finite iterate) on NaN or inf.
         """
-        q = np.array(q, float)
+        q = joint_vector(q, self.nv, "q")
         for _ in range(max_iter):
             eta = self.closure_residual(q)
             if not np.all(np.isfinite(eta)):
@@ -1206,8 +1231,14 @@ class Mechanism:
             pin.initConstraintDynamics(self._model, self._data, models, datas)
             self._pin_constraints = (models, datas, pin.ProximalSettings(1e-12, 1e-8, 50))
         models, datas, settings = self._pin_constraints
-        force = (np.asarray(generalized_force, float) if generalized_force is not None
-                 else self._actuation @ np.asarray(tau, float))
-        a = pin.constraintDynamics(self._model, self._data, np.asarray(q, float),
-                                   np.asarray(v, float), force, models, datas, settings)
+        if generalized_force is not None:
+            force = joint_vector(generalized_force, self.nv, "generalized_force")
+        elif tau is not None:
+            force = self._actuation @ joint_vector(tau, self.n_actuated, "tau")
+        else:
+            raise ProblemError("forward_dynamics_pinocchio needs tau (actuated order) or "
+                               "generalized_force (nv)")
+        a = pin.constraintDynamics(self._model, self._data, joint_vector(q, self.nv, "q"),
+                                   joint_vector(v, self.nv, "v"), force, models, datas,
+                                   settings)
         return np.array(a)

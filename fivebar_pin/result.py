@@ -126,9 +126,20 @@ class TrajectoryResult:
         Piecewise-linear interpolation through the knots (their projected states and knot
         torques) and the collocation points (where a point falls on a knot time, as Radau's
         last point does, the knot's value is kept). Accelerations and loop forces exist only
-        at collocation points and are interpolated between them. Use: an initial guess on
-        another grid.
+        at collocation points and are interpolated between them. Times before t_0 or after
+        t_N take the end values (held: a guess for a longer horizon rests at the goal).
+        Use: an initial guess on another grid. ProblemError for a time that is not a finite
+        number.
         """
+        from .errors import ProblemError
+
+        try:
+            requested = np.asarray(times, float)
+        except (TypeError, ValueError):
+            raise ProblemError(f"sample: times must be numbers [s], got {times!r:.80}") from None
+        if not np.all(np.isfinite(requested)):
+            raise ProblemError("sample: times must be finite numbers [s], got "
+                               f"{np.array2string(requested[~np.isfinite(requested)][:5])}")
         arr = self.arrays
         n = arr["q"].shape[1]
         t_knots = arr["t"]
@@ -141,7 +152,7 @@ class TrajectoryResult:
         tau_p = arr["tau_points"].reshape(-1, arr["tau_points"].shape[-1])
         tau_all = np.vstack([arr["tau"], tau_p[off_knot]])
         order = np.argsort(t_all, kind="stable")
-        times = np.clip(np.asarray(times, float), t_knots[0], t_knots[-1])
+        times = np.clip(requested, t_knots[0], t_knots[-1])
 
         def interp(tt, values):
             return np.stack([np.interp(times, tt, values[:, i]) for i in range(values.shape[1])],
@@ -171,6 +182,11 @@ class TrajectoryResult:
         Returns the path written (also kept as ``self.path``). OSError (disk full,
         permission) propagates after the temporary file is removed.
         """
+        if not isinstance(path, (str, Path)) or not str(path):
+            raise ResultFileError(f"save: a file name is needed, got {path!r:.80}")
+        if Path(path).is_dir():
+            raise ResultFileError(f"save: {path} is a directory; give a file name in it "
+                                  f"(e.g. {Path(path) / 'result'})")
         target = result_path(path)
         target.parent.mkdir(parents=True, exist_ok=True)
         blob = self.to_bytes()
@@ -198,7 +214,8 @@ class TrajectoryResult:
 
     @classmethod
     def load(cls, path: str | Path) -> "TrajectoryResult":
-        """Read and check a result written by :meth:`save`.
+        """Read and check a result written by :meth:`save` (``path`` as given to save:
+        ``NAME`` finds ``NAME.npz``).
 
         Raises ResultFileError, naming the file, when it is missing, not a result file,
         from an older format, altered (its digest does not match its content), or holds
@@ -211,6 +228,8 @@ class TrajectoryResult:
                 f"summary in one file); give {path.with_suffix(SUFFIX)}")
         if path.is_dir():
             raise ResultFileError(f"{path}: is a directory, not a result file")
+        if not path.exists() and path.suffix != SUFFIX and result_path(path).exists():
+            path = result_path(path)  # the name save() was given: NAME -> NAME.npz
         if not path.exists():
             raise ResultFileError(f"{path}: no such result file")
         try:

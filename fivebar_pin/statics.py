@@ -14,7 +14,7 @@ import numpy as np
 from .assembly import Assembler, is_singular
 from .dynamics import SymbolicDynamics
 from .errors import AssemblyError, ModelError, ProblemError
-from .mechanism import Mechanism
+from .mechanism import Mechanism, joint_vector
 from .modes import GenericModes, mode_kinematics
 
 SINGULAR_RCOND = 1e-8  # assembly.singularity_measure (scaled 1 / cond) below this: singular
@@ -71,13 +71,24 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
         return redundant_statics_report(mechanism, q_actuated, q_start)
     dyn = SymbolicDynamics(mechanism)
     asm = Assembler(dyn)
-    q0 = mechanism.neutral() if q_start is None else np.asarray(q_start, float)
+    q0 = mechanism.neutral() if q_start is None else joint_vector(q_start, mechanism.nv,
+                                                                  "q_start (--branch)")
     if q_actuated is None:
         q_actuated = q0[asm.independent]
-    q_actuated = np.asarray(q_actuated, float)
+    try:
+        q_actuated = np.asarray(q_actuated, float)
+    except (TypeError, ValueError):
+        raise ProblemError(f"q_actuated (--actuated-q) must be numbers, got "
+                           f"{q_actuated!r:.60}") from None
     if q_actuated.shape != (len(asm.independent),):
         raise AssemblyError(f"--actuated-q needs {len(asm.independent)} values (joints "
-                            f"{', '.join(mechanism.actuated_joints)}), got {q_actuated.size}")
+                            f"{', '.join(mechanism.actuated_joints)}), got an array of shape "
+                            f"{q_actuated.shape}")
+    for name, values in (("q_start (--branch)", q0), ("q_actuated (--actuated-q)", q_actuated)):
+        if not np.all(np.isfinite(values)):
+            raise ProblemError(f"{name} must be finite, got {np.asarray(values).tolist()}")
+    if end_effector is not None and not isinstance(end_effector, str):
+        raise ProblemError(f"end_effector must be a frame name (str), got {end_effector!r:.60}")
     jac = mechanism.closure_jacobian(q0)
     jp = jac[:, asm.passive]
     row_scale, col_scale = mechanism.closure_scales()
