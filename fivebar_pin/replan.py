@@ -154,6 +154,18 @@ class Replanner:
     _warm: _Warm | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self):
+        if not isinstance(self.previous, TrajectoryResult):
+            raise ProblemError(f"Replanner needs a TrajectoryResult to start from, got "
+                               f"{type(self.previous).__name__}")
+        if not (isinstance(self.strategies, (tuple, list)) and self.strategies
+                and all(isinstance(s, WarmStart) for s in self.strategies)):
+            raise ProblemError(f"strategies must be a non-empty sequence of WarmStart, got "
+                               f"{self.strategies!r:.80}")
+        for name, cls in (("settings", TranscriptionSettings), ("options", SolverOptions)):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, cls):
+                raise ProblemError(f"{name} must be a {cls.__name__} or None, got "
+                                   f"{type(value).__name__}")
         if self.winding not in WINDINGS:
             raise ProblemError(f"winding must be one of {', '.join(WINDINGS)}, got "
                                f"{self.winding!r}")
@@ -202,6 +214,8 @@ class Replanner:
         """
         from .planner import package_result, plan_switch
 
+        if not isinstance(problem, SwitchProblem):
+            raise ProblemError(f"replan needs a SwitchProblem, got {type(problem).__name__}")
         t_call = time.perf_counter()
         self.previous.check_mechanism(problem.mechanism)
         if self._warm is None:

@@ -308,7 +308,11 @@ class TrajectoryResult:
         """ResultFileError unless this result was computed for ``mechanism``: the same joints,
         actuators and fingerprint (tree, inertias, closures, gravity; fivebar_pin.fingerprint)."""
         from .fingerprint import mechanism_fingerprint
+        from .mechanism import Mechanism
 
+        if not isinstance(mechanism, Mechanism):
+            raise ResultFileError(f"{self.path or 'result'}: check against a Mechanism, got "
+                                  f"{type(mechanism).__name__}")
         names = tuple(self.summary.get("joint_names", ()))
         where = f"{self.path}: " if self.path else ""
         if names != tuple(mechanism.joint_names) or \

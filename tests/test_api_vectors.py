@@ -102,3 +102,19 @@ def test_load_finds_the_name_save_was_given_and_save_refuses_a_directory(solved,
         with pytest.raises(ResultFileError, match=says):
             solved.save(bad)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dir", "ex1.npz"]
+
+
+def test_replanner_and_check_mechanism_refuse_other_types(solved, fivebar):
+    from fivebar_pin.replan import Replanner
+
+    for bad in (None, "result.npz"):
+        with pytest.raises(ProblemError, match="needs a TrajectoryResult"):
+            Replanner(bad)
+    with pytest.raises(ProblemError, match="strategies must be"):
+        Replanner(solved, strategies=None)
+    with pytest.raises(ProblemError, match="replan needs a SwitchProblem"):
+        Replanner(solved).replan(None)
+    with pytest.raises(ResultFileError, match="check against a Mechanism"):
+        solved.check_mechanism(None)
+    with pytest.raises(ResultFileError, match="check against a Mechanism"):
+        solved.verify("fivebar.urdf")
