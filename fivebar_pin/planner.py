@@ -31,7 +31,8 @@ from typing import Callable
 import numpy as np
 
 from .dynamics import SymbolicDynamics
-from .errors import FivebarPinError, ProblemError, SolveError
+from .errors import (FivebarPinError, ProblemError, SolveError, check_flag, check_integer,
+                     check_number, describe_value)
 from .fingerprint import mechanism_fingerprint
 from .evaluate import crossings, joule_energy, torque_metrics, work_between
 from .ocp.collocation import knot_values
@@ -185,6 +186,23 @@ def _same_path(guess: Guess) -> Callable:
     return lambda nlp: taskspace_guess(nlp, only=chosen.label)
 
 
+def _check_guess(g, nlp: CollocationNLP, given) -> None:
+    """ProblemError unless ``g`` (the Guess given, or what a guess callable returned) is a
+    Guess of real numbers on ``nlp``'s grid (its decision vector has nw entries)."""
+    prefix = "guess: "
+    if callable(given) and not isinstance(given, (str, Guess, TrajectoryResult)):
+        prefix = (f"guess: the callable {getattr(given, '__name__', type(given).__name__)!r} "
+                  "returned ")
+    if not isinstance(g, Guess):
+        raise ProblemError(f"{prefix}{describe_value(g)}, not a Guess")
+    w = np.asarray(g.w)
+    if w.shape != (nlp.layout.nw,) or w.dtype.kind not in "iuf":
+        raise ProblemError(f"{prefix}a Guess whose w is {describe_value(w)}, but this NLP "
+                           f"(N = {nlp.settings.N}, Nc = {nlp.settings.Nc}) has "
+                           f"{nlp.layout.nw} real decision variables (build the guess for this "
+                           "grid, or pass a TrajectoryResult to resample it)")
+
+
 class _Deadline:
     """What is left of a time limit [s] (None: no limit), as IPOPT's max_wall_time."""
 
@@ -264,7 +282,8 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
             torque) on N >= 40 elements is first solved on N/10 elements, and that solution
             warm-starts the full mesh; a task-space guess on N >= 30 elements likewise on
             N/5 (at least 8; on the 3-RRR the coarse mesh finds the lower of two local minima
-            the direct solve can end in); an int: that coarse N, for any guess; None: never.
+            the direct solve can end in); an int within 1..N-1: that coarse N, for any guess;
+            None: never.
             The fine stage starts IPOPT's barrier at ``FINE_MU_INIT`` unless
             ``options.extra`` sets ``mu_init``.
         time_limit_s: wall-clock limit [s] of the whole call (None: none); checked against
@@ -272,11 +291,31 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
             iterations would not fit), then given to IPOPT as max_wall_time.
 
     Raises:
-        ProblemError: an unknown guess name, a bad time limit, an NLP that will not fit.
+        ProblemError: an argument of the wrong type or range (naming it), an unknown guess
+            name, a guess not on this grid, a bad time limit, an NLP that will not fit.
         Interrupted: SIGINT / SIGTERM during the solve (nothing is retried).
     """
+    if not isinstance(problem, SwitchProblem):
+        raise ProblemError(f"problem must be a SwitchProblem, got {describe_value(problem)}")
+    if settings is not None and not isinstance(settings, TranscriptionSettings):
+        raise ProblemError(f"settings must be a TranscriptionSettings (or None for the "
+                           f"default), got {describe_value(settings)}")
+    if options is not None and not isinstance(options, SolverOptions):
+        raise ProblemError(f"options must be a SolverOptions (or None for the default), got "
+                           f"{describe_value(options)}")
     settings = settings or TranscriptionSettings()
     options = options or SolverOptions()
+    for name, flag in (("continuation", continuation), ("quiet", quiet),
+                       ("raise_on_failure", raise_on_failure)):
+        check_flag(name, flag)
+    if not (coarse_to_fine is None or (isinstance(coarse_to_fine, str)
+                                       and coarse_to_fine == "auto")):
+        coarse_to_fine = check_integer(
+            "coarse_to_fine", coarse_to_fine, 1, settings.N - 1,
+            what=f"'auto', None or a coarse number of elements within 1..N-1 = "
+                 f"1..{settings.N - 1} (N = {settings.N})")
+    time_limit_s = check_number("time_limit_s", time_limit_s, "positive", optional=True,
+                                what="a positive number of seconds")
     if isinstance(guess, str) and guess not in GUESS_NAMES:
         raise ProblemError(f"guess {guess!r} is not one of {', '.join(GUESS_NAMES)} (or a "
                            "Guess, a callable nlp -> Guess, or a TrajectoryResult)")
@@ -285,9 +324,6 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
                            f"got {type(guess).__name__}")
     if isinstance(guess, TrajectoryResult):
         guess.check_mechanism(problem.mechanism)
-    if time_limit_s is not None and not (np.isfinite(time_limit_s) and time_limit_s > 0):
-        raise ProblemError(f"time_limit_s must be a positive number of seconds, got "
-                           f"{time_limit_s}")
     deadline = _Deadline(time_limit_s)
     dyn = SymbolicDynamics(problem.mechanism)
     t0 = time.perf_counter()
@@ -308,6 +344,7 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
         g = taskspace_guess(nlp)
     else:
         g = _default_guess(nlp, quiet)
+    _check_guess(g, nlp, guess)
     time_guess = time.perf_counter() - t0
     _log(("guess: task-space path" if g.case == "task" else f"guess: Case {g.case}")
          + (f", arc of {np.rad2deg(g.arc_gamma_rad):.0f} deg"

@@ -17,6 +17,7 @@ relative joint angle) give damped variants.
 
 from __future__ import annotations
 
+import inspect
 import itertools
 import math
 from dataclasses import asdict, dataclass
@@ -24,8 +25,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .dynamics import SymbolicDynamics
+from .errors import (ProblemError, ResultFileError, check_flag, check_number, describe_value,
+                     is_real_number)
 from .mechanism import Mechanism
 from .evaluate import joule_energy
+from .fingerprint import mechanism_fingerprint
 from .ocp.collocation import CollocationScheme, collocation, lagrange_basis
 from .result import TrajectoryResult
 
@@ -53,12 +57,10 @@ class PIGains:
     kd: float = 0.0
 
     def __post_init__(self):
-        from .errors import ProblemError
-
-        for name in ("kp", "ki", "kd"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ProblemError(f"PI gain {name} must be a finite number >= 0, got {value!r}")
+        for name in ("kp", "ki", "kd"):  # numpy scalars are kept as plain float
+            object.__setattr__(self, name, check_number(f"PI gain {name}", getattr(self, name),
+                                                        "nonnegative",
+                                                        what="a finite number >= 0"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,7 +122,8 @@ class _Accel:
         if kind == "casadi":
             self.fun = (symbolic or SymbolicDynamics(mechanism)).forward_dynamics_generalized_fun()
         elif kind != "pinocchio":
-            raise ValueError(f"dynamics must be 'auto', 'pinocchio' or 'casadi', got {kind!r}")
+            raise ProblemError(f"dynamics must be 'auto', 'pinocchio' or 'casadi', got "
+                               f"{describe_value(kind)}")
 
     def __call__(self, q, v, f):
         if self.kind == "pinocchio":
@@ -164,6 +167,63 @@ def _reference(result: TrajectoryResult, t: float, knots: bool):
     return lagrange_basis(np.r_[0.0, c], s) @ x, lagrange_basis(c, s) @ result.tau_points[k]
 
 
+def result_joule_coefficient(result: TrajectoryResult) -> float:
+    """R/Kt^2 [W / (N m)^2] the result was planned with: ``summary["settings"]
+    ["joule_coefficient"]``, where plan_switch writes it; 1 (the documented default) for a
+    result that does not record it. ResultFileError for a recorded value that is not a
+    positive number."""
+    settings = result.summary.get("settings")
+    value = settings.get("joule_coefficient") if isinstance(settings, dict) else None
+    if value is None:
+        return 1.0
+    try:
+        return check_number("joule_coefficient", value, "positive")
+    except ProblemError:
+        where = f"{result.path}: " if getattr(result, "path", None) else ""
+        raise ResultFileError(f"{where}summary settings joule_coefficient must be a positive "
+                              f"number, got {describe_value(value)}") from None
+
+
+def _check_pair(mechanism, result) -> None:
+    """ProblemError unless mechanism is a Mechanism and result a TrajectoryResult;
+    ResultFileError unless the result was computed for this mechanism."""
+    if not isinstance(mechanism, Mechanism):
+        raise ProblemError(f"mechanism must be a Mechanism, got {describe_value(mechanism)}")
+    if not isinstance(result, TrajectoryResult):
+        raise ProblemError(f"result must be a TrajectoryResult (plan_switch(...) or "
+                           f"TrajectoryResult.load(path)), got {describe_value(result)}")
+    result.check_mechanism(mechanism)
+
+
+def _disturbance(disturbance, mechanism: Mechanism) -> np.ndarray:
+    """The constant disturbance as a new (m,) float array; ProblemError for another shape,
+    a non-numeric or complex value, NaN or inf (naming it)."""
+    m = mechanism.n_actuated
+    expected = (f"disturbance must be {m} finite torques [N m], one per actuated joint "
+                f"({', '.join(mechanism.actuated_joints)})")
+    if disturbance is None or isinstance(disturbance, (str, bytes, dict)):
+        raise ProblemError(f"{expected}, got {describe_value(disturbance)}")
+    try:
+        array = np.asarray(disturbance)
+    except (ValueError, TypeError):
+        raise ProblemError(f"{expected}, got {describe_value(disturbance)}") from None
+    if array.dtype == object and array.ndim == 1 and all(map(is_real_number, array)):
+        array = array.astype(float)
+    if array.ndim == 0:
+        raise ProblemError(f"{expected}, got the scalar {describe_value(disturbance)}")
+    if array.shape != (m,):
+        raise ProblemError(f"{expected}, got {describe_value(disturbance)}"
+                           + ("" if isinstance(disturbance, np.ndarray)
+                              else f" (shape {array.shape})"))
+    if array.dtype.kind not in "iuf":
+        raise ProblemError(f"{expected}, got values of dtype {array.dtype}: "
+                           f"{describe_value(disturbance)}")
+    array = np.array(array, dtype=float)  # a copy: the run never aliases the caller's array
+    if not np.all(np.isfinite(array)):
+        raise ProblemError(f"{expected}, got {array.tolist()} (NaN or inf)")
+    return array
+
+
 def simulate_tracking(mechanism: Mechanism, result: TrajectoryResult, disturbance,
                       gains: PIGains = PIGains(), step: float | None = None,
                       t_max: float | None = None, joint_damping: float = 0.0,
@@ -195,26 +255,64 @@ def simulate_tracking(mechanism: Mechanism, result: TrajectoryResult, disturbanc
         control, feedforward: False drops the feedback / the tau* terms (open-loop checks).
         max_substep: largest RK4 substep [s]. dwell_s: time [s] the angles must stay in the
             settling band before the run stops (default T). diverge_rad: |e| [rad] taken as
-            divergence. joule_coefficient: R/Kt^2 (default summary value or 1).
+            divergence. joule_coefficient: R/Kt^2 [W / (N m)^2] (default: the result's own,
+            summary["settings"]["joule_coefficient"], or 1 for a result that records none).
         symbolic: a SymbolicDynamics to reuse (holding torque, casadi path).
 
     Returns:
         TrackingRun; T_ss is the time after which both angles stay within +/- settle_band.
+
+    Raises:
+        ProblemError: an argument of the wrong type, shape or range (naming it): a
+            disturbance that is not m finite numbers, step, t_max, bands, max_substep or
+            diverge_rad <= 0, negative damping or dwell, a flag that is not a bool.
+        ResultFileError: ``result`` was computed for another mechanism.
     """
+    _check_pair(mechanism, result)
+    tau_d = _disturbance(disturbance, mechanism)
+    if not isinstance(gains, PIGains):
+        raise ProblemError(f"gains must be a PIGains, got {describe_value(gains)}")
+    step = check_number("step", step, "positive", optional=True, what="a positive number "
+                        "of seconds (the control step h)")
+    t_max = check_number("t_max", t_max, "positive", optional=True,
+                         what="a positive number of seconds")
+    joint_damping = check_number("joint_damping", joint_damping, "nonnegative")
+    settle_band = check_number("settle_band_deg", settle_band_deg, "positive",
+                               what="a positive angle [deg]")
+    stop_band = check_number("stop_band_deg", stop_band_deg, "positive",
+                             what="a positive angle [deg]")
+    control, feedforward = check_flag("control", control), check_flag("feedforward", feedforward)
+    max_substep = check_number("max_substep", max_substep, "positive",
+                               what="a positive number of seconds")
+    dwell_s = check_number("dwell_s", dwell_s, "nonnegative", optional=True,
+                           what="a number of seconds >= 0")
+    diverge_rad = check_number("diverge_rad", diverge_rad, "positive",
+                               what="a positive angle [rad]")
+    if not (isinstance(dynamics, str) and dynamics in ("auto", "pinocchio", "casadi")):
+        raise ProblemError(f"dynamics must be 'auto', 'pinocchio' or 'casadi', got "
+                           f"{describe_value(dynamics)}")
+    if symbolic is not None and not (isinstance(symbolic, SymbolicDynamics) and (
+            symbolic.mechanism is mechanism or mechanism_fingerprint(symbolic.mechanism)
+            == mechanism_fingerprint(mechanism))):
+        raise ProblemError("symbolic must be None or a SymbolicDynamics of this mechanism, got "
+                           + (f"one of {symbolic.mechanism.name!r}"
+                              if isinstance(symbolic, SymbolicDynamics)
+                              else describe_value(symbolic)))
+    coef = (result_joule_coefficient(result) if joule_coefficient is None else
+            check_number("joule_coefficient", joule_coefficient, "positive",
+                         what="a positive number (R/Kt^2) or None (the result's own)"))
     sym = symbolic or SymbolicDynamics(mechanism)
     accel = _Accel(mechanism, dynamics, sym)
     act, B = mechanism.actuated_indices(), mechanism.actuation_matrix
     nv, T, h_knot = mechanism.nv, float(result.t[-1]), float(result.t[1] - result.t[0])
-    h = float(step or h_knot)
+    h = h_knot if step is None else step
     t_max = 10 * T if t_max is None else t_max
     dwell = T if dwell_s is None else dwell_s
-    coef = joule_coefficient or result.summary.get("joule_coefficient", 1.0)
     n_sub = max(1, math.ceil(h / max_substep - 1e-9))
     dt, knots = h / n_sub, abs(h - h_knot) < 1e-9 * h
     x_end = np.r_[result.q[-1], result.v[-1]]
     tau_hold = sym.static_torques(np.asarray(result.q[-1]))[0]
-    tau_d = np.asarray(disturbance, float)
-    settle, stop = np.deg2rad(settle_band_deg), np.deg2rad(stop_band_deg)
+    settle, stop = np.deg2rad(settle_band), np.deg2rad(stop_band)
     q, v = project_state(mechanism, result.q[0], result.v[0])[:2]
     ts, qs, vs, taus, proj, integral = [], [], [], [], [0.0, 0.0], np.zeros(len(act))
     reason, settled, k, max_err, inside_since = "not settled by t_max", False, 0, 0.0, None
@@ -268,17 +366,24 @@ def simulate_tracking(mechanism: Mechanism, result: TrajectoryResult, disturbanc
                        joint_damping, h)
 
 
-def optimal_thermal_loss(result: TrajectoryResult, joule_coefficient: float = 1.0):
+def optimal_thermal_loss(result: TrajectoryResult, joule_coefficient: float | None = None):
     """(E*, source) [J]: summary["joule_energy_J"] if present, else the NLP objective Eq. (14)
-    recomputed from tau_points with the quadrature weights of the collocation nodes."""
+    recomputed from tau_points with the quadrature weights of the collocation nodes.
+
+    ``joule_coefficient``: R/Kt^2 [W / (N m)^2]; None: the result's own
+    (:func:`result_joule_coefficient`). Another value rescales the summary's energy."""
+    own = result_joule_coefficient(result)
+    coef = own if joule_coefficient is None else check_number(
+        "joule_coefficient", joule_coefficient, "positive",
+        what="a positive number (R/Kt^2) or None (the result's own)")
     if "joule_energy_J" in result.summary:
-        return float(result.summary["joule_energy_J"]), "summary"
+        return float(result.summary["joule_energy_J"]) * (coef / own), "summary"
     t, tau = np.asarray(result.t), np.asarray(result.tau_points)
     h = float(t[1] - t[0])
     last = (result.t_points[0, -1] - t[0]) / h  # Radau's last node is the element's end
     scheme = CollocationScheme.RADAU if abs(last - 1.0) < 1e-9 else CollocationScheme.LEGENDRE
     w = collocation(scheme, tau.shape[1]).w
-    return joule_energy(tau, h, w, joule_coefficient), "collocation quadrature of tau_points"
+    return joule_energy(tau, h, w, coef), "collocation quadrature of tau_points"
 
 
 def robustness_study(mechanism: Mechanism, result: TrajectoryResult, gains: PIGains = PIGains(),
@@ -292,12 +397,13 @@ def robustness_study(mechanism: Mechanism, result: TrajectoryResult, gains: PIGa
     :func:`simulate_tracking`. If ``runs_out`` is a dict, the :class:`TrackingRun` of each
     sign pair is stored in it (for plots, Fig. 6).
     """
-    from .errors import ProblemError
-
-    result.check_mechanism(mechanism)
+    _check_pair(mechanism, result)
+    unknown = sorted(set(kw) - _TRACKING_KEYWORDS)
+    if unknown:
+        raise ProblemError(f"robustness_study: unknown keyword argument(s) {', '.join(unknown)} "
+                           f"(simulate_tracking takes {', '.join(sorted(_TRACKING_KEYWORDS))})")
     for name, value in (("joint_damping", joint_damping), ("fraction", fraction)):
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-            raise ProblemError(f"{name} must be a finite number >= 0, got {value!r}")
+        check_number(name, value, "nonnegative", what="a finite number >= 0")
     rms = np.sqrt(np.mean(np.asarray(result.tau) ** 2, axis=0))
     if kw.get("symbolic") is None:
         kw["symbolic"] = SymbolicDynamics(mechanism)
@@ -312,8 +418,7 @@ def robustness_study(mechanism: Mechanism, result: TrajectoryResult, gains: PIGa
         runs[name] = {"settling_time_s": run.settling_time_s, "thermal_loss_J": run.thermal_loss_J,
                       "settled": run.settled, "reason": run.reason,
                       "max_tracking_error_rad": run.max_tracking_error_rad}
-    coef = kw.get("joule_coefficient") or result.summary.get("joule_coefficient", 1.0)
-    e_opt, source = optimal_thermal_loss(result, coef)
+    e_opt, source = optimal_thermal_loss(result, kw.get("joule_coefficient"))
     return {"result_accepted": result.accepted,
             "result_rejection_reasons": result.rejection_reasons,
             "runs": runs, "all_settled": all(r["settled"] for r in runs.values()),
@@ -322,3 +427,8 @@ def robustness_study(mechanism: Mechanism, result: TrajectoryResult, gains: PIGa
             "tau_rms_Nm": rms.tolist(), "gains": asdict(gains), "joint_damping": joint_damping,
             "disturbance_fraction": fraction,
             "dynamics": kw["dynamics"]}
+
+
+#: the keyword arguments robustness_study passes on to simulate_tracking
+_TRACKING_KEYWORDS = frozenset(inspect.signature(simulate_tracking).parameters) - {
+    "mechanism", "result", "disturbance", "gains", "joint_damping"}

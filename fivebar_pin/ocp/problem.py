@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ProblemError
+from ..errors import ProblemError, check_flag, check_number, describe_value, is_real_number
 from ..mechanism import Mechanism, other_indices
 from .limits import JointLimits
 from .objectives import JOULE, Objective, parse_objective
@@ -27,6 +27,33 @@ def _frozen(a) -> np.ndarray:
     out = np.array(a, dtype=float).ravel()
     out.setflags(write=False)
     return out
+
+
+def _state_vector(name: str, value, size: int) -> np.ndarray:
+    """A boundary state as a read-only float copy: a 1-D sequence of ``size`` real numbers
+    (a list, a tuple, an integer or float array); ProblemError for anything else (None, a
+    string, a dict, bools, complex numbers, a 2-D array), naming ``name`` and the value."""
+    expected = f"{name} must be a vector of 2 nv = {size} real numbers [q; v]"
+    if value is None or isinstance(value, (str, bytes, dict)):
+        raise ProblemError(f"{expected}, got {describe_value(value)}")
+    try:
+        array = np.asarray(value)
+    except (ValueError, TypeError) as exc:  # ragged nesting
+        raise ProblemError(f"{expected}, got {describe_value(value)} ({exc})") from None
+    if array.dtype == object and array.ndim == 1 and all(map(is_real_number, array)):
+        array = array.astype(float)
+    if array.ndim != 1:
+        got = (f"the scalar {describe_value(value)}" if array.ndim == 0
+               else f"an array of shape {array.shape}")
+        raise ProblemError(f"{expected}, got {got}"
+                           + (" (give it flat, not as rows)" if array.size == size else ""))
+    if array.dtype.kind not in "iuf":
+        what = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "strings"}.get(
+            array.dtype.kind, f"values of dtype {array.dtype}")
+        raise ProblemError(f"{expected}, got {what}: {describe_value(value)}")
+    if array.size != size:
+        raise ProblemError(f"{name} has {array.size} entries, expected 2 nv = {size}")
+    return _frozen(array)
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,6 +74,9 @@ class SwitchProblem:
             "joule" (default, Eq. 14), "smooth", "time", or a weighted sum "joule+0.1*time".
         horizon_bounds: (T_min, T_max) [s] when the objective leaves T free (minimum time);
             None: (0.1 T, 1.5 T), the bounds Bordalba et al. put on each free step h.
+
+    Every argument is checked: a wrong type (a string, None, a bool for a number, a complex
+    or 2-D state), shape or range is a ProblemError naming it and the value.
     """
 
     mechanism: Mechanism
@@ -62,11 +92,12 @@ class SwitchProblem:
     labels: dict = field(default_factory=dict)  # free-form provenance (example, paper q)
 
     def __post_init__(self):
+        if not isinstance(self.mechanism, Mechanism):
+            raise ProblemError(f"mechanism must be a Mechanism (Mechanism.from_file(...)), got "
+                               f"{describe_value(self.mechanism)}")
         n = self.mechanism.nv
         for name in ("x_start", "x_goal"):
-            x = _frozen(getattr(self, name))
-            if x.shape != (2 * n,):
-                raise ProblemError(f"{name} has {x.size} entries, expected 2 nv = {2 * n}")
+            x = _state_vector(name, getattr(self, name), 2 * n)
             if not np.all(np.isfinite(x)):
                 raise ProblemError(f"{name} contains NaN or inf: {x}")
             object.__setattr__(self, name, x)
@@ -75,21 +106,28 @@ class SwitchProblem:
                 raise ProblemError(
                     f"{name} is off the closure manifold by {gap:.3g} (|eta| [m] and |J v| "
                     f"[m/s], tolerance {MANIFOLD_TOL:g}); project it first")
-        if not (np.isfinite(self.horizon) and self.horizon > 0):
-            raise ProblemError(f"horizon T must be a positive number of seconds, got {self.horizon}")
-        if not (np.isfinite(self.joule_coefficient) and self.joule_coefficient > 0):
-            raise ProblemError(f"joule_coefficient must be positive, got {self.joule_coefficient}")
+        object.__setattr__(self, "horizon", check_number(
+            "horizon", self.horizon, "positive", what="a positive number of seconds (T)"))
+        object.__setattr__(self, "joule_coefficient", check_number(
+            "joule_coefficient", self.joule_coefficient, "positive",
+            what="a positive number (R/Kt^2)"))
         for name in ("torque_bound", "velocity_bound"):
-            b = getattr(self, name)
-            if b is not None and not (np.isfinite(b) and b > 0):
-                raise ProblemError(f"{name} must be positive, got {b}")
+            object.__setattr__(self, name, check_number(name, getattr(self, name), "positive",
+                                                        optional=True))
+        object.__setattr__(self, "use_model_limits",
+                           check_flag("use_model_limits", self.use_model_limits))
         object.__setattr__(self, "objective", parse_objective(self.objective))
         if self.horizon_bounds is not None:
             if not self.objective.free_time:
                 raise ProblemError("horizon_bounds (--T-bounds) bound a free horizon, and the "
                                    f"objective {str(self.objective)!r} keeps T fixed: give "
                                    "an objective with a time term (e.g. time, joule+0.1*time)")
-            lo, hi = (float(b) for b in self.horizon_bounds)
+            bounds = self.horizon_bounds
+            if isinstance(bounds, (str, bytes, dict)) or not hasattr(bounds, "__len__") or \
+                    len(bounds) != 2 or not all(map(is_real_number, bounds)):
+                raise ProblemError(f"horizon_bounds must be a pair (T_min, T_max) of numbers "
+                                   f"[s] or None, got {describe_value(bounds)}")
+            lo, hi = (float(b) for b in bounds)
             if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= self.horizon <= hi):
                 raise ProblemError(f"horizon_bounds must satisfy 0 < T_min <= T <= T_max [s], "
                                    f"got ({lo}, {hi}) with T = {self.horizon}")

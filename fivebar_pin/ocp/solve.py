@@ -22,12 +22,14 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
 
-from ..errors import Interrupted
+from ..errors import (Interrupted, ProblemError, check_flag, check_integer, check_number,
+                      describe_value, is_real_number)
 from .transcription import CollocationNLP
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -64,8 +66,12 @@ class SolverOptions:
             :data:`NUMERICAL_FAILURES` is run again from the same start with refinement
             on (``SolveOutcome.fast_step_retry`` says so), so that a numerical failure of
             the shortcut is never what the solve reports. False: refinement from the start.
-        extra: further IPOPT options, passed through unchanged (``fast_step_computation``
-            there overrides ``fast_step``, without the retry).
+        extra: further IPOPT options, name -> str, int or float (copied; numpy scalars as
+            plain numbers), passed through unchanged (``fast_step_computation`` there
+            overrides ``fast_step``, without the retry). An option IPOPT does not have, or a
+            value of the wrong type, is a ProblemError naming it when the solver is created.
+
+    Every field is checked (type and range): ProblemError (also a ValueError) naming it.
     """
 
     tol: float = 1e-8
@@ -80,30 +86,52 @@ class SolverOptions:
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        for name in ("tol", "constr_viol_tol"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
-        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, (int, np.integer)) \
-                or self.max_iter < 0:
-            raise ValueError(f"max_iter must be an integer >= 0, got {self.max_iter!r}")
-        if self.max_wall_time is not None and not (
-                isinstance(self.max_wall_time, (int, float)) and np.isfinite(self.max_wall_time)
-                and self.max_wall_time > 0):
-            raise ValueError(f"max_wall_time must be a positive number of seconds, got "
-                             f"{self.max_wall_time!r}")
-        if not isinstance(self.fast_step, bool):
-            raise ValueError(f"fast_step must be True or False, got {self.fast_step!r}")
-        if self.hessian not in ("exact", "limited-memory"):
-            raise ValueError(f"hessian must be 'exact' or 'limited-memory', got {self.hessian!r}")
-        if self.linear_solver not in ("mumps", "spral"):
-            raise ValueError(f"linear_solver must be 'mumps' or 'spral' (HSL solvers do not load "
-                             f"here), got {self.linear_solver!r}")
+        for name in ("tol", "constr_viol_tol"):  # numpy scalars are kept as plain float
+            object.__setattr__(self, name, check_number(name, getattr(self, name), "positive"))
+        object.__setattr__(self, "max_iter", check_integer("max_iter", self.max_iter, 0))
+        object.__setattr__(self, "max_wall_time", check_number(
+            "max_wall_time", self.max_wall_time, "positive", optional=True,
+            what="a positive number of seconds"))
+        for name in ("fast_step", "progress"):
+            object.__setattr__(self, name, check_flag(name, getattr(self, name)))
+        if not isinstance(self.hessian, str) or self.hessian not in ("exact", "limited-memory"):
+            raise ProblemError(f"hessian must be 'exact' or 'limited-memory', got "
+                               f"{describe_value(self.hessian)}")
+        if not isinstance(self.linear_solver, str) or self.linear_solver not in ("mumps",
+                                                                                  "spral"):
+            raise ProblemError(f"linear_solver must be 'mumps' or 'spral' (HSL solvers do not "
+                               f"load here), got {describe_value(self.linear_solver)}")
         scaling = self.objective_scaling
-        if not (scaling is None or scaling == "hessian" or (
-                isinstance(scaling, (int, float)) and np.isfinite(scaling) and scaling > 0)):
-            raise ValueError(f"objective_scaling must be 'hessian', a positive number or None, "
-                             f"got {scaling!r}")
+        if scaling is not None and not (isinstance(scaling, str) and scaling == "hessian"):
+            scaling = check_number("objective_scaling", scaling, "positive",
+                                   what="'hessian', a positive number or None")
+        object.__setattr__(self, "objective_scaling", scaling)
+        object.__setattr__(self, "extra", _checked_extra(self.extra))
+
+
+def _checked_extra(extra) -> dict:
+    """SolverOptions.extra as a new dict of IPOPT option name -> str, int or float (numpy
+    scalars as plain numbers); ProblemError for anything else, naming the entry."""
+    if not isinstance(extra, Mapping):
+        raise ProblemError(f"extra must be a mapping of IPOPT option names to values (a dict "
+                           f"such as {{'mu_init': 1e-4}}), got {describe_value(extra)}")
+    checked = {}
+    for key, value in extra.items():
+        if not isinstance(key, str) or not key:
+            raise ProblemError(f"extra: IPOPT option names must be non-empty strings, got "
+                               f"{describe_value(key)}")
+        if isinstance(value, str):
+            checked[key] = value
+        elif isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
+            checked[key] = int(value)
+        elif is_real_number(value):
+            checked[key] = float(value)
+        else:
+            hint = " (IPOPT's switches take 'yes' or 'no')" if isinstance(
+                value, (bool, np.bool_)) else ""
+            raise ProblemError(f"extra[{key!r}] must be a string, an integer or a number{hint}, "
+                               f"got {describe_value(value)}")
+    return checked
 
 
 @dataclass(frozen=True, eq=False)
@@ -254,6 +282,64 @@ def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = Solv
                    fast_step_retry=first.status)
 
 
+_CASADI_TYPES = {"is_double()": "a number", "is_int()": "an integer",
+                 "is_string()": "a string", "is_bool()": "True or False"}
+
+
+def refused_extra(extra: dict, message: str) -> ProblemError | None:
+    """The ProblemError (one line, naming the option and its value) for a solver that CasADi
+    refused to create with ``message``, when options of ``extra`` are the cause; None when
+    they are not (an internal error, re-raised as it is).
+
+    CasADi names an unknown IPOPT option ("No such IPOPT option: NAME") but not the option
+    of a value of the wrong type ("type mismatch") or of a setting IPOPT refuses ("Invalid
+    options were detected by Ipopt"): those are found by creating a solver for a one-variable
+    NLP with each option of ``extra`` alone (only when there are several)."""
+    import re
+
+    found = re.search(r"No such IPOPT option: (\S+)", message)
+    if found and found.group(1) in extra:
+        name = found.group(1)
+        return ProblemError(f"SolverOptions extra: IPOPT has no option {name!r} (given "
+                            f"{name}={extra[name]!r})")
+    if not extra:
+        return None
+    suspects = list(extra.items())
+    if len(suspects) > 1:
+        suspects = [(k, v, why) for k, v in suspects
+                    if (why := _probe_option(k, v)) is not None]
+    else:
+        suspects = [(*suspects[0], message)]
+    if not suspects:
+        return None
+    parts = []
+    for name, value, why in suspects:
+        expected = next((text for key, text in _CASADI_TYPES.items() if key in why), None)
+        if "No such IPOPT option" in why:
+            reason = "IPOPT has no such option"
+        elif expected is not None:
+            reason = f"IPOPT wants {expected} for it"
+        elif "Invalid options" in why:
+            reason = "IPOPT refuses this value (not one of the option's valid settings)"
+        else:
+            reason = why.strip().splitlines()[-1]
+        parts.append(f"{name}={value!r}: {reason}")
+    return ProblemError("SolverOptions extra: " + "; ".join(parts))
+
+
+def _probe_option(name: str, value) -> str | None:
+    """CasADi's error text for an IPOPT solver of a one-variable NLP with option ``name``
+    set to ``value`` (None: accepted)."""
+    x = ca.SX.sym("x")
+    try:
+        ca.nlpsol("probe", "ipopt", {"x": x, "f": x * x},
+                  {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                   f"ipopt.{name}": value})
+    except RuntimeError as exc:
+        return str(exc)
+    return None
+
+
 def _solve_once(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions, fast: bool,
                 label: str, lam_g0: np.ndarray | None,
                 lam_x0: np.ndarray | None) -> SolveOutcome:
@@ -286,7 +372,13 @@ def _solve_once(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions, fas
     opts["iteration_callback"] = callback
     opts.update({f"ipopt.{k}": v for k, v in options.extra.items()})
     keep_freed_memory()
-    solver = ca.nlpsol("ipopt", "ipopt", nlp.solver_nlp, opts)
+    try:
+        solver = ca.nlpsol("ipopt", "ipopt", nlp.solver_nlp, opts)
+    except RuntimeError as exc:  # an unknown IPOPT option in extra, or a value of a wrong type
+        refused = refused_extra(options.extra, str(exc))
+        if refused is None:
+            raise
+        raise refused from None
     w0 = np.clip(np.asarray(w0, float), nlp.lbw, nlp.ubw)
     start = time.perf_counter()
     with _stop_on_signals(callback):

@@ -50,6 +50,7 @@ import casadi as ca
 import numpy as np
 
 from ..dynamics import SymbolicDynamics
+from ..errors import ProblemError, check_flag, check_number, describe_value
 from ..gravity import describe as describe_gravity
 from ..verify import ACCEPT_JUMP
 from .budget import ResourceEstimate, check_budget, estimate
@@ -102,6 +103,9 @@ class TranscriptionSettings:
             Jacobian full rank. Projection method only.
         baumgarte_alpha, baumgarte_beta: Baumgarte's gains [1/s], [1/s^2] of
             J a + Jdot v + alpha J v + beta eta = 0 (Bordalba: 2 and 0.5); baumgarte only.
+
+    Every field is checked (type and range; numpy scalars are kept as plain numbers, bools
+    are not numbers): ProblemError (also a ValueError) naming it.
     """
 
     method: Method = Method.PROJECTION
@@ -117,24 +121,24 @@ class TranscriptionSettings:
     def __post_init__(self):
         for name in ("N", "Nc"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise ValueError(f"{name} must be an integer, got {value!r}")
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+                raise ProblemError(f"{name} must be an integer, got {describe_value(value)}")
+            object.__setattr__(self, name, int(value))  # numpy integers: plain int (JSON)
         if self.N < 1 or not 1 <= self.Nc <= MAX_NC:
-            raise ValueError(f"N must be >= 1 and Nc within 1..{MAX_NC}, got N={self.N}, "
-                             f"Nc={self.Nc}")
+            raise ProblemError(f"N must be >= 1 and Nc within 1..{MAX_NC}, got N={self.N}, "
+                               f"Nc={self.Nc}")
         if not isinstance(self.method, Method) or not isinstance(self.scheme, CollocationScheme):
-            raise ValueError(f"method must be a Method and scheme a CollocationScheme, got "
-                             f"{self.method!r}, {self.scheme!r}")
-        for name in ("jump_bound", "length_scale"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
+            raise ProblemError(f"method must be a Method and scheme a CollocationScheme, got "
+                               f"{self.method!r}, {self.scheme!r}")
+        for name in ("jump_bound", "length_scale"):  # numpy scalars are kept as plain float
+            object.__setattr__(self, name, check_number(name, getattr(self, name), "positive"))
+        object.__setattr__(self, "project_points", check_flag("project_points",
+                                                              self.project_points))
         if self.project_points and self.method is not Method.PROJECTION:
-            raise ValueError("project_points needs the projection method")
+            raise ProblemError("project_points needs the projection method")
         for name in ("baumgarte_alpha", "baumgarte_beta"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
+            object.__setattr__(self, name, check_number(name, getattr(self, name),
+                                                        "nonnegative"))
 
 
 @dataclass(frozen=True, eq=False)
