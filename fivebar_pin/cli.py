@@ -353,7 +353,7 @@ def cmd_switch(args) -> int:
                               args.starts, args.winding,
                               Engine(workers=args.workers, address=args.scheduler),
                               writable_directory(Path(args.store), "--store")
-                              if args.store else None)
+                              if args.store else None, retry_failed=args.retry_failed)
     wanted = result_path(out_dir / name)
     try:
         path = result.save(wanted, force=args.force)
@@ -654,6 +654,9 @@ def _add_engine_args(p, store_default: str | None = None) -> None:
                    help="per-task records (Parquet) read first: a repeated or interrupted run "
                         "recomputes nothing done" + (f" (default {store_default})"
                                                     if store_default else ""))
+    p.add_argument("--retry-failed", action="store_true",
+                   help="compute again the tasks whose record in --store is failed (by "
+                        "default they are reused, and counted as failed)")
 
 
 def _cmd_atlas(args) -> int:

@@ -10,16 +10,26 @@ For every cell (x, y) [m] of a grid and every output (working) mode of the mecha
 - ``best_mode``: the reachable mode of least holding power;
 - ``switch_energy_J``: the Joule energy [J] of the planned transfer from the atlas's start
   configuration (at rest) to the cell in that mode (an accepted :func:`plan_switch` on a
-  coarse mesh, ``AtlasSettings.N``); None where the solve is not accepted;
+  coarse mesh, ``AtlasSettings.N``); None where the solve was refused or not accepted,
+  and then ``switch_reason[mode]`` says why (a failed switch solve, counted in the stats'
+  ``switch_failed``; an unreachable mode is not a switch solve, it is counted in
+  ``unreachable``);
 - ``payback_s``: how long holding in that mode must last before switching into it pays:
   (E[m] - E[m0]) / (P[m0] - P[m]) [s], with m0 the start's own output mode at the cell (the
   no-switch alternative). 0 for m0 itself and where switching costs no more than going
-  there in m0; None where m does not save holding power or m0 / m is unreachable.
+  there in m0. None where it is not defined, and then ``payback_reason[mode]`` says which
+  case: m does not save holding power (P[m] >= P[m0]); m0 is unreachable at the cell; or a
+  switch energy it needs, E[m] or E[m0], is unknown (that switch solve failed; m0's own
+  payback is None too when E[m0] is unknown). Without switch solves
+  (``AtlasSettings.switch`` False) only m0 has a payback, 0.
 
 Each cell is one pure task (:func:`cell_task`) keyed by the SHA-256 of its inputs; records
 go to a :class:`~.store.TaskStore` (``DIR/cells/<key>.parquet``) as they finish, so an
 interrupted or repeated atlas resumes and recomputes nothing done; a cell that fails is
-recorded with its reason. The mechanism is any 2-DOF planar closed chain with mode
+recorded with its reason, reused by the next run and counted as failed there too
+(``run_atlas(retry_failed=True)``, ``atlas --retry-failed``, computes it again). The
+inputs are checked up front (ProblemError naming the argument): the start on the closure
+manifold, the grid and the settings. The mechanism is any 2-DOF planar closed chain with mode
 kinematics (:func:`fivebar_pin.modes.mode_kinematics`); the grid range defaults to the
 paper's five-bar reach and must be given for other mechanisms.
 """
@@ -28,6 +38,8 @@ from __future__ import annotations
 
 import itertools
 import json
+import os
+import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -38,7 +50,8 @@ from .engine import Engine, run_tasks, stderr_progress
 from .multistart import ModelSpec
 from .store import TaskStore, finite_or_none, task_key
 
-VERSION = 1  # of the cell record; bump when cell_task's meaning changes
+VERSION = 2  # of the cell record; bump when cell_task's meaning changes
+# 2: switch_reason and payback_reason; payback None where a switch energy it needs is unknown
 
 
 @dataclass(frozen=True)
@@ -60,6 +73,24 @@ class AtlasSettings:
     switch: bool = True
     max_iter: int = 500
     time_limit_s: float = 30.0
+
+    def __post_init__(self):
+        """ProblemError naming the field for a value no cell could use (numbers are kept
+        as plain int / float, so that the store key does not depend on their type)."""
+        from ..errors import check_flag, check_integer, check_number
+        from ..ocp.transcription import MAX_NC
+
+        for name, value in (("N", check_integer("AtlasSettings.N", self.N, 1)),
+                            ("Nc", check_integer("AtlasSettings.Nc", self.Nc, 1, MAX_NC)),
+                            ("horizon", check_number("AtlasSettings.horizon", self.horizon,
+                                                     what="a positive number of seconds")),
+                            ("switch", check_flag("AtlasSettings.switch", self.switch)),
+                            ("max_iter", check_integer("AtlasSettings.max_iter",
+                                                       self.max_iter, 0)),
+                            ("time_limit_s", check_number(
+                                "AtlasSettings.time_limit_s", self.time_limit_s,
+                                what="a positive number of seconds"))):
+            object.__setattr__(self, name, value)
 
 
 @dataclass(frozen=True)
@@ -107,6 +138,7 @@ def cell_task(task: CellTask) -> dict:
     m0 = mode_label(start_labels.working)
     point = np.array([task.x, task.y])
     reachable, power, energy, reasons, configs = {}, {}, {}, {}, {}
+    switch_reason = {}
     for mode in modes:
         label = mode_label(mode)
         q = None
@@ -133,31 +165,58 @@ def cell_task(task: CellTask) -> dict:
                 result = plan_switch(problem, settings, options=options, quiet=True,
                                      time_limit_s=task.settings.time_limit_s)
             except FivebarPinError as exc:
-                energy[label], reasons[label] = None, f"switch: {exc}"[:300]
+                energy[label] = None
+                switch_reason[label] = f"refused: {type(exc).__name__}: {exc}"[:300]
                 continue
             energy[label] = (finite_or_none(result.summary["joule_energy_J"])
                              if result.accepted else None)
-            if not result.accepted:
-                reasons[label] = "switch: " + "; ".join(result.rejection_reasons)[:300]
+            if energy[label] is None:
+                why = "; ".join(result.rejection_reasons) or (
+                    "its Joule energy is not finite" if result.accepted
+                    else result.summary.get("status", "not accepted"))
+                switch_reason[label] = f"not accepted: {why}"[:300]
     best = min((lbl for lbl in power if power[lbl] is not None), key=lambda lbl: power[lbl],
                default=None)
-    payback = {}
+    payback, payback_reason = {}, {}
     for label in power:
-        payback[label] = _payback(label, m0, power, energy)
+        payback[label], why = _payback(label, m0, power, energy, switch_reason,
+                                       task.settings.switch)
+        if why:
+            payback_reason[label] = why
     return {"x": task.x, "y": task.y, "status": "ok", "start_mode": m0,
             "reachable": reachable, "holding_power_W": power, "best_mode": best,
-            "switch_energy_J": energy, "payback_s": payback, "reasons": reasons,
+            "switch_energy_J": energy, "switch_reason": switch_reason, "payback_s": payback,
+            "payback_reason": payback_reason, "reasons": reasons,
             "time_s": time.perf_counter() - t0}
 
 
-def _payback(m, m0, power, energy):
-    if m == m0:
-        return 0.0 if power.get(m0) is not None else None
+def _payback(m, m0, power, energy, switch_reason, switched: bool = True):
+    """(payback [s] or None, None or the reason it is None): see the module docstring."""
+    def unknown(mode):
+        return (f"the switch energy into {mode} is unknown (its switch solve "
+                f"{switch_reason.get(mode, 'failed')})")
+
     p, p0 = power.get(m), power.get(m0)
+    if m == m0:
+        if p0 is None:
+            return None, f"the holding power in the start's mode {m0} is unknown"
+        if switched and energy.get(m0) is None:
+            return None, unknown(m0)
+        return 0.0, None
+    if p0 is None:
+        return None, (f"the start's mode {m0} is unreachable here (no no-switch "
+                      "alternative to compare with)")
+    if p is None:
+        return None, f"the holding power in {m} is unknown"
+    if p >= p0:
+        return None, (f"no saving: holding in {m} takes {p:.4g} W, in the start's mode {m0} "
+                      f"{p0:.4g} W")
+    if not switched:
+        return None, "no switch solves (AtlasSettings.switch False, atlas --no-switch)"
     e, e0 = energy.get(m), energy.get(m0)
-    if None in (p, p0, e, e0) or p >= p0:
-        return None
-    return max(0.0, (e - e0) / (p0 - p))
+    if e is None or e0 is None:
+        return None, "; ".join(unknown(mode) for mode, v in ((m, e), (m0, e0)) if v is None)
+    return max(0.0, (e - e0) / (p0 - p)), None
 
 
 # ---------------------------------------------------------------------- the grid
@@ -191,13 +250,90 @@ def grid_points(x_range, y_range, n: int) -> list[tuple[float, float]]:
     return [(float(x), float(y)) for y in cy for x in cx]
 
 
+def _check_range(name: str, value):
+    """None or (MIN, MAX) [m], finite, MIN < MAX, as a tuple of floats."""
+    from ..errors import ProblemError, describe_value, is_real_number
+
+    if value is None:
+        return None
+    if (isinstance(value, (str, bytes, dict)) or not hasattr(value, "__len__")
+            or len(value) != 2 or not all(map(is_real_number, value))):
+        raise ProblemError(f"{name} must be a pair (MIN, MAX) of numbers [m] or None, got "
+                           f"{describe_value(value)}")
+    lo, hi = (float(v) for v in value)
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+        raise ProblemError(f"{name} must satisfy MIN < MAX (finite, [m]), got ({lo}, {hi})")
+    return lo, hi
+
+
+def check_start(mechanism, q_start, settings: AtlasSettings | None = None) -> np.ndarray:
+    """``q_start`` as a float array, checked as :class:`~fivebar_pin.ocp.problem.SwitchProblem`
+    checks a boundary state: (nv,) finite entries, on the closure manifold within
+    MANIFOLD_TOL, within the model's limits (when ``settings`` plans switches); ProblemError
+    naming ``q_start`` otherwise (not one failed cell, or one refused switch, per cell)."""
+    from ..errors import ProblemError, describe_value
+    from ..ocp.problem import MANIFOLD_TOL, SwitchProblem
+
+    n = mechanism.nv
+    try:
+        q = np.array(q_start, dtype=float)
+    except (TypeError, ValueError):
+        q = None
+    if q is None or q.shape != (n,):
+        raise ProblemError(f"q_start must be the {n} joint coordinates of {mechanism.name} "
+                           f"(Pinocchio order), got {describe_value(q_start)}")
+    if not np.all(np.isfinite(q)):
+        raise ProblemError(f"q_start contains NaN or inf: {q.tolist()}")
+    gap = float(np.max(np.abs(mechanism.closure_residual(q)), initial=0.0))
+    if gap > MANIFOLD_TOL:
+        raise ProblemError(f"q_start is off the closure manifold by {gap:.3g} m (|eta|, "
+                           f"tolerance {MANIFOLD_TOL:g} m; angles in radians?): project it "
+                           f"first (atlas --from does), q_start = {q.tolist()}")
+    if settings is not None and settings.switch:
+        x = np.r_[q, np.zeros(n)]
+        try:  # the checks every cell's switch problem would make of its start
+            SwitchProblem(mechanism, x, x, settings.horizon)
+        except ProblemError as exc:
+            raise ProblemError(f"q_start: {exc}") from None
+    return q
+
+
 def run_atlas(mechanism, q_start: np.ndarray, n: int, store_dir: str | Path | None,
               engine: Engine, settings: AtlasSettings = AtlasSettings(),
-              x_range=None, y_range=None, quiet: bool = False) -> dict:
+              x_range=None, y_range=None, quiet: bool = False,
+              retry_failed: bool = False) -> dict:
     """Compute (or read from the store) every cell of an n x n grid; returns
-    ``{"cells": [...], "grid": {...}, "stats": {...}}`` with the cells in grid order."""
-    from ..errors import ProblemError
+    ``{"cells": [...], "grid": {...}, "stats": {...}}`` with the cells in grid order.
 
+    Stats: those of :func:`~.engine.run_tasks` (``failed`` counts every failed cell, read
+    from the store or computed; ``failed_reused`` those read from the store), and over the
+    cells: ``switch_solves`` (planned), ``switch_failed`` (refused or not accepted, each
+    with its ``switch_reason``), ``unreachable`` (cell modes without inverse kinematics).
+
+    ``retry_failed``: compute again the cells whose stored record is failed (by default
+    they are reused, as every record). ProblemError, before any work, for an argument of the
+    wrong type or range (see :func:`check_start` for ``q_start``).
+    """
+    from ..errors import ProblemError, check_flag, check_integer, describe_value
+    from ..mechanism import Mechanism
+    from .engine import Engine as EngineClass  # the class, whatever the module's name holds
+
+    if not isinstance(mechanism, Mechanism):
+        raise ProblemError(f"mechanism must be a Mechanism (Mechanism.from_file(...)), got "
+                           f"{describe_value(mechanism)}")
+    if not isinstance(settings, AtlasSettings):
+        raise ProblemError(f"settings must be an AtlasSettings, got {describe_value(settings)}")
+    if not isinstance(engine, EngineClass):
+        raise ProblemError(f"engine must be a fivebar_pin.batch.engine.Engine (e.g. "
+                           f"Engine(workers=2)), got {describe_value(engine)}")
+    n = check_integer("n (--grid)", n, 1, what="an integer >= 1 (n x n cells)")
+    check_flag("quiet", quiet)
+    check_flag("retry_failed", retry_failed)
+    if store_dir is not None and not isinstance(store_dir, (str, os.PathLike)):
+        raise ProblemError(f"store_dir must be a directory path or None, got "
+                           f"{describe_value(store_dir)}")
+    x_range, y_range = _check_range("x_range", x_range), _check_range("y_range", y_range)
+    q_start = check_start(mechanism, q_start, settings)
     if x_range is None or y_range is None:
         dx, dy = default_range(mechanism)
         x_range, y_range = x_range or dx, y_range or dy
@@ -214,33 +350,77 @@ def run_atlas(mechanism, q_start: np.ndarray, n: int, store_dir: str | Path | No
     def describe(rec):
         if rec.get("status") == "failed":
             return f"failed: {rec.get('reason', '')[:80]}"
+        failed = len(rec.get("switch_reason") or {})
         return (f"({rec['x']:.3f}, {rec['y']:.3f}) m: best mode {rec.get('best_mode')}, "
-                f"{sum(bool(v) for v in rec.get('reachable', {}).values())} modes reachable")
+                f"{sum(bool(v) for v in rec.get('reachable', {}).values())} modes reachable"
+                + (f", {failed} switch solve(s) failed" if failed else ""))
 
     progress = None if quiet else stderr_progress("cell", describe)
-    records, stats = run_tasks(cell_task, tasks, store, engine, progress, prefix="cell")
+    records, stats = run_tasks(cell_task, tasks, store, engine, progress, prefix="cell",
+                               retry_failed=retry_failed)
     cells = []
     for key, task in tasks.items():
         rec = dict(records[key])
         rec.setdefault("x", task.x)
         rec.setdefault("y", task.y)
         cells.append(rec)
+    ok = [c for c in cells if c.get("status") != "failed"]
+    stats.update(
+        switch_solves=sum(len(c.get("switch_energy_J") or {}) for c in ok),
+        switch_failed=sum(len(c.get("switch_reason") or {}) for c in ok),
+        unreachable=sum(not v for c in ok for v in (c.get("reachable") or {}).values()))
     return {"cells": cells, "grid": {"n": n, "x_range_m": list(x_range),
                                      "y_range_m": list(y_range), "settings": asdict(settings)},
             "stats": stats}
 
 
-def atlas_json(atlas: dict) -> dict:
+def atlas_json(atlas: dict, reasons: bool = False) -> dict:
     """The documented JSON: ``{"cells": [{"x", "y", "holding_power_W", "best_mode",
-    "switch_energy_J", "payback_s"}]}`` (plus status and reason of failed cells)."""
+    "switch_energy_J", "payback_s"}]}`` (plus status and reason of failed cells).
+    ``reasons`` (what ``atlas --json`` and atlas.json give): also, in the cells that have
+    any, ``switch_reason`` ({mode: why its switch solve was refused or not accepted, its
+    energy null}) and ``payback_reason`` ({mode: why its payback is null})."""
     keys = ("x", "y", "holding_power_W", "best_mode", "switch_energy_J", "payback_s")
     cells = []
     for c in atlas["cells"]:
         entry = {k: c.get(k) for k in keys}
+        for k in ("switch_reason", "payback_reason") if reasons else ():
+            if c.get(k):
+                entry[k] = c[k]
         if c.get("status") == "failed":
             entry.update(status="failed", reason=c.get("reason"))
         cells.append(entry)
     return {"cells": cells}
+
+
+def summary_lines(atlas: dict) -> list[str]:
+    """What the atlas command prints about its counts (also the page's first paragraph):
+    cells computed / from the store / failed, failed records reused, switch solves failed,
+    unreachable cell modes."""
+    st = atlas["stats"]
+    n = atlas["grid"]["n"]
+    failed = st.get("failed", 0)
+    reused_failed = st.get("failed_reused", 0)
+    retried = st.get("retried", 0)
+    head = (f"{n} x {n} cells: {st.get('computed', 0)} computed"
+            + (f" ({retried} of them failed records of the store, computed again)"
+               if retried else "")
+            + f", {st.get('reused', 0)} from the store, {failed} failed")
+    if reused_failed:
+        head += f" ({reused_failed} of them failed records reused from the store)"
+    if "switch_solves" in st and atlas["grid"]["settings"].get("switch", True):
+        head += (f"; {st['switch_solves']} switch solves, {st['switch_failed']} of them "
+                 f"failed (refused or not accepted); {st['unreachable']} cell modes "
+                 "unreachable")
+    lines = [head]
+    if reused_failed:
+        lines.append(f"the {reused_failed} failed records reused from the store were not "
+                     "computed again: --retry-failed (run_atlas(retry_failed=True)) computes "
+                     "them again")
+    if st.get("switch_failed"):
+        lines.append("each failed switch solve's reason: switch_reason of its cell in "
+                     "atlas.json (and --json)")
+    return lines
 
 
 # ---------------------------------------------------------------------- figures
@@ -260,6 +440,7 @@ def write_figures(atlas: dict, out_dir: str | Path, stem: str = "atlas") -> list
     """Heat maps (PNG and SVG) of holding power, switch energy and payback per mode and of
     the best mode, and ``<stem>.html``, one page embedding the PNGs; returns the paths."""
     import base64
+    from html import escape as html_escape
 
     import matplotlib
     matplotlib.use("Agg")
@@ -310,14 +491,12 @@ def write_figures(atlas: dict, out_dir: str | Path, stem: str = "atlas") -> list
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     save(fig, "best_mode")
-    stats = atlas.get("stats", {})
+    counts = "; ".join(summary_lines(atlas)) if "stats" in atlas else ""
     body = "".join(f'<h2>{p.stem.removeprefix(stem + "_")}</h2><img src="data:image/png;base64,'
                    f'{base64.b64encode(p.read_bytes()).decode()}">' for p in pngs)
     html = (f"<!doctype html><html><head><meta charset='utf-8'><title>Mode atlas</title>"
-            f"</head><body><h1>Mode atlas</h1><p>{g['n']} x {g['n']} cells, x "
-            f"{g['x_range_m']} m, y {g['y_range_m']} m; {stats.get('computed', 0)} computed, "
-            f"{stats.get('reused', 0)} from the store, {stats.get('failed', 0)} failed.</p>"
-            f"{body}</body></html>")
+            f"</head><body><h1>Mode atlas</h1><p>x {g['x_range_m']} m, y {g['y_range_m']} m; "
+            f"{html_escape(counts)}.</p>{body}</body></html>")
     path = out / f"{stem}.html"
     atomic_write(path, lambda f: f.write(html.encode()))
     written.append(path)
@@ -327,7 +506,10 @@ def write_figures(atlas: dict, out_dir: str | Path, stem: str = "atlas") -> list
 def cmd_atlas(args) -> int:
     """``fivebar-pin atlas``: compute (or resume) the atlas, write figures, atlas.json and
     atlas.html to ``--out``, print a summary or ``--json``. Exit 0 when every cell was
-    computed, 1 when some failed (each recorded with its reason in the store)."""
+    computed and every switch solve accepted; 1 when a cell failed (now or in a record read
+    from the store: each recorded with its reason; ``--retry-failed`` computes the failed
+    records again) or a switch solve was refused or not accepted (its reason in the cell's
+    ``switch_reason``)."""
     from ..cli import EXIT_OK, EXIT_REJECTED, _mechanism, _print_json, writable_directory
     from ..errors import ProblemError
     from ..modes import mode_kinematics
@@ -350,24 +532,28 @@ def cmd_atlas(args) -> int:
     engine = Engine(workers=args.workers, address=args.scheduler)
     atlas = run_atlas(mech, q_start, args.grid, store, engine, settings,
                       tuple(args.x_range) if args.x_range else None,
-                      tuple(args.y_range) if args.y_range else None, quiet=args.quiet)
+                      tuple(args.y_range) if args.y_range else None, quiet=args.quiet,
+                      retry_failed=bool(getattr(args, "retry_failed", False)))
     figures = write_figures(atlas, out)
-    doc = {**atlas_json(atlas), "grid": atlas["grid"], "stats": atlas["stats"]}
+    doc = {**atlas_json(atlas, reasons=True), "grid": atlas["grid"], "stats": atlas["stats"]}
     atomic_write(out / "atlas.json",
                  lambda f: f.write(json.dumps(doc, indent=1, default=json_default).encode()))
     stats = atlas["stats"]
+    head, *notes = summary_lines(atlas)
     if args.json:
-        _print_json(atlas_json(atlas))
+        _print_json(atlas_json(atlas, reasons=True))
+        for note in ([head] if stats["failed"] or stats["switch_failed"] else []) + notes:
+            print(f"fivebar-pin atlas: {note}", file=sys.stderr)
     else:
         best = {}
         for c in atlas["cells"]:
             if c.get("best_mode"):
                 best[c["best_mode"]] = best.get(c["best_mode"], 0) + 1
-        print(f"atlas       {args.grid} x {args.grid} cells: {stats['computed']} computed, "
-              f"{stats['reused']} from the store, {stats['failed']} failed, "
-              f"{stats['wall_s']:.1f} s")
+        print(f"atlas       {head}, {stats['wall_s']:.1f} s")
+        for note in notes:
+            print(f"            {note}")
         print("best mode   " + ", ".join(f"{m}: {k} cells" for m, k in sorted(best.items())))
         print(f"figures     {out / 'atlas.html'} ({len(figures) - 1} heat maps)")
         if store:
             print(f"store       {store / 'cells'}")
-    return EXIT_OK if stats["failed"] == 0 else EXIT_REJECTED
+    return EXIT_OK if stats["failed"] == 0 and stats["switch_failed"] == 0 else EXIT_REJECTED

@@ -11,10 +11,14 @@ input is one task), and collected with ``as_completed``. The engine:
   cluster works and a killed run keeps every finished task);
 - records a task that raised, or whose worker died (``KilledWorker`` after
   ``allowed_failures`` reschedulings), as ``{"status": "failed", "reason": ...}``: it is
-  never lost and never retried forever (a later run sees its record and skips it);
+  never lost and never retried forever (a later run reuses its record and counts it as
+  failed, unless ``retry_failed`` asks to compute it again);
 - prints a progress line per finished task (``progress``);
 - on KeyboardInterrupt (Ctrl-C; SIGTERM in the CLI) cancels every pending future, closes a
-  cluster it started (which ends its worker processes) and re-raises.
+  cluster it started (which ends its worker processes) and re-raises. The worker processes
+  of a LocalCluster started here ignore SIGINT (:func:`dask_setup`, run in each as a Dask
+  preload): Ctrl-C in a terminal reaches the whole process group, and the client alone
+  handles it (each worker would otherwise print a KeyboardInterrupt traceback).
 
 Workers carry no global state: a task function gets everything in its argument and builds
 what it needs; worker processes get ``FIVEBAR_PIN_THREADS=1`` and ``OMP_NUM_THREADS=1`` so
@@ -26,6 +30,7 @@ from __future__ import annotations
 import contextlib
 import gc
 import os
+import signal
 import socket
 import sys
 import time
@@ -97,6 +102,7 @@ class Engine:
                           dashboard_address=":0")
             if self.processes:
                 kwargs["env"] = dict(WORKER_ENV)
+                kwargs["preload"] = [__name__]  # dask_setup below: SIGINT ignored there
             cluster = LocalCluster(**kwargs)
             client = Client(cluster)
             try:
@@ -104,6 +110,21 @@ class Engine:
             finally:
                 client.close()
                 cluster.close()
+
+
+def dask_setup(worker) -> None:
+    """Dask preload hook, run in each worker process of a LocalCluster this module starts
+    (``preload=["fivebar_pin.batch.engine"]``): ignore SIGINT there. A terminal's Ctrl-C goes
+    to every process of the foreground group; the client handles it (cancels the futures,
+    closes the cluster, which ends the workers) and the workers need not see it. Only in the
+    process's main thread (where Python allows signal handlers), never in the client's
+    own process."""
+    import multiprocessing
+    import threading
+
+    if (multiprocessing.parent_process() is not None  # a child process (the nanny's)
+            and threading.current_thread() is threading.main_thread()):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _cannot_connect(address: str, exc: BaseException) -> ProblemError:
@@ -151,9 +172,18 @@ def failure_record(key: str, exc: BaseException) -> dict:
 
 def run_tasks(fn: Callable[[object], dict], tasks: dict[str, object], store: TaskStore | None,
               engine: Engine, progress: Callable[[str, dict, int, int], None] | None = None,
-              prefix: str = "task") -> tuple[dict[str, dict], dict]:
+              prefix: str = "task", retry_failed: bool = False,
+              ) -> tuple[dict[str, dict], dict]:
     """Run ``fn(task)`` for every ``tasks[key]`` not in ``store``; returns (records by key,
-    stats: reused, computed, failed, wall time [s]).
+    stats).
+
+    Stats: ``tasks``; ``reused`` (records read from the store) and ``computed`` (this run);
+    ``failed``, every record of status "failed" wherever it came from, split into
+    ``failed_reused`` (failed records read from the store) and ``failed_computed``;
+    ``retried`` (failed records of the store computed again, ``retry_failed``); ``wall_s``.
+
+    ``retry_failed``: compute again the tasks whose stored record is failed (by default they
+    are reused, and counted as failed, like any other record: a rerun computes nothing done).
 
     ``fn`` must be a pure module-level function of its one argument returning a
     JSON/Parquet-ready dict (its own failures, if it catches them, as
@@ -161,13 +191,21 @@ def run_tasks(fn: Callable[[object], dict], tasks: dict[str, object], store: Tas
     """
     t0 = time.perf_counter()
     records: dict[str, dict] = {}
+    retried = 0
     if store is not None:
         for key in tasks:
             rec = store.get(key)
-            if rec is not None:
-                records[key] = rec
+            if rec is None:
+                continue
+            if retry_failed and is_failed(rec):
+                retried += 1
+                continue
+            records[key] = rec
     todo = [k for k in tasks if k not in records]
-    stats = {"tasks": len(tasks), "reused": len(records), "computed": 0, "failed": 0}
+    failed_reused = sum(map(is_failed, records.values()))
+    stats = {"tasks": len(tasks), "reused": len(records), "computed": 0,
+             "failed": failed_reused, "failed_reused": failed_reused, "failed_computed": 0,
+             "retried": retried}
     if todo:
         from distributed import as_completed
 
@@ -189,7 +227,8 @@ def run_tasks(fn: Callable[[object], dict], tasks: dict[str, object], store: Tas
                         store.put(key, record)
                     records[key] = record
                     stats["computed"] += 1
-                    stats["failed"] += record.get("status") == "failed"
+                    stats["failed"] += is_failed(record)
+                    stats["failed_computed"] += is_failed(record)
                     if progress is not None:
                         progress(key, record, stats["reused"] + stats["computed"], len(tasks))
             except KeyboardInterrupt:
@@ -197,6 +236,11 @@ def run_tasks(fn: Callable[[object], dict], tasks: dict[str, object], store: Tas
                 raise
     stats["wall_s"] = time.perf_counter() - t0
     return records, stats
+
+
+def is_failed(record: dict) -> bool:
+    """A record of a task that failed (raised, or its worker died): status "failed"."""
+    return record.get("status") == "failed"
 
 
 def stderr_progress(what: str, describe: Callable[[dict], str]):

@@ -19,8 +19,11 @@ reaches the paper's 0.1126 J where the default (scaled) ends at 0.1322 J; Exampl
 with A0 one turn further (A0+2pi) costs 0.0029 J against 0.1601 J.
 
 Each start is a pure task (:func:`solve_start`) keyed by the SHA-256 of its inputs (model
-file and fingerprint, boundary states, mesh, guess, options); its record holds the result
-file's bytes, so a store (``--store DIR``) lets a repeated run reuse every finished start.
+file and fingerprint, boundary states, the objective with its exact weights, mesh, guess,
+every SolverOptions field); its record holds the result file's bytes, so a store
+(``--store DIR``) lets a repeated run reuse every finished start. A failed start's record
+is reused too (and counted in the ``multistart`` entry's ``failed_reused``) unless
+``retry_failed``.
 """
 
 from __future__ import annotations
@@ -151,19 +154,45 @@ class Start:
 
 @dataclass(frozen=True)
 class StartTask:
-    """Everything :func:`solve_start` needs (its key is the hash of all of it)."""
+    """Everything :func:`solve_start` needs (its key is the hash of all of it).
+
+    ``options``: the caller's :class:`~fivebar_pin.ocp.solve.SolverOptions` as plain data
+    (:func:`options_dict`: every field but ``progress`` and ``objective_scaling``, which
+    each start sets itself), so every option reaches the start's solve and the store key.
+    """
 
     model: ModelSpec
     problem: ProblemSpec
     settings: dict
     start: Start
-    max_iter: int = 3000
+    options: dict = field(default_factory=lambda: options_dict(None))
     time_limit_s: float = DEFAULT_TIME_LIMIT_S
-    fast_step: bool = True  # SolverOptions.fast_step (False: IPOPT's KKT refinement always)
-    version: int = field(default=1)  # bump when solve_start's meaning changes
+    version: int = field(default=2)  # bump when solve_start's meaning changes
 
     def key(self) -> str:
         return task_key(self)
+
+
+_PER_START = ("progress", "objective_scaling")  # SolverOptions fields a start sets itself
+
+
+def options_dict(options) -> dict:
+    """SolverOptions (None: the default) -> plain data of every field but ``progress`` and
+    ``objective_scaling`` (:class:`StartTask`)."""
+    from ..ocp.solve import SolverOptions
+
+    options = SolverOptions() if options is None else options
+    return {f.name: getattr(options, f.name) for f in fields(options)
+            if f.name not in _PER_START} | {"extra": dict(options.extra)}
+
+
+def start_options(task: "StartTask"):
+    """The SolverOptions a start solves with: the task's options, no progress output, the
+    start's objective scaling."""
+    from ..ocp.solve import SolverOptions
+
+    return SolverOptions(**task.options, progress=False,
+                         objective_scaling=task.start.objective_scaling)
 
 
 def _settings_dict(settings) -> dict:
@@ -259,7 +288,6 @@ def solve_start(task: StartTask) -> dict:
     b"" if there is none).
     """
     from ..errors import AssemblyError, FivebarPinError
-    from ..ocp.solve import SolverOptions
     from ..planner import plan_switch
 
     t0 = time.perf_counter()
@@ -275,9 +303,7 @@ def solve_start(task: StartTask) -> dict:
             x_goal[:n] += np.asarray(start.goal_shift)
         problem = task.problem.build(mech, x_goal)
         settings = _settings(task.settings)
-        options = SolverOptions(max_iter=task.max_iter, progress=False,
-                                objective_scaling=start.objective_scaling,
-                                fast_step=task.fast_step)
+        options = start_options(task)
         kw = dict(options=options, quiet=True, time_limit_s=task.time_limit_s)
         if start.guess in ("arc+", "arc-"):
             result = plan_switch(problem, settings, _signed_arcs(1 if start.guess == "arc+"
@@ -289,9 +315,13 @@ def solve_start(task: StartTask) -> dict:
                                  **kw)
             result = plan_switch(problem, settings, coarse, coarse_to_fine=None, **kw)
         else:
+            # a "coarse" mesh no coarser than the fine one (case2-N10 on N = 10, portfolios of
+            # small N): solved directly, as plan_switch takes only a coarse N within 1..N-1
+            coarse = ("auto" if not start.coarse else
+                      start.coarse if start.coarse < settings.N else None)
             try:
-                result = plan_switch(problem, settings, start.guess,
-                                     coarse_to_fine=start.coarse or "auto", **kw)
+                result = plan_switch(problem, settings, start.guess, coarse_to_fine=coarse,
+                                     **kw)
             except AssemblyError as exc:  # "auto": no Case I arc assembles -> Case II
                 if start.guess != "auto":
                     raise
@@ -331,20 +361,36 @@ def _describe(record: dict) -> str:
 
 
 def multistart(problem, settings, k: int, engine: Engine | None = None,
-               store_dir: str | Path | None = None, max_iter: int = 3000,
+               store_dir: str | Path | None = None, max_iter: int | None = None,
                time_limit_s: float = DEFAULT_TIME_LIMIT_S, quiet: bool = False,
-               fast_step: bool = True):
+               fast_step: bool | None = None, options=None, retry_failed: bool = False):
     """Solve the first ``k`` starts of :func:`portfolio` in parallel; the least accepted
     Joule energy wins (if none is accepted: the least objective among the solved, else the
     first start), returned as a TrajectoryResult whose summary's ``multistart`` entry lists
-    every start (label, status, accepted, Joule energy, iterations, time, reason).
+    every start (label, status, accepted, Joule energy, iterations, time, reason) and the
+    store's counts (reused, computed, failed, failed_reused, failed_computed, retried).
+
+    ``options``: the SolverOptions of every start (None: the default), all of its fields
+    but ``objective_scaling`` (each start's own) and ``progress`` (off); ``max_iter`` and
+    ``fast_step``, if given, replace the options' own. ``retry_failed``: compute again the
+    starts whose stored record is failed (by default they are reused).
 
     Raises Interrupted / KeyboardInterrupt after cancelling the pending starts.
     """
     from ..errors import ProblemError
+    from ..ocp.solve import SolverOptions
 
-    if k < 1:
-        raise ProblemError(f"--starts must be >= 1, got {k}")
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+        raise ProblemError(f"starts (--starts) must be an integer >= 1, got {k!r}")
+    if options is not None and not isinstance(options, SolverOptions):
+        raise ProblemError(f"options must be a SolverOptions (or None for the default), got "
+                           f"{options!r}")
+    options = options or SolverOptions()
+    if max_iter is not None:
+        options = replace(options, max_iter=max_iter)
+    if fast_step is not None:
+        options = replace(options, fast_step=fast_step)
+    k = int(k)
     starts = portfolio(problem, k, settings.N)
     engine = engine or Engine()
     try:
@@ -354,15 +400,20 @@ def multistart(problem, settings, k: int, engine: Engine | None = None,
     spec = ProblemSpec.of(problem)
     tasks = {}
     for st in starts:
-        task = StartTask(model, spec, _settings_dict(settings), st, max_iter, time_limit_s,
-                         fast_step)
+        task = StartTask(model, spec, _settings_dict(settings), st, options_dict(options),
+                         time_limit_s)
         tasks[task.key()] = task
     store = TaskStore(store_dir, "starts") if store_dir is not None else None
     progress = None if quiet else stderr_progress("start", _describe)
     if not quiet:
         where = engine.address or f"{engine.workers or os.cpu_count()} local worker(s)"
         print(f"multi-start: {len(tasks)} starts on {where}", file=sys.stderr, flush=True)
-    records, stats = run_tasks(solve_start, tasks, store, engine, progress, prefix="start")
+    records, stats = run_tasks(solve_start, tasks, store, engine, progress, prefix="start",
+                               retry_failed=bool(retry_failed))
+    if stats["failed_reused"] and not quiet:
+        print(f"multi-start: {stats['failed_reused']} failed start record(s) reused from the "
+              "store, not computed again (retry_failed / --retry-failed computes them again)",
+              file=sys.stderr, flush=True)
     ordered = [dict(records[key], label=records[key].get("label") or task.start.label)
                for key, task in tasks.items()]
     accepted = [r for r in ordered if r.get("accepted") and r.get("joule_energy_J") is not None]
@@ -388,16 +439,38 @@ def multistart(problem, settings, k: int, engine: Engine | None = None,
 def plan_with_starts(problem, settings, guess="auto", options=None, quiet: bool = False,
                      time_limit_s: float | None = None, starts: int = 1,
                      winding: str = "as-given", engine: Engine | None = None,
-                     store_dir: str | Path | None = None):
+                     store_dir: str | Path | None = None, retry_failed: bool = False):
     """What ``fivebar-pin switch`` runs: the goal's winding (``winding``, one of
     :data:`~.winding.WINDING_CHOICES`), then one :func:`plan_switch` (``starts == 1``) or a
-    :func:`multistart` of ``starts`` starts. The summary's ``winding`` entry says which
-    representation was used and how far the goal's angles moved [rad]. ``time_limit_s``:
-    the one planning's limit, or each start's (None: :data:`DEFAULT_TIME_LIMIT_S`)."""
+    :func:`multistart` of ``starts`` starts (an int >= 1), each solved with ``options``
+    (every field; the objective scaling is the portfolio's). The summary's ``winding`` entry
+    says which representation was used and how far the goal's angles moved [rad].
+    ``time_limit_s``: the one planning's limit, or each start's (None:
+    :data:`DEFAULT_TIME_LIMIT_S`). ``retry_failed``: with a store, compute again the starts
+    whose stored record is failed (:func:`multistart`)."""
     from ..errors import ProblemError
+    from ..ocp.solve import SolverOptions
+    from ..ocp.transcription import TranscriptionSettings
     from ..planner import plan_switch
     from ..result import TrajectoryResult
 
+    if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
+        raise ProblemError(f"starts (--starts) must be an integer >= 1, got {starts!r}")
+    starts = int(starts)
+    if not isinstance(retry_failed, bool):
+        raise ProblemError(f"retry_failed must be True or False, got {retry_failed!r}")
+    if starts > 1:
+        if settings is None:
+            settings = TranscriptionSettings()
+        if not isinstance(settings, TranscriptionSettings):
+            raise ProblemError(f"settings must be a TranscriptionSettings (or None for the "
+                               f"default), got {settings!r}")
+        if options is not None and not isinstance(options, SolverOptions):
+            raise ProblemError(f"options must be a SolverOptions (or None for the default), "
+                               f"got {options!r}")
+        if engine is not None and not isinstance(engine, Engine):
+            raise ProblemError(f"engine must be a fivebar_pin.batch.engine.Engine (or None "
+                               f"for local workers), got {engine!r}")
     n = problem.mechanism.nv
     end = None
     if isinstance(guess, TrajectoryResult):
@@ -417,9 +490,8 @@ def plan_with_starts(problem, settings, guess="auto", options=None, quiet: bool 
                                "portfolio has scaled and unscaled starts); drop "
                                "--objective-scaling")
         result = multistart(problem, settings, starts, engine, store_dir,
-                            max_iter=(options.max_iter if options else 3000),
                             time_limit_s=time_limit_s or DEFAULT_TIME_LIMIT_S, quiet=quiet,
-                            fast_step=options.fast_step if options else True)
+                            options=options, retry_failed=retry_failed)
     else:
         result = plan_switch(problem, settings, guess=guess, options=options, quiet=quiet,
                              time_limit_s=time_limit_s)

@@ -70,7 +70,8 @@ def available_memory_bytes() -> float | None:
 def check_budget(est: ResourceEstimate, time_limit_s: float | None = None,
                  memory_bytes: float | None = None) -> None:
     """ProblemError, saying what would fit, if the NLP would not fit in memory or if its first
-    MIN_ITERATIONS IPOPT iterations would not fit in ``time_limit_s``.
+    MIN_ITERATIONS IPOPT iterations would not fit in ``time_limit_s``, the time left of the
+    caller's limit [s] (<= 0: spent already; the message says so, not "a limit of -0.1 s").
 
     ``memory_bytes``: the memory it may use (default MEMORY_FRACTION of what is available).
     """
@@ -84,8 +85,17 @@ def check_budget(est: ResourceEstimate, time_limit_s: float | None = None,
             f"({est.nonzeros:,} derivative nonzeros), more than the {memory_bytes / gib:.1f} GiB "
             f"this machine can give it now: use N <= {est.largest_N(memory_bytes=memory_bytes)}")
     if time_limit_s is not None and MIN_ITERATIONS * est.iteration_s > time_limit_s:
+        # time_limit_s is the time LEFT of the caller's limit (plan_switch passes what its
+        # deadline has left once the dynamics and the element functions are built), so it is
+        # named as that, and it can be spent already (<= 0): then no smaller N would help
+        first = (f"N = {est.N} elements: one IPOPT iteration would take about "
+                 f"{est.iteration_s:.3g} s, so even {MIN_ITERATIONS} iterations (about "
+                 f"{MIN_ITERATIONS * est.iteration_s:.3g} s)")
+        if time_limit_s <= 0:
+            raise ProblemError(
+                f"{first} could not run: the time limit was used up before the NLP was "
+                f"assembled ({-time_limit_s:.3g} s past it): give a larger time limit "
+                "(--time-limit)")
         raise ProblemError(
-            f"N = {est.N} elements: one IPOPT iteration would take about {est.iteration_s:.3g} s, "
-            f"so even {MIN_ITERATIONS} iterations would exceed the time limit of "
-            f"{time_limit_s:g} s: use N <= {est.largest_N(seconds=time_limit_s)} or a larger "
-            "time limit (--time-limit)")
+            f"{first} would not fit in the {time_limit_s:.3g} s left of the time limit: use "
+            f"N <= {est.largest_N(seconds=time_limit_s)} or a larger time limit (--time-limit)")

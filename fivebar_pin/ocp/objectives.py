@@ -160,7 +160,20 @@ class Objective:
         return [(OBJECTIVES[n](), w) for n, w in self.terms]
 
     def __str__(self) -> str:
-        return "+".join(n if w == 1.0 else f"{w:g}*{n}" for n, w in self.terms)
+        """The text :func:`parse_objective` reads back to this objective exactly
+        (``parse_objective(str(obj)) == obj``): each weight in its shortest form that
+        round-trips ("0.1", "2", "0.1234567", "1e-12"), weight 1 left out."""
+        return "+".join(n if w == 1.0 else f"{_weight_text(w)}*{n}" for n, w in self.terms)
+
+
+def _weight_text(weight: float) -> str:
+    """``weight`` as text that reads back as the same float: %g where that is exact (2, 0.1),
+    else the shortest round-trip repr (0.1234567, 1.0000001); an exponent without its "+"
+    (1e20, not 1e+20), since "+" separates the terms of an objective."""
+    text = f"{weight:g}"
+    if float(text) != weight:
+        text = repr(weight)
+    return text.replace("e+", "e")
 
 
 JOULE = Objective()
