@@ -31,8 +31,8 @@ from typing import Callable
 import numpy as np
 
 from .dynamics import SymbolicDynamics
-from .errors import (FivebarPinError, ProblemError, SolveError, check_flag, check_integer,
-                     check_number, describe_value)
+from .checks import check_flag, check_integer, check_number, describe_value
+from .errors import FivebarPinError, ProblemError, SolveError
 from .fingerprint import mechanism_fingerprint
 from .evaluate import crossings, joule_energy, torque_metrics, work_between
 from .ocp.collocation import knot_values

@@ -25,8 +25,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .dynamics import SymbolicDynamics
-from .errors import (ProblemError, ResultFileError, check_flag, check_number, describe_value,
-                     is_real_number)
+from .checks import check_flag, check_number, describe_value, is_real_number
+from .errors import ProblemError, ResultFileError
 from .mechanism import Mechanism
 from .evaluate import joule_energy
 from .fingerprint import mechanism_fingerprint

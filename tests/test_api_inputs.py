@@ -14,8 +14,8 @@ import contextlib
 import numpy as np
 import pytest
 
-from fivebar_pin.errors import (FivebarPinError, ProblemError, ResultFileError, check_flag,
-                                check_integer, check_number, describe_value)
+from fivebar_pin.checks import check_flag, check_integer, check_number, describe_value
+from fivebar_pin.errors import FivebarPinError, ProblemError, ResultFileError
 from fivebar_pin.examples import example_configurations
 from fivebar_pin.mechanism import Mechanism
 from fivebar_pin.ocp.guess import Guess

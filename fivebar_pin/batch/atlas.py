@@ -77,7 +77,7 @@ class AtlasSettings:
     def __post_init__(self):
         """ProblemError naming the field for a value no cell could use (numbers are kept
         as plain int / float, so that the store key does not depend on their type)."""
-        from ..errors import check_flag, check_integer, check_number
+        from ..checks import check_flag, check_integer, check_number
         from ..ocp.transcription import MAX_NC
 
         for name, value in (("N", check_integer("AtlasSettings.N", self.N, 1)),
@@ -252,7 +252,8 @@ def grid_points(x_range, y_range, n: int) -> list[tuple[float, float]]:
 
 def _check_range(name: str, value):
     """None or (MIN, MAX) [m], finite, MIN < MAX, as a tuple of floats."""
-    from ..errors import ProblemError, describe_value, is_real_number
+    from ..checks import describe_value, is_real_number
+    from ..errors import ProblemError
 
     if value is None:
         return None
@@ -271,7 +272,8 @@ def check_start(mechanism, q_start, settings: AtlasSettings | None = None) -> np
     checks a boundary state: (nv,) finite entries, on the closure manifold within
     MANIFOLD_TOL, within the model's limits (when ``settings`` plans switches); ProblemError
     naming ``q_start`` otherwise (not one failed cell, or one refused switch, per cell)."""
-    from ..errors import ProblemError, describe_value
+    from ..checks import describe_value
+    from ..errors import ProblemError
     from ..ocp.problem import MANIFOLD_TOL, SwitchProblem
 
     n = mechanism.nv
@@ -314,7 +316,8 @@ def run_atlas(mechanism, q_start: np.ndarray, n: int, store_dir: str | Path | No
     they are reused, as every record). ProblemError, before any work, for an argument of the
     wrong type or range (see :func:`check_start` for ``q_start``).
     """
-    from ..errors import ProblemError, check_flag, check_integer, describe_value
+    from ..checks import check_flag, check_integer, describe_value
+    from ..errors import ProblemError
     from ..mechanism import Mechanism
     from .engine import Engine as EngineClass  # the class, whatever the module's name holds
 

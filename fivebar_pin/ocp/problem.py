@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ProblemError, check_flag, check_number, describe_value, is_real_number
+from ..checks import check_flag, check_number, describe_value, is_real_number
+from ..errors import ProblemError
 from ..mechanism import Mechanism, other_indices
 from .limits import JointLimits
 from .objectives import JOULE, Objective, parse_objective

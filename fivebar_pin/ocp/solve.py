@@ -28,8 +28,8 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from ..errors import (Interrupted, ProblemError, check_flag, check_integer, check_number,
-                      describe_value, is_real_number)
+from ..checks import check_flag, check_integer, check_number, describe_value, is_real_number
+from ..errors import Interrupted, ProblemError
 from .transcription import CollocationNLP
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")

@@ -50,7 +50,8 @@ import casadi as ca
 import numpy as np
 
 from ..dynamics import SymbolicDynamics
-from ..errors import ProblemError, check_flag, check_number, describe_value
+from ..checks import check_flag, check_number, describe_value
+from ..errors import ProblemError
 from ..gravity import describe as describe_gravity
 from ..verify import ACCEPT_JUMP
 from .budget import ResourceEstimate, check_budget, estimate
