@@ -93,3 +93,15 @@ def describe_value(value, limit: int = 80) -> str:
     if type(value) in (str, int, float, bool, type(None)):
         return text
     return f"{text} ({type(value).__name__})"
+
+
+def check_instance(name: str, value, cls, *, optional: bool = False,
+                   what: str | None = None):
+    """``value`` unchanged if it is a ``cls`` (or None with ``optional``); ProblemError
+    otherwise, ``{name} must be {what}, got {describe_value(value)}``, ``what`` by default
+    "a CLS" (plus " (or None for the default)" when ``optional``)."""
+    if isinstance(value, cls) or (optional and value is None):
+        return value
+    if what is None:
+        what = f"a {cls.__name__}" + (" (or None for the default)" if optional else "")
+    raise ProblemError(f"{name} must be {what}, got {describe_value(value)}")

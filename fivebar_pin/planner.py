@@ -31,7 +31,7 @@ from typing import Callable
 import numpy as np
 
 from .dynamics import SymbolicDynamics
-from .checks import check_flag, check_integer, check_number, describe_value
+from .checks import check_flag, check_instance, check_integer, check_number, describe_value
 from .errors import FivebarPinError, ProblemError, SolveError
 from .fingerprint import mechanism_fingerprint
 from .evaluate import crossings, joule_energy, torque_metrics, work_between
@@ -295,14 +295,9 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
             name, a guess not on this grid, a bad time limit, an NLP that will not fit.
         Interrupted: SIGINT / SIGTERM during the solve (nothing is retried).
     """
-    if not isinstance(problem, SwitchProblem):
-        raise ProblemError(f"problem must be a SwitchProblem, got {describe_value(problem)}")
-    if settings is not None and not isinstance(settings, TranscriptionSettings):
-        raise ProblemError(f"settings must be a TranscriptionSettings (or None for the "
-                           f"default), got {describe_value(settings)}")
-    if options is not None and not isinstance(options, SolverOptions):
-        raise ProblemError(f"options must be a SolverOptions (or None for the default), got "
-                           f"{describe_value(options)}")
+    check_instance("problem", problem, SwitchProblem)
+    check_instance("settings", settings, TranscriptionSettings, optional=True)
+    check_instance("options", options, SolverOptions, optional=True)
     settings = settings or TranscriptionSettings()
     options = options or SolverOptions()
     for name, flag in (("continuation", continuation), ("quiet", quiet),

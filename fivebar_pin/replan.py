@@ -46,6 +46,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .batch.winding import nearest_winding
+from .checks import check_instance
 from .dynamics import SymbolicDynamics
 from .errors import ProblemError, SolveError
 from .ocp.collocation import CollocationScheme
@@ -161,11 +162,8 @@ class Replanner:
                 and all(isinstance(s, WarmStart) for s in self.strategies)):
             raise ProblemError(f"strategies must be a non-empty sequence of WarmStart, got "
                                f"{self.strategies!r:.80}")
-        for name, cls in (("settings", TranscriptionSettings), ("options", SolverOptions)):
-            value = getattr(self, name)
-            if value is not None and not isinstance(value, cls):
-                raise ProblemError(f"{name} must be a {cls.__name__} or None, got "
-                                   f"{type(value).__name__}")
+        check_instance("settings", self.settings, TranscriptionSettings, optional=True)
+        check_instance("options", self.options, SolverOptions, optional=True)
         if self.winding not in WINDINGS:
             raise ProblemError(f"winding must be one of {', '.join(WINDINGS)}, got "
                                f"{self.winding!r}")

@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .dynamics import SymbolicDynamics
-from .checks import check_flag, check_number, describe_value, is_real_number
+from .checks import check_flag, check_instance, check_number, describe_value, is_real_number
 from .errors import ProblemError, ResultFileError
 from .mechanism import Mechanism
 from .evaluate import joule_energy
@@ -187,11 +187,9 @@ def result_joule_coefficient(result: TrajectoryResult) -> float:
 def _check_pair(mechanism, result) -> None:
     """ProblemError unless mechanism is a Mechanism and result a TrajectoryResult;
     ResultFileError unless the result was computed for this mechanism."""
-    if not isinstance(mechanism, Mechanism):
-        raise ProblemError(f"mechanism must be a Mechanism, got {describe_value(mechanism)}")
-    if not isinstance(result, TrajectoryResult):
-        raise ProblemError(f"result must be a TrajectoryResult (plan_switch(...) or "
-                           f"TrajectoryResult.load(path)), got {describe_value(result)}")
+    check_instance("mechanism", mechanism, Mechanism)
+    check_instance("result", result, TrajectoryResult, what="a TrajectoryResult "
+                   "(plan_switch(...) or TrajectoryResult.load(path))")
     result.check_mechanism(mechanism)
 
 
@@ -270,8 +268,7 @@ def simulate_tracking(mechanism: Mechanism, result: TrajectoryResult, disturbanc
     """
     _check_pair(mechanism, result)
     tau_d = _disturbance(disturbance, mechanism)
-    if not isinstance(gains, PIGains):
-        raise ProblemError(f"gains must be a PIGains, got {describe_value(gains)}")
+    check_instance("gains", gains, PIGains)
     step = check_number("step", step, "positive", optional=True, what="a positive number "
                         "of seconds (the control step h)")
     t_max = check_number("t_max", t_max, "positive", optional=True,

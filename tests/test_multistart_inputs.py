@@ -23,6 +23,7 @@ from fivebar_pin.ocp.objectives import Objective, parse_objective
 from fivebar_pin.ocp.problem import SwitchProblem
 from fivebar_pin.ocp.solve import SolverOptions
 from fivebar_pin.ocp.transcription import TranscriptionSettings
+from test_multistart import _fails  # the task that always fails, shared
 
 THREADS = Engine(workers=1, processes=False)
 S10 = TranscriptionSettings(N=10)
@@ -123,12 +124,6 @@ def test_the_workers_solve_the_exact_objective_under_its_own_key(fivebar):
     model, settings = ModelSpec.of(fivebar), _settings_dict(S10)
     assert StartTask(model, spec_a, settings, Start("auto")).key() != \
         StartTask(model, spec_b, settings, Start("auto")).key()
-
-
-def _fails(task):
-    if task == "boom":
-        raise RuntimeError("this task always fails")
-    return {"status": "ok", "value": task}
 
 
 def test_reused_failed_records_are_counted_and_retried_on_request(tmp_path):

@@ -316,19 +316,16 @@ def run_atlas(mechanism, q_start: np.ndarray, n: int, store_dir: str | Path | No
     they are reused, as every record). ProblemError, before any work, for an argument of the
     wrong type or range (see :func:`check_start` for ``q_start``).
     """
-    from ..checks import check_flag, check_integer, describe_value
+    from ..checks import check_flag, check_instance, check_integer, describe_value
     from ..errors import ProblemError
     from ..mechanism import Mechanism
     from .engine import Engine as EngineClass  # the class, whatever the module's name holds
 
-    if not isinstance(mechanism, Mechanism):
-        raise ProblemError(f"mechanism must be a Mechanism (Mechanism.from_file(...)), got "
-                           f"{describe_value(mechanism)}")
-    if not isinstance(settings, AtlasSettings):
-        raise ProblemError(f"settings must be an AtlasSettings, got {describe_value(settings)}")
-    if not isinstance(engine, EngineClass):
-        raise ProblemError(f"engine must be a fivebar_pin.batch.engine.Engine (e.g. "
-                           f"Engine(workers=2)), got {describe_value(engine)}")
+    check_instance("mechanism", mechanism, Mechanism,
+                   what="a Mechanism (Mechanism.from_file(...))")
+    check_instance("settings", settings, AtlasSettings, what="an AtlasSettings")
+    check_instance("engine", engine, EngineClass,
+                   what="a fivebar_pin.batch.engine.Engine (e.g. Engine(workers=2))")
     n = check_integer("n (--grid)", n, 1, what="an integer >= 1 (n x n cells)")
     check_flag("quiet", quiet)
     check_flag("retry_failed", retry_failed)

@@ -377,14 +377,12 @@ def multistart(problem, settings, k: int, engine: Engine | None = None,
 
     Raises Interrupted / KeyboardInterrupt after cancelling the pending starts.
     """
+    from ..checks import check_instance, check_integer
     from ..errors import ProblemError
     from ..ocp.solve import SolverOptions
 
-    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
-        raise ProblemError(f"starts (--starts) must be an integer >= 1, got {k!r}")
-    if options is not None and not isinstance(options, SolverOptions):
-        raise ProblemError(f"options must be a SolverOptions (or None for the default), got "
-                           f"{options!r}")
+    check_integer("starts (--starts)", k, 1)
+    check_instance("options", options, SolverOptions, optional=True)
     options = options or SolverOptions()
     if max_iter is not None:
         options = replace(options, max_iter=max_iter)
@@ -448,29 +446,21 @@ def plan_with_starts(problem, settings, guess="auto", options=None, quiet: bool 
     ``time_limit_s``: the one planning's limit, or each start's (None:
     :data:`DEFAULT_TIME_LIMIT_S`). ``retry_failed``: with a store, compute again the starts
     whose stored record is failed (:func:`multistart`)."""
+    from ..checks import check_flag, check_instance, check_integer
     from ..errors import ProblemError
     from ..ocp.solve import SolverOptions
     from ..ocp.transcription import TranscriptionSettings
     from ..planner import plan_switch
     from ..result import TrajectoryResult
 
-    if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
-        raise ProblemError(f"starts (--starts) must be an integer >= 1, got {starts!r}")
-    starts = int(starts)
-    if not isinstance(retry_failed, bool):
-        raise ProblemError(f"retry_failed must be True or False, got {retry_failed!r}")
+    starts = check_integer("starts (--starts)", starts, 1)
+    check_flag("retry_failed", retry_failed)
     if starts > 1:
-        if settings is None:
-            settings = TranscriptionSettings()
-        if not isinstance(settings, TranscriptionSettings):
-            raise ProblemError(f"settings must be a TranscriptionSettings (or None for the "
-                               f"default), got {settings!r}")
-        if options is not None and not isinstance(options, SolverOptions):
-            raise ProblemError(f"options must be a SolverOptions (or None for the default), "
-                               f"got {options!r}")
-        if engine is not None and not isinstance(engine, Engine):
-            raise ProblemError(f"engine must be a fivebar_pin.batch.engine.Engine (or None "
-                               f"for local workers), got {engine!r}")
+        settings = check_instance("settings", settings, TranscriptionSettings,
+                                  optional=True) or TranscriptionSettings()
+        check_instance("options", options, SolverOptions, optional=True)
+        check_instance("engine", engine, Engine, optional=True,
+                       what="a fivebar_pin.batch.engine.Engine (or None for local workers)")
     n = problem.mechanism.nv
     end = None
     if isinstance(guess, TrajectoryResult):

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..checks import check_flag, check_number, describe_value, is_real_number
+from ..checks import check_flag, check_instance, check_number, describe_value, is_real_number
 from ..errors import ProblemError
 from ..mechanism import Mechanism, other_indices
 from .limits import JointLimits
@@ -93,9 +93,8 @@ class SwitchProblem:
     labels: dict = field(default_factory=dict)  # free-form provenance (example, paper q)
 
     def __post_init__(self):
-        if not isinstance(self.mechanism, Mechanism):
-            raise ProblemError(f"mechanism must be a Mechanism (Mechanism.from_file(...)), got "
-                               f"{describe_value(self.mechanism)}")
+        check_instance("mechanism", self.mechanism, Mechanism,
+                       what="a Mechanism (Mechanism.from_file(...))")
         n = self.mechanism.nv
         for name in ("x_start", "x_goal"):
             x = _state_vector(name, getattr(self, name), 2 * n)
