@@ -105,3 +105,13 @@ def check_instance(name: str, value, cls, *, optional: bool = False,
     if what is None:
         what = f"a {cls.__name__}" + (" (or None for the default)" if optional else "")
     raise ProblemError(f"{name} must be {what}, got {describe_value(value)}")
+
+
+def check_pair(name: str, value, what: str) -> tuple[float, float]:
+    """``value`` as two floats: a sequence of exactly two real numbers
+    (:func:`is_real_number`); ProblemError ``{name} must be {what}, got ...`` otherwise.
+    Ranges and orders are the caller's to check."""
+    if (isinstance(value, (str, bytes, dict)) or not hasattr(value, "__len__")
+            or len(value) != 2 or not all(map(is_real_number, value))):
+        raise ProblemError(f"{name} must be {what}, got {describe_value(value)}")
+    return float(value[0]), float(value[1])

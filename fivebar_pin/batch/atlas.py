@@ -252,16 +252,12 @@ def grid_points(x_range, y_range, n: int) -> list[tuple[float, float]]:
 
 def _check_range(name: str, value):
     """None or (MIN, MAX) [m], finite, MIN < MAX, as a tuple of floats."""
-    from ..checks import describe_value, is_real_number
+    from ..checks import check_pair
     from ..errors import ProblemError
 
     if value is None:
         return None
-    if (isinstance(value, (str, bytes, dict)) or not hasattr(value, "__len__")
-            or len(value) != 2 or not all(map(is_real_number, value))):
-        raise ProblemError(f"{name} must be a pair (MIN, MAX) of numbers [m] or None, got "
-                           f"{describe_value(value)}")
-    lo, hi = (float(v) for v in value)
+    lo, hi = check_pair(name, value, "a pair (MIN, MAX) of numbers [m] or None")
     if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
         raise ProblemError(f"{name} must satisfy MIN < MAX (finite, [m]), got ({lo}, {hi})")
     return lo, hi

@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..checks import check_flag, check_instance, check_number, describe_value, is_real_number
+from ..checks import (check_flag, check_instance, check_number, check_pair, describe_value,
+                      is_real_number)
 from ..errors import ProblemError
 from ..mechanism import Mechanism, other_indices
 from .limits import JointLimits
@@ -122,12 +123,8 @@ class SwitchProblem:
                 raise ProblemError("horizon_bounds (--T-bounds) bound a free horizon, and the "
                                    f"objective {str(self.objective)!r} keeps T fixed: give "
                                    "an objective with a time term (e.g. time, joule+0.1*time)")
-            bounds = self.horizon_bounds
-            if isinstance(bounds, (str, bytes, dict)) or not hasattr(bounds, "__len__") or \
-                    len(bounds) != 2 or not all(map(is_real_number, bounds)):
-                raise ProblemError(f"horizon_bounds must be a pair (T_min, T_max) of numbers "
-                                   f"[s] or None, got {describe_value(bounds)}")
-            lo, hi = (float(b) for b in bounds)
+            lo, hi = check_pair("horizon_bounds", self.horizon_bounds,
+                                "a pair (T_min, T_max) of numbers [s] or None")
             if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= self.horizon <= hi):
                 raise ProblemError(f"horizon_bounds must satisfy 0 < T_min <= T <= T_max [s], "
                                    f"got ({lo}, {hi}) with T = {self.horizon}")
