@@ -507,12 +507,12 @@ def cmd_play(args) -> int:
         writable_directory(html.parent if str(html.parent) else Path("."), "--html")
         if html.is_dir():
             raise ProblemError(f"--html {html}: is a directory; give a file name")
-        from .result import SUFFIX
+        from .result import SUFFIX, starts_like_a_result
 
         if html.suffix == SUFFIX:
             raise ProblemError(f"--html {html}: {SUFFIX} is the suffix of result files; give "
                                "the page a .html name")
-        if _is_result_file(html):
+        if starts_like_a_result(html):
             raise ProblemError(f"--html {html}: is a result file (a zip archive); the page is "
                                "never written over one")
         if html.exists() and not args.force:
@@ -536,15 +536,6 @@ def cmd_play(args) -> int:
     finally:
         stop(vis)  # never leave a Meshcat server behind
     return EXIT_OK
-
-
-def _is_result_file(path: Path) -> bool:
-    """An existing file that starts like a result (a zip archive, as every .npz is)."""
-    try:
-        with open(path, "rb") as fh:
-            return fh.read(4) == b"PK\x03\x04"
-    except OSError:
-        return False
 
 
 def _raise_interrupted(signum, frame):

@@ -331,6 +331,16 @@ class TrajectoryResult:
                 + (f"; it was computed for {src}" if src else "") + ")")
 
 
+def starts_like_a_result(path: str | Path) -> bool:
+    """True for an existing file whose first bytes are a zip archive's, as every result's
+    are (the test :meth:`TrajectoryResult.load` makes first); False if unreadable."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(len(_SIGNATURE)) == _SIGNATURE
+    except OSError:
+        return False
+
+
 def result_path(path: str | Path) -> Path:
     """``path`` with ``.npz`` appended unless it ends with it (names are kept whole)."""
     path = Path(path)
