@@ -145,16 +145,19 @@ def _readable_file(path: Path, what: str, error=ModelError) -> Path:
     return path
 
 
+def _nearest_existing(path: Path) -> Path:
+    """``path`` or its nearest existing ancestor (where a missing directory will be made)."""
+    while not path.exists() and path.parent != path:
+        path = path.parent
+    return path
+
+
 def writable_directory(path: Path, what: str = "--out") -> Path:
     """Check, before any work is done, that files can be created in ``path`` (which need not
     exist yet: then in its nearest existing ancestor, which is where it will be created).
     Nothing is created here. ProblemError naming the option and the reason otherwise."""
     path = Path(path)
-    probe = path
-    while not probe.exists():
-        if probe.parent == probe:
-            break
-        probe = probe.parent
+    probe = _nearest_existing(path)
     if not probe.is_dir():
         raise ProblemError(f"{what} {path}: {probe} exists and is not a directory")
     try:
@@ -171,9 +174,7 @@ TEMPORARY_NAME_EXTRA = 40  # bytes a save adds to a name: ".NAME.<pid>.<random>.
 def _name_fits(directory: Path, file_name: str) -> None:
     """ProblemError before any work unless ``file_name`` and the save's temporary name
     (:func:`fivebar_pin.result.place_file`) fit the file system's name length."""
-    probe = Path(directory)
-    while not probe.exists() and probe.parent != probe:
-        probe = probe.parent
+    probe = _nearest_existing(Path(directory))
     try:
         limit = os.pathconf(probe, "PC_NAME_MAX")
     except (OSError, ValueError):
