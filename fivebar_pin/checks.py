@@ -115,3 +115,36 @@ def check_pair(name: str, value, what: str) -> tuple[float, float]:
             or len(value) != 2 or not all(map(is_real_number, value))):
         raise ProblemError(f"{name} must be {what}, got {describe_value(value)}")
     return float(value[0]), float(value[1])
+
+
+_KINDS = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "strings"}
+
+
+def real_vector(value, size: int, expected: str, wrong_size=None):
+    """``value`` as a new (size,) float array: a 1-D sequence of ``size`` real numbers (a
+    list, a tuple, an integer or float array). ProblemError otherwise, each message
+    ``{expected}, got ...``: None, a string or a dict, a scalar, an array of another
+    shape, booleans, complex numbers or strings, another length (``wrong_size(n)`` gives
+    that message instead when given). Finiteness is the caller's to check."""
+    import numpy as np
+
+    if value is None or isinstance(value, (str, bytes, dict)):
+        raise ProblemError(f"{expected}, got {describe_value(value)}")
+    try:
+        array = np.asarray(value)
+    except (ValueError, TypeError) as exc:  # ragged nesting
+        raise ProblemError(f"{expected}, got {describe_value(value)} ({exc})") from None
+    if array.dtype == object and array.ndim == 1 and all(map(is_real_number, array)):
+        array = array.astype(float)
+    if array.ndim != 1:
+        got = (f"the scalar {describe_value(value)}" if array.ndim == 0
+               else f"an array of shape {array.shape}")
+        raise ProblemError(f"{expected}, got {got}"
+                           + (" (give it flat, not as rows)" if array.size == size else ""))
+    if array.dtype.kind not in "iuf":
+        what = _KINDS.get(array.dtype.kind, f"values of dtype {array.dtype}")
+        raise ProblemError(f"{expected}, got {what}: {describe_value(value)}")
+    if array.size != size:
+        raise ProblemError(wrong_size(array.size) if wrong_size is not None
+                           else f"{expected}, got {describe_value(value)}")
+    return np.array(array, dtype=float)

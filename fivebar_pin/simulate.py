@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .dynamics import SymbolicDynamics
-from .checks import check_flag, check_instance, check_number, describe_value, is_real_number
+from .checks import check_flag, check_instance, check_number, describe_value, real_vector
 from .errors import ProblemError, ResultFileError
 from .mechanism import Mechanism
 from .evaluate import joule_energy
@@ -199,24 +199,7 @@ def _disturbance(disturbance, mechanism: Mechanism) -> np.ndarray:
     m = mechanism.n_actuated
     expected = (f"disturbance must be {m} finite torques [N m], one per actuated joint "
                 f"({', '.join(mechanism.actuated_joints)})")
-    if disturbance is None or isinstance(disturbance, (str, bytes, dict)):
-        raise ProblemError(f"{expected}, got {describe_value(disturbance)}")
-    try:
-        array = np.asarray(disturbance)
-    except (ValueError, TypeError):
-        raise ProblemError(f"{expected}, got {describe_value(disturbance)}") from None
-    if array.dtype == object and array.ndim == 1 and all(map(is_real_number, array)):
-        array = array.astype(float)
-    if array.ndim == 0:
-        raise ProblemError(f"{expected}, got the scalar {describe_value(disturbance)}")
-    if array.shape != (m,):
-        raise ProblemError(f"{expected}, got {describe_value(disturbance)}"
-                           + ("" if isinstance(disturbance, np.ndarray)
-                              else f" (shape {array.shape})"))
-    if array.dtype.kind not in "iuf":
-        raise ProblemError(f"{expected}, got values of dtype {array.dtype}: "
-                           f"{describe_value(disturbance)}")
-    array = np.array(array, dtype=float)  # a copy: the run never aliases the caller's array
+    array = real_vector(disturbance, m, expected)  # a copy: never the caller's array
     if not np.all(np.isfinite(array)):
         raise ProblemError(f"{expected}, got {array.tolist()} (NaN or inf)")
     return array

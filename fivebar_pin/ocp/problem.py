@@ -15,8 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..checks import (check_flag, check_instance, check_number, check_pair, describe_value,
-                      is_real_number)
+from ..checks import check_flag, check_instance, check_number, check_pair, real_vector
 from ..errors import ProblemError
 from ..mechanism import Mechanism, other_indices
 from .limits import JointLimits
@@ -32,30 +31,11 @@ def _frozen(a) -> np.ndarray:
 
 
 def _state_vector(name: str, value, size: int) -> np.ndarray:
-    """A boundary state as a read-only float copy: a 1-D sequence of ``size`` real numbers
-    (a list, a tuple, an integer or float array); ProblemError for anything else (None, a
-    string, a dict, bools, complex numbers, a 2-D array), naming ``name`` and the value."""
-    expected = f"{name} must be a vector of 2 nv = {size} real numbers [q; v]"
-    if value is None or isinstance(value, (str, bytes, dict)):
-        raise ProblemError(f"{expected}, got {describe_value(value)}")
-    try:
-        array = np.asarray(value)
-    except (ValueError, TypeError) as exc:  # ragged nesting
-        raise ProblemError(f"{expected}, got {describe_value(value)} ({exc})") from None
-    if array.dtype == object and array.ndim == 1 and all(map(is_real_number, array)):
-        array = array.astype(float)
-    if array.ndim != 1:
-        got = (f"the scalar {describe_value(value)}" if array.ndim == 0
-               else f"an array of shape {array.shape}")
-        raise ProblemError(f"{expected}, got {got}"
-                           + (" (give it flat, not as rows)" if array.size == size else ""))
-    if array.dtype.kind not in "iuf":
-        what = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "strings"}.get(
-            array.dtype.kind, f"values of dtype {array.dtype}")
-        raise ProblemError(f"{expected}, got {what}: {describe_value(value)}")
-    if array.size != size:
-        raise ProblemError(f"{name} has {array.size} entries, expected 2 nv = {size}")
-    return _frozen(array)
+    """A boundary state as a read-only float copy (:func:`~fivebar_pin.checks.real_vector`:
+    ProblemError naming ``name`` and the value for anything but ``size`` real numbers)."""
+    return _frozen(real_vector(
+        value, size, f"{name} must be a vector of 2 nv = {size} real numbers [q; v]",
+        wrong_size=lambda n: f"{name} has {n} entries, expected 2 nv = {size}"))
 
 
 @dataclass(frozen=True, eq=False)
