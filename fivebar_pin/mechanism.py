@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 import pinocchio as pin
 
+from .checks import real_vector
 from .errors import ModelError, ProblemError
 from .gravity import GravityChoice, default_gravity, describe
 from .formats.specs import LoopSpec, LoopType
@@ -78,16 +79,9 @@ def _warn_ignored(path, ignored) -> None:
 
 def joint_vector(values, size: int, what: str) -> np.ndarray:
     """``values`` as a new (size,) float array; ProblemError naming ``what`` unless it is a
-    1-D sequence of ``size`` real numbers (a wrong length would reach Pinocchio's C++ checks
-    or be broadcast by numpy)."""
-    try:
-        arr = np.array(values, dtype=float)
-    except (TypeError, ValueError):
-        raise ProblemError(f"{what} must be {size} numbers, got {values!r:.80}") from None
-    if arr.shape != (size,):
-        raise ProblemError(f"{what} must be {size} numbers (a 1-D array), got shape "
-                           f"{arr.shape}")
-    return arr
+    1-D sequence of ``size`` real numbers (:func:`~fivebar_pin.checks.real_vector`; a wrong
+    length would reach Pinocchio's C++ checks or be broadcast by numpy)."""
+    return real_vector(values, size, f"{what} must be {size} numbers (a 1-D array)")
 
 
 class FrictionWarning(UserWarning):
