@@ -118,3 +118,12 @@ def fourbar_file(tmp_path):
         return path
 
     return _write
+
+
+def default_sigint() -> None:
+    """preexec_fn for a command the tests interrupt: the child starts with SIGINT's default
+    action, as a command typed in a terminal does, even when the tests run in a background
+    job (which ignores SIGINT, and its children inherit that)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

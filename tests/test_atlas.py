@@ -23,6 +23,7 @@ from fivebar_pin.batch.engine import Engine
 from fivebar_pin.batch.multistart import ModelSpec
 from fivebar_pin.batch.store import TaskStore
 from fivebar_pin.examples import load_fivebar
+from conftest import default_sigint
 
 FAST = AtlasSettings(N=6, max_iter=100, time_limit_s=5.0)
 THREADS = Engine(workers=1, processes=False)  # in-process: one worker thread (CasADi)
@@ -180,7 +181,8 @@ def test_cli_atlas_json_and_interrupt(tmp_path):
     assert len(cells) == 4 and all("holding_power_W" in c for c in cells)
     assert (tmp_path / "out" / "atlas.html").is_file()
     slow = subprocess.Popen(base + ["--grid", "4", "--N", "6"], stderr=subprocess.PIPE,
-                            stdout=subprocess.DEVNULL, text=True, start_new_session=True)
+                            stdout=subprocess.DEVNULL, text=True, start_new_session=True,
+                            preexec_fn=default_sigint)
     try:
         for line in slow.stderr:
             if "cell 1/" in line:

@@ -25,6 +25,7 @@ from fivebar_pin.batch.engine import Engine, failure_record
 from fivebar_pin.batch.store import TaskStore
 from fivebar_pin.errors import ProblemError
 from fivebar_pin.examples import load_fivebar
+from conftest import default_sigint
 
 THREADS = Engine(workers=1, processes=False)  # in-process: one worker thread (CasADi)
 STATICS = AtlasSettings(N=10, switch=False)  # kinematics and holding power: fast cells
@@ -212,11 +213,13 @@ def _sigint_handler() -> str:
 def test_local_worker_processes_ignore_sigint():
     """The worker processes of an Engine's LocalCluster ignore SIGINT (a terminal's Ctrl-C
     reaches the whole process group; each worker printed a KeyboardInterrupt traceback);
-    this process keeps Python's own handler."""
+    this process keeps its own handler (Python's, unless it was started ignoring SIGINT,
+    as a shell's background job is)."""
+    before = signal.getsignal(signal.SIGINT)
     with Engine(workers=1).connect() as client:
         handler = client.submit(_sigint_handler, pure=False).result()
     assert handler == "ignored"
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
 
 
 def test_ctrl_c_on_the_process_group_prints_no_worker_traceback(tmp_path):
@@ -225,7 +228,7 @@ def test_ctrl_c_on_the_process_group_prints_no_worker_traceback(tmp_path):
     cmd = [sys.executable, "-m", "fivebar_pin.cli", "atlas", "--workers", "1", "--grid", "3",
            "--N", "10", "--out", str(tmp_path / "out"), "--store", str(tmp_path / "store")]
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=default_sigint)
     lines = []
     try:
         for line in proc.stderr:
