@@ -127,3 +127,15 @@ def default_sigint() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def example1_problem(mechanism):
+    """The paper's Example 1 at rest: q = 0 to q_F (the five-bar of ``load_fivebar()``),
+    T = 1.5 s, as the tests that need a quick solve pose it."""
+    import numpy as np
+
+    from fivebar_pin.examples import example_configurations
+    from fivebar_pin.ocp.problem import SwitchProblem
+
+    q_f = example_configurations(mechanism)["example1_q_F"].q
+    return SwitchProblem(mechanism, np.zeros(8), np.r_[q_f, np.zeros(4)], horizon=1.5)

@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 
 from fivebar_pin.errors import AssemblyError, ModelError, ProblemError, ResultFileError
-from fivebar_pin.examples import example_configurations, load_fivebar
+from fivebar_pin.examples import load_fivebar
 from fivebar_pin.mechanism import Mechanism
-from fivebar_pin.ocp.problem import SwitchProblem
 from fivebar_pin.ocp.transcription import TranscriptionSettings
 from fivebar_pin.planner import plan_switch
 from fivebar_pin.result import TrajectoryResult
 from fivebar_pin.statics import generic_statics_report
 from test_cli import REPO
+from conftest import example1_problem
 
 FOURBAR = REPO / "models" / "fourbar.urdf"
 
@@ -78,8 +78,7 @@ def test_statics_inputs_are_checked(kwargs, error, says):
 
 @pytest.fixture(scope="module")
 def solved(fivebar):
-    q_f = example_configurations(fivebar)["example1_q_F"].q
-    problem = SwitchProblem(fivebar, np.zeros(8), np.r_[q_f, np.zeros(4)], horizon=1.5)
+    problem = example1_problem(fivebar)
     return plan_switch(problem, TranscriptionSettings(N=10, Nc=4), quiet=True)
 
 

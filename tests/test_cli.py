@@ -15,14 +15,13 @@ import numpy as np
 import pytest
 
 from fivebar_pin.cli import main
-from fivebar_pin.examples import example_configurations, load_fivebar
-from fivebar_pin.ocp.problem import SwitchProblem
+from fivebar_pin.examples import load_fivebar
 from fivebar_pin.ocp.transcription import TranscriptionSettings
 from fivebar_pin.planner import plan_switch
 from fivebar_pin.result import TrajectoryResult
 
 REPO = Path(__file__).resolve().parents[1]
-from conftest import URDFPLUS_DIR  # noqa: E402
+from conftest import URDFPLUS_DIR, example1_problem  # noqa: E402
 
 FOUR_BAR = URDFPLUS_DIR / "four_bar.urdf"
 CONSOLE_SCRIPT = Path(sys.executable).parent / "fivebar-pin"
@@ -50,8 +49,7 @@ def assert_one_line_error(code, err, *fragments, command=None):
 def saved_result(tmp_path_factory) -> Path:
     """A solved Example 1 on a coarse mesh, saved with the library (to play / corrupt)."""
     mech = load_fivebar()
-    q_f = example_configurations(mech)["example1_q_F"].q
-    problem = SwitchProblem(mech, np.zeros(8), np.r_[q_f, np.zeros(4)], horizon=1.5)
+    problem = example1_problem(mech)
     result = plan_switch(problem, TranscriptionSettings(N=20, Nc=4), quiet=True)
     assert result.accepted
     return result.save(tmp_path_factory.mktemp("results") / "example1")

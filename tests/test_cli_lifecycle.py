@@ -15,20 +15,19 @@ import pytest
 from fivebar_pin import _entry, cli
 from fivebar_pin import result as result_module
 from fivebar_pin.errors import Interrupted
-from fivebar_pin.examples import example_configurations, load_fivebar
-from fivebar_pin.ocp.problem import SwitchProblem
+from fivebar_pin.examples import load_fivebar
 from fivebar_pin.ocp.transcription import TranscriptionSettings
 from fivebar_pin.planner import plan_switch
 from fivebar_pin.result import TrajectoryResult
 from test_cli import assert_one_line_error, run
+from conftest import example1_problem
 
 
 @pytest.fixture(scope="module")
 def solved():
     """Example 1 on N = 20 (about a second)."""
     mech = load_fivebar()
-    q_f = example_configurations(mech)["example1_q_F"].q
-    problem = SwitchProblem(mech, np.zeros(8), np.r_[q_f, np.zeros(4)], horizon=1.5)
+    problem = example1_problem(mech)
     result = plan_switch(problem, TranscriptionSettings(N=20, Nc=4), quiet=True)
     assert result.accepted
     return mech, result

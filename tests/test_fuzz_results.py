@@ -44,11 +44,11 @@ from hypothesis import strategies as st
 
 from fivebar_pin.cli import main
 from fivebar_pin.errors import ResultFileError
-from fivebar_pin.examples import example_configurations, load_fivebar
-from fivebar_pin.ocp.problem import SwitchProblem
+from fivebar_pin.examples import load_fivebar
 from fivebar_pin.ocp.transcription import TranscriptionSettings
 from fivebar_pin.planner import plan_switch
 from fivebar_pin.result import ARRAY_KEYS, DIGEST_KEY, SUMMARY_KEY, TrajectoryResult, content_digest
+from conftest import example1_problem
 
 SCALE = float(os.environ.get("FIVEBAR_FUZZ_SCALE", "1"))  # > 1 to explore longer
 
@@ -85,8 +85,7 @@ class Original:
 @pytest.fixture(scope="module")
 def original(tmp_path_factory) -> Original:
     mech = load_fivebar()
-    q_f = example_configurations(mech)["example1_q_F"].q
-    problem = SwitchProblem(mech, np.zeros(8), np.r_[q_f, np.zeros(4)], horizon=1.5)
+    problem = example1_problem(mech)
     result = plan_switch(problem, TranscriptionSettings(N=20, Nc=4), quiet=True)
     assert result.accepted
     return Original(result.save(tmp_path_factory.mktemp("original") / "example1"))

@@ -18,14 +18,14 @@ import pytest
 
 from fivebar_pin.cli import main
 from fivebar_pin.dynamics import SymbolicDynamics
-from fivebar_pin.examples import example_configurations, load_fivebar
+from fivebar_pin.examples import load_fivebar
 from fivebar_pin.ocp.collocation import CollocationScheme, collocation, knot_values
-from fivebar_pin.ocp.problem import SwitchProblem
 from fivebar_pin.ocp.solve import SolverOptions
 from fivebar_pin.ocp.transcription import TranscriptionSettings
 from fivebar_pin.planner import plan_switch
 from fivebar_pin.result import TrajectoryResult
 from fivebar_pin.verify import ACCEPT_DYNAMICS, Verifier
+from conftest import example1_problem
 
 ACTUATED = [0, 2]  # A0, B0 in Pinocchio order (the five-bar's actuated joints)
 
@@ -38,8 +38,7 @@ def fivebar():
 @pytest.fixture(scope="module")
 def solved(fivebar) -> TrajectoryResult:
     """Example 1 on N = 20 (as tests/test_fuzz_results.py's original)."""
-    q_f = example_configurations(fivebar)["example1_q_F"].q
-    problem = SwitchProblem(fivebar, np.zeros(8), np.r_[q_f, np.zeros(4)], horizon=1.5)
+    problem = example1_problem(fivebar)
     result = plan_switch(problem, TranscriptionSettings(N=20, Nc=4), quiet=True)
     assert result.accepted, result.rejection_reasons
     return result
