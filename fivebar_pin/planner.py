@@ -322,7 +322,8 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
     deadline = _Deadline(time_limit_s)
     dyn = SymbolicDynamics(problem.mechanism)
     t0 = time.perf_counter()
-    nlp = CollocationNLP(problem, settings, dyn, time_limit_s=deadline.remaining())
+    nlp = CollocationNLP(problem, settings, dyn, time_limit_s=deadline.remaining(),
+                         time_limit_given_s=time_limit_s)
     time_build = time.perf_counter() - t0
     _log(f"NLP: {nlp.layout.nw} variables, {nlp.ng} constraints, built in {time_build:.3f} s",
          quiet)

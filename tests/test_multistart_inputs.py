@@ -169,9 +169,15 @@ def test_the_time_limit_refusal_names_the_time_left_not_a_negative_limit():
         check_budget(est, time_limit_s=-0.000765081, memory_bytes=1e12)
     text = str(spent.value)
     assert "-0.000765" not in text and "time limit of -" not in text
-    assert "used up" in text and "0.000765 s past it" in text and "--time-limit" in text
+    assert "used up" in text and "0.000765 s past the limit)" in text
+    assert "--time-limit" in text
     with pytest.raises(ProblemError, match=r"the 0\.0001 s left of the time limit: use N <= "):
         check_budget(est, time_limit_s=1e-4, memory_bytes=1e12)
+    # the caller's whole limit is named beside what is left of it
+    with pytest.raises(ProblemError, match=r"the 0\.0001 s left of the time limit of 0\.5 s: "):
+        check_budget(est, time_limit_s=1e-4, memory_bytes=1e12, limit_given_s=0.5)
+    with pytest.raises(ProblemError, match=r"0\.002 s past the limit of 0\.5 s\)"):
+        check_budget(est, time_limit_s=-0.002, memory_bytes=1e12, limit_given_s=0.5)
 
 
 def test_a_coarse_mesh_as_fine_as_the_mesh_is_solved_directly(fivebar):
@@ -186,3 +192,18 @@ def test_a_coarse_mesh_as_fine_as_the_mesh_is_solved_directly(fivebar):
     record = solve_start(task)
     assert record["status"] != "failed", record["reason"]
     assert record["result_npz"]
+
+
+def test_the_time_check_does_not_refuse_a_solve_that_fits():
+    """Example 1 (N = 100, 715 element nonzeros) solves in 0.2-0.45 s of IPOPT here, but
+    the time check, when it used the slowest rate measured (1.7e-6 s per nonzero and
+    iteration), refused `switch --example 1 --time-limit 1` before building the NLP
+    ("10 iterations (about 1.21 s) would not fit"). It is now a lower bound: a limit of
+    0.5 s passes, and what it refuses it refuses at 2.5e-7 s per nonzero."""
+    from fivebar_pin.ocp.budget import check_budget, estimate
+
+    est = estimate(100, 715)
+    check_budget(est, time_limit_s=0.5, memory_bytes=1e12)  # no ProblemError
+    assert est.iteration_s == pytest.approx(100 * 715 * 2.5e-7, rel=1e-12)
+    with pytest.raises(ProblemError, match=r"at least 0\.179 s\) would not fit in the 0\.1 s"):
+        check_budget(est, time_limit_s=0.1, memory_bytes=1e12)

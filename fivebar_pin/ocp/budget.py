@@ -2,12 +2,20 @@
 
 The cost of a transcription grows with the number of nonzeros of its constraint Jacobian
 and Lagrangian Hessian, N times those of one element (known as soon as the element
-functions exist, before anything of size N is built). Measured on this project's 2-core
-machine (Example 1, Nc = 4: 715 element nonzeros; N = 100, 1000 and 4000): building the
-NLP and running IPOPT's first iterations took 260 to 370 bytes of resident memory per
-global nonzero, and one IPOPT iteration 1.2e-6 to 1.7e-6 s per global nonzero. The
-estimates below use the upper ends, rounded up (400 bytes, 1.7e-6 s), so they warn early
-rather than late; they are estimates, not guarantees (another machine, another MUMPS fill).
+functions exist, before anything of size N is built).
+
+Memory: measured on this project's 2-core machine (Example 1, Nc = 4: 715 element nonzeros;
+N = 100, 1000 and 4000), building the NLP and running IPOPT's first iterations took 260 to
+370 bytes of resident memory per global nonzero; the estimate uses the upper end, rounded up
+(400 bytes), so it refuses early rather than fail late.
+
+Time: the check is the other way round, a LOWER bound, because refusing a solve that would
+have fitted is a wrong answer too (the solver's own wall-time limit stops a solve that runs
+long, and says so). One IPOPT iteration took, per global nonzero, 2.9e-7 s (Example 1, N =
+100, compiled elements, the host's fast phase: 21 ms for 71,500 nonzeros) to 1.5e-6 s (the
+dual-Panda benchmark: 76-94 ms for 64,290, whose denser elements fill MUMPS' fronts more);
+the check uses 2.5e-7 s, below both, so it refuses only an NLP whose first MIN_ITERATIONS
+iterations could not fit the limit even at the fastest rate seen here.
 """
 
 from __future__ import annotations
@@ -18,7 +26,7 @@ from dataclasses import dataclass
 from ..errors import ProblemError
 
 BYTES_PER_NONZERO = 400.0  # [B] resident memory per global Jacobian + Hessian nonzero
-SECONDS_PER_NONZERO_ITERATION = 1.7e-6  # [s] one IPOPT iteration, per global nonzero
+SECONDS_PER_NONZERO_ITERATION = 2.5e-7  # [s] one IPOPT iteration per global nonzero, at least
 MIN_ITERATIONS = 10  # the fewest iterations a cold solve takes here (Example 1: 11)
 MEMORY_FRACTION = 0.8  # of the memory available now, the most one NLP may plan to use
 
@@ -30,7 +38,7 @@ class ResourceEstimate:
     N: int
     nonzeros: int  # global Jacobian + Hessian nonzeros (estimate: N times one element's)
     memory_bytes: float
-    iteration_s: float
+    iteration_s: float  # at least (a lower bound: module docstring)
 
     def largest_N(self, memory_bytes: float | None = None, seconds: float | None = None,
                   ) -> int:
@@ -68,12 +76,14 @@ def available_memory_bytes() -> float | None:
 
 
 def check_budget(est: ResourceEstimate, time_limit_s: float | None = None,
-                 memory_bytes: float | None = None) -> None:
+                 memory_bytes: float | None = None, limit_given_s: float | None = None,
+                 ) -> None:
     """ProblemError, saying what would fit, if the NLP would not fit in memory or if its first
     MIN_ITERATIONS IPOPT iterations would not fit in ``time_limit_s``, the time left of the
     caller's limit [s] (<= 0: spent already; the message says so, not "a limit of -0.1 s").
 
     ``memory_bytes``: the memory it may use (default MEMORY_FRACTION of what is available).
+    ``limit_given_s``: the caller's whole limit [s], named in the message beside what is left.
     """
     if memory_bytes is None:
         available = available_memory_bytes()
@@ -88,14 +98,16 @@ def check_budget(est: ResourceEstimate, time_limit_s: float | None = None,
         # time_limit_s is the time LEFT of the caller's limit (plan_switch passes what its
         # deadline has left once the dynamics and the element functions are built), so it is
         # named as that, and it can be spent already (<= 0): then no smaller N would help
-        first = (f"N = {est.N} elements: one IPOPT iteration would take about "
-                 f"{est.iteration_s:.3g} s, so even {MIN_ITERATIONS} iterations (about "
+        given = "" if limit_given_s is None else f" of {limit_given_s:.3g} s"
+        first = (f"N = {est.N} elements: one IPOPT iteration would take at least about "
+                 f"{est.iteration_s:.3g} s, so even {MIN_ITERATIONS} iterations (at least "
                  f"{MIN_ITERATIONS * est.iteration_s:.3g} s)")
         if time_limit_s <= 0:
             raise ProblemError(
                 f"{first} could not run: the time limit was used up before the NLP was "
-                f"assembled ({-time_limit_s:.3g} s past it): give a larger time limit "
+                f"assembled ({-time_limit_s:.3g} s past the limit{given}): give a larger time limit "
                 "(--time-limit)")
         raise ProblemError(
-            f"{first} would not fit in the {time_limit_s:.3g} s left of the time limit: use "
+            f"{first} would not fit in the {time_limit_s:.3g} s left of the time limit{given}: "
+            f"use "
             f"N <= {est.largest_N(seconds=time_limit_s)} or a larger time limit (--time-limit)")

@@ -246,7 +246,9 @@ class CollocationNLP:
     points for the initial horizon (``mesh(w)`` for a solution's, when T is free), and
     ``resources``, the memory and time estimate of :mod:`.budget`. Before anything of size N
     is built, that estimate is checked (:func:`.budget.check_budget`: ProblemError if the NLP
-    would not fit in memory, or ``time_limit_s`` [s] could not hold its first iterations).
+    would not fit in memory, or ``time_limit_s`` [s] could not hold its first iterations;
+    ``time_limit_given_s``, the caller's whole limit of which ``time_limit_s`` is what is left,
+    is only named in that message).
 
     ``element_cache``: where the compiled element functions are cached (:mod:`.element_cache`):
     "auto" (default: ``$FIVEBAR_PIN_CACHE``, ``off`` to disable, else
@@ -259,7 +261,8 @@ class CollocationNLP:
     def __init__(self, problem: SwitchProblem, settings: TranscriptionSettings,
                  dynamics: SymbolicDynamics | None = None, time_limit_s: float | None = None,
                  check_resources: bool = True,
-                 element_cache: str | os.PathLike | None = "auto"):
+                 element_cache: str | os.PathLike | None = "auto",
+                 time_limit_given_s: float | None = None):
         self.problem = problem
         self.settings = settings
         self._cache_option = element_cache
@@ -290,7 +293,7 @@ class CollocationNLP:
         self.resources: ResourceEstimate = estimate(
             settings.N, self._sp_jac.nnz() + self._sp_hess.nnz())
         if check_resources:
-            check_budget(self.resources, time_limit_s)
+            check_budget(self.resources, time_limit_s, limit_given_s=time_limit_given_s)
         self._assemble()
         self._bounds()
 
