@@ -115,8 +115,7 @@
     <child link="left_panda_link1" />
     <axis xyz="0 0 1" />
     <limit effort="87.0" lower="-2.8973" upper="2.8973" velocity="2.175" />
-    <safety_controller k_position="100.0" k_velocity="40.0" soft_lower_limit="-2.8973" soft_upper_limit="2.8973" />
-    <dynamics D="1" K="7000" damping="0.003" friction="0.0" mu_coulomb="0" mu_viscous="16" />
+    <dynamics damping="0.003" friction="0.0" />
   </joint>
   <joint name="left_panda_joint2" type="revolute">
     <origin rpy="-1.5707963267948966 0 0" xyz="0 0 0" />
@@ -124,8 +123,7 @@
     <child link="left_panda_link2" />
     <axis xyz="0 0 1" />
     <limit effort="87.0" lower="-1.7628" upper="1.7628" velocity="2.175" />
-    <safety_controller k_position="100.0" k_velocity="40.0" soft_lower_limit="-1.7628" soft_upper_limit="1.7628" />
-    <dynamics D="1" K="7000" damping="0.003" friction="0.0" mu_coulomb="0" mu_viscous="16" />
+    <dynamics damping="0.003" friction="0.0" />
   </joint>
   <joint name="left_panda_joint3" type="revolute">
     <origin rpy="1.5707963267948966 0 0" xyz="0 -0.316 0" />
@@ -133,8 +131,7 @@
     <child link="left_panda_link3" />
     <axis xyz="0 0 1" />
     <limit effort="87.0" lower="-2.8973" upper="2.8973" velocity="2.175" />
-    <safety_controller k_position="100.0" k_velocity="40.0" soft_lower_limit="-2.8973" soft_upper_limit="2.8973" />
-    <dynamics D="1" K="7000" damping="0.003" friction="0.0" mu_coulomb="0" mu_viscous="16" />
+    <dynamics damping="0.003" friction="0.0" />
   </joint>
   <joint name="left_panda_joint4" type="revolute">
     <origin rpy="1.5707963267948966 0 0" xyz="0.0825 0 0" />
@@ -142,8 +139,7 @@
     <child link="left_panda_link4" />
     <axis xyz="0 0 1" />
     <limit effort="87.0" lower="-3.0718" upper="-0.0698" velocity="2.175" />
-    <safety_controller k_position="100.0" k_velocity="40.0" soft_lower_limit="-3.0718" soft_upper_limit="-0.0698" />
-    <dynamics D="1" K="7000" damping="0.003" friction="0.0" mu_coulomb="0" mu_viscous="16" />
+    <dynamics damping="0.003" friction="0.0" />
   </joint>
   <joint name="left_panda_joint5" type="revolute">
     <origin rpy="-1.5707963267948966 0 0" xyz="-0.0825 0.384 0" />
@@ -151,8 +147,7 @@
     <child link="left_panda_link5" />
     <axis xyz="0 0 1" />
     <limit effort="12.0" lower="-2.8973" upper="2.8973" velocity="2.61" />
-    <safety_controller k_position="100.0" k_velocity="40.0" soft_lower_limit="-2.8973" soft_upper_limit="2.8973" />
-    <dynamics D="1" K="7000" damping="0.003" friction="0.0" mu_coulomb="0" mu_viscous="16" />
+    <dynamics damping="0.003" friction="0.0" />
   </joint>
   <joint name="left_panda_joint6" type="revolute">
     <origin rpy="1.5707963267948966 0 0" xyz="0 0 0" />
@@ -160,8 +155,7 @@
     <child link="left_panda_link6" />
     <axis xyz="0 0 1" />
     <limit effort="12.0" lower="-0.0175" upper="3.7525" velocity="2.61" />
-    <safety_controller k_position="100.0" k_velocity="40.0" soft_lower_limit="-0.0175" soft_upper_limit="3.7525" />
-    <dynamics D="1" K="7000" damping="0.003" friction="0.0" mu_coulomb="0" mu_viscous="16" />
+    <dynamics damping="0.003" friction="0.0" />
   </joint>
   <joint name="left_panda_joint7" type="revolute">
     <origin rpy="1.5707963267948966 0 0" xyz="0.088 0 0" />
@@ -169,8 +163,7 @@
     <child link="left_panda_link7" />
     <axis xyz="0 0 1" />
     <limit effort="12.0" lower="-2.8973" upper="2.8973" velocity="2.61" />
-    <safety_controller k_position="100.0" k_velocity="40.0" soft_lower_limit="-2.8973" soft_upper_limit="2.8973" />
-    <dynamics D="1" K="7000" damping="0.003" friction="0.0" mu_coulomb="0" mu_viscous="16" />
+    <dynamics damping="0.003" friction="0.0" />
   </joint>
   <joint name="left_panda_joint8" type="fixed">
     <origin rpy="0 0 0" xyz="0 0 0.107" />
@@ -295,8 +288,7 @@
     <child link="right_panda_link1" />
     <axis xyz="0 0 1" />
     <limit effort="87.0" lower="-2.8973" upper="2.8973" velocity="2.175" />
-    <safety_controller k_position="100.0" k_velocity="40.0" soft_lower_limit="-2.8973" soft_upper_limit="2.8973" />
-    <dynamics D="1" K="7000" damping="0.003" friction="0.0" mu_coulomb="0" mu_viscous="16" />
+    <dynamics damping="0.003" friction="0.0" />
   </joint>
   <joint name="right_panda_joint2" type="revolute">
     <origin rpy="-1.5707963267948966 0 0" xyz="0 0 0" />
@@ -304,8 +296,7 @@
     <child link="right_panda_link2" />
     <axis xyz="0 0 1" />
     <limit effort="87.0" lower="-1.7628" upper="1.7628" velocity="2.175" />
-    <safety_controller k_position="100.0" k_velocity="40.0" soft_lower_limit="-1.7628" soft_upper_limit="1.7628" />
-    <dynamics D="1" K="7000" damping="0.003" friction="0.0" mu_coulomb="0" mu_viscous="16" />
+    <dynamics damping="0.003" friction="0.0" />
   </joint>
   <joint name="right_panda_joint3" type="revolute">
     <origin rpy="1.5707963267948966 0 0" xyz="0 -0.316 0" />
@@ -313,8 +304,7 @@
     <child link="right_panda_link3" />
     <axis xyz="0 0 1" />
     <limit effort="87.0" lower="-2.8973" upper="2.8973" velocity="2.175" />
-    <safety_controller k_position="100.0" k_velocity="40.0" soft_lower_limit="-2.8973" soft_upper_limit="2.8973" />
-    <dynamics D="1" K="7000" damping="0.003" friction="0.0" mu_coulomb="0" mu_viscous="16" />
+    <dynamics damping="0.003" friction="0.0" />
   </joint>
   <joint name="right_panda_joint4" type="revolute">
     <origin rpy="1.5707963267948966 0 0" xyz="0.0825 0 0" />
@@ -322,8 +312,7 @@
     <child link="right_panda_link4" />
     <axis xyz="0 0 1" />
     <limit effort="87.0" lower="-3.0718" upper="-0.0698" velocity="2.175" />
-    <safety_controller k_position="100.0" k_velocity="40.0" soft_lower_limit="-3.0718" soft_upper_limit="-0.0698" />
-    <dynamics D="1" K="7000" damping="0.003" friction="0.0" mu_coulomb="0" mu_viscous="16" />
+    <dynamics damping="0.003" friction="0.0" />
   </joint>
   <joint name="right_panda_joint5" type="revolute">
     <origin rpy="-1.5707963267948966 0 0" xyz="-0.0825 0.384 0" />
@@ -331,8 +320,7 @@
     <child link="right_panda_link5" />
     <axis xyz="0 0 1" />
     <limit effort="12.0" lower="-2.8973" upper="2.8973" velocity="2.61" />
-    <safety_controller k_position="100.0" k_velocity="40.0" soft_lower_limit="-2.8973" soft_upper_limit="2.8973" />
-    <dynamics D="1" K="7000" damping="0.003" friction="0.0" mu_coulomb="0" mu_viscous="16" />
+    <dynamics damping="0.003" friction="0.0" />
   </joint>
   <joint name="right_panda_joint6" type="revolute">
     <origin rpy="1.5707963267948966 0 0" xyz="0 0 0" />
@@ -340,8 +328,7 @@
     <child link="right_panda_link6" />
     <axis xyz="0 0 1" />
     <limit effort="12.0" lower="-0.0175" upper="3.7525" velocity="2.61" />
-    <safety_controller k_position="100.0" k_velocity="40.0" soft_lower_limit="-0.0175" soft_upper_limit="3.7525" />
-    <dynamics D="1" K="7000" damping="0.003" friction="0.0" mu_coulomb="0" mu_viscous="16" />
+    <dynamics damping="0.003" friction="0.0" />
   </joint>
   <joint name="right_panda_joint7" type="revolute">
     <origin rpy="1.5707963267948966 0 0" xyz="0.088 0 0" />
@@ -349,8 +336,7 @@
     <child link="right_panda_link7" />
     <axis xyz="0 0 1" />
     <limit effort="12.0" lower="-2.8973" upper="2.8973" velocity="2.61" />
-    <safety_controller k_position="100.0" k_velocity="40.0" soft_lower_limit="-2.8973" soft_upper_limit="2.8973" />
-    <dynamics D="1" K="7000" damping="0.003" friction="0.0" mu_coulomb="0" mu_viscous="16" />
+    <dynamics damping="0.003" friction="0.0" />
   </joint>
   <joint name="right_panda_joint8" type="fixed">
     <origin rpy="0 0 0" xyz="0 0 0.107" />

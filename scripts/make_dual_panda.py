@@ -50,6 +50,7 @@ BAR_LENGTH, BAR_MASS, BAR_RADIUS = 0.3, 0.5, 0.01  # [m], [kg], [m]
 BASE_Y = 0.3  # [m] each base's distance from the middle
 ARM_JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
 KEEP_LINKS = [f"panda_link{i}" for i in range(0, 9)]
+FRANKA_DYNAMICS = ("D", "K", "mu_coulomb", "mu_viscous")  # <dynamics> attributes not in URDF
 
 
 def panda_urdf() -> Path:
@@ -104,6 +105,15 @@ def _arm(src: ET.Element, prefix: str) -> list[ET.Element]:
         if name not in ARM_JOINTS + ["panda_joint8"]:
             continue
         joint.set("name", prefix + name)
+        # what the loader does not model, dropped here so that the model loads without a
+        # ModelWarning: the <safety_controller>'s soft limits and gains (the planner's bounds
+        # are the <limit>s) and Franka's non-URDF <dynamics> attributes (joint elasticity D, K
+        # and friction mu_coulomb, mu_viscous); damping and friction stay
+        for sc in joint.findall("safety_controller"):
+            joint.remove(sc)
+        for dyn in joint.findall("dynamics"):
+            for key in FRANKA_DYNAMICS:
+                dyn.attrib.pop(key, None)
         joint.find("parent").set("link", prefix + joint.find("parent").get("link"))
         joint.find("child").set("link", prefix + joint.find("child").get("link"))
         out.append(joint)

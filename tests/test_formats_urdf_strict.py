@@ -207,17 +207,19 @@ def test_a_not_modelled_element_ignored_knowingly_gives_no_warning(tmp_path):
         assert len(read_urdfplus(path, ignore=("safety_controller",)).ignored) == 1
 
 
-def test_real_files_load_unchanged_and_only_dual_panda_warns():
-    """Every shipped and shared URDF passes the allow-list; the dual Panda's 14
-    <safety_controller>s and Franka <dynamics> attributes are one warning each."""
+def test_real_files_load_unchanged_and_without_a_warning():
+    """Every shipped and shared URDF passes the allow-list without a ModelWarning. (The dual
+    Panda had carried Franka's 14 <safety_controller>s and non-URDF <dynamics> attributes,
+    two warnings at every load; scripts/make_dual_panda.py now drops them, and the model's
+    fingerprint is the same, since the loader had ignored both.)"""
     seen = {}
     for path in REAL_FILES:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             read_urdfplus(path)
-        seen[path.name] = sorted(str(w.message).split(": ")[1].split()[-1] for w in caught
-                                 if issubclass(w.category, specs.ModelWarning))
-    assert seen.pop("dual_panda.urdf") == ["<dynamics>", "<safety_controller>"]
+        seen[path.name] = [str(w.message) for w in caught
+                           if issubclass(w.category, specs.ModelWarning)]
+    assert "dual_panda.urdf" in seen
     assert not any(seen.values()), seen
 
 
