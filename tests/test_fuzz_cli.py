@@ -273,7 +273,7 @@ _GOALS = ["--example 1", "--example 2", "--to -3.25151683 1.50737626 -0.78508539
 def command_line(draw, command: str, box: Path) -> list[str]:
     """argv: ``command``, up to 5 options of it, its positional (usually) in a random place."""
     levels = [1, 3, 10, 10] if command == "plot" else [0, 0, 1, 3, 10]  # a plot costs ~3 s CPU
-    hostility = draw(st.sampled_from(levels), label="hostility")
+    hostility = draw(st.sampled_from(levels))
     actions = _options(command)
     tokens: list[str] = []
     if command == "switch":

@@ -115,7 +115,7 @@ def byte_mutation(draw, orig: Original):
             st.builds(lambda h, d, n=n: min(max(h + d, 0), n - 1), st.sampled_from(hot),
                       st.integers(0, 60)),
             st.integers(max(0, orig.central - 10), n - 1) if orig.central < n else st.just(0),
-        ), label="offset")
+        ))
         op = draw(st.sampled_from(["flip", "replace", "insert", "delete", "truncate", "extend"]))
         if op == "flip":
             data[offset] ^= 1 << draw(st.integers(0, 7))
@@ -150,8 +150,7 @@ def structural_mutation(draw, orig: Original):
     """(description, members, expectation, summary_text): a rebuilt archive's members."""
     members = {k: v.copy() for k, v in orig.members.items()}
     text = orig.summary_text
-    key = draw(st.sampled_from(sorted(k for k in members if k not in (SUMMARY_KEY, DIGEST_KEY))),
-               label="key")
+    key = draw(st.sampled_from(sorted(k for k in members if k not in (SUMMARY_KEY, DIGEST_KEY))))
     essential = key in ARRAY_KEYS
     kind = draw(st.sampled_from([
         "nan_row", "inf_value", "reverse_t", "repeat_t", "tau_columns", "empty", "object",
@@ -159,7 +158,7 @@ def structural_mutation(draw, orig: Original):
         "transpose", "extra_key", "summary_value", "summary_invalid_json", "summary_not_object",
         "summary_not_utf8", "summary_format", "summary_no_joints", "summary_extra_joint",
         "summary_dtype", "summary_2d", "summary_missing", "digest_missing", "digest_altered",
-        "digest_bytes", "digest_1d", "summary_nan", "summary_missing_field"]), label="kind")
+        "digest_bytes", "digest_1d", "summary_nan", "summary_missing_field"]))
     expect = MUST_FAIL
     detail = ""
     if kind == "nan_row":
@@ -232,7 +231,7 @@ def structural_mutation(draw, orig: Original):
     else:  # summary and digest
         summary = dict(orig.summary)
         if kind == "summary_value":  # any field, any JSON value
-            field = draw(st.sampled_from(sorted(summary)), label="field")
+            field = draw(st.sampled_from(sorted(summary)))
             summary[field] = draw(st.one_of(
                 st.sampled_from([None, "x", [1], {"a": 1}, float("nan"), -1, 1e308, True, []]),
                 st.floats(), st.text(max_size=5)))
@@ -242,7 +241,7 @@ def structural_mutation(draw, orig: Original):
             summary["joule_energy_J"] = float("nan")
             expect = MAY_LOAD
         elif kind == "summary_missing_field":
-            field = draw(st.sampled_from(sorted(summary)), label="field")
+            field = draw(st.sampled_from(sorted(summary)))
             del summary[field]
             detail = f" field={field}"
             expect = MAY_LOAD
@@ -279,7 +278,7 @@ def structural_mutation(draw, orig: Original):
             members[DIGEST_KEY] = np.array(str(members[DIGEST_KEY]).encode())
         elif kind == "digest_1d":
             members[DIGEST_KEY] = members[DIGEST_KEY][None]
-    redigest = draw(st.booleans(), label="redigest")
+    redigest = draw(st.booleans())
     if redigest and DIGEST_KEY in members and SUMMARY_KEY in members and \
             not kind.startswith("digest"):
         arrays = {k: v for k, v in members.items() if k not in (SUMMARY_KEY, DIGEST_KEY)}
@@ -312,7 +311,7 @@ def _npy(header: dict | str, payload: bytes, version=(1, 0)) -> bytes:
 @st.composite
 def raw_member_mutation(draw, orig: Original):
     """A zip whose members are the original's, one of them replaced by a hand-made .npy."""
-    key = draw(st.sampled_from(["t", "q", "w", SUMMARY_KEY, DIGEST_KEY]), label="key")
+    key = draw(st.sampled_from(["t", "q", "w", SUMMARY_KEY, DIGEST_KEY]))
     arr = orig.members[key]
     shape = arr.shape
     kind = draw(st.sampled_from(["pickle_descr", "huge_shape", "negative_shape", "fortran",
@@ -373,7 +372,7 @@ def mutated_file(draw, orig: Original, directory: Path):
     """Write a mutated file into ``directory``; (description, path, expectation, written
     arrays and summary or None)."""
     path = directory / draw(st.sampled_from(["m.npz", "with space.npz", "é.npz", "m.json.npz"]))
-    which = draw(st.sampled_from(["bytes", "bytes", "rebuild", "rebuild", "raw"]), label="which")
+    which = draw(st.sampled_from(["bytes", "bytes", "rebuild", "rebuild", "raw"]))
     written = None
     if which == "bytes":
         desc, data = draw(byte_mutation(orig))
