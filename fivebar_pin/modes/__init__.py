@@ -4,6 +4,12 @@
 mechanism (the paper's five-bar: :class:`~.fivebar.FiveBarModes`), else the generic one
 computed from the Jacobians (:class:`~.generic.GenericModes`). A new closed form is one file
 with an ``applies(mechanism)`` test plus one line in :data:`CLOSED_FORMS`.
+
+``applies`` must test the mechanism's geometry, not its names: the closed forms of
+:mod:`fivebar_pin.fivebar` take no geometry (Table I), so FiveBarModes applies only when
+:func:`fivebar_pin.examples.is_paper_fivebar` finds Table I's joint placements, loop and
+output point in the Pinocchio model (models/fivebar_wide.urdf has the same joint names and
+other lengths: GenericModes).
 """
 
 from __future__ import annotations

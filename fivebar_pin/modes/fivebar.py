@@ -43,7 +43,13 @@ class FiveBarModes(ModeKinematics):
 
     @staticmethod
     def applies(mechanism: Mechanism) -> bool:
-        return ex.is_paper_fivebar(mechanism)
+        """True for the paper's five-bar only: its Table I geometry
+        (:func:`fivebar_pin.examples.is_paper_fivebar`, joint placements, loop at F and
+        output point P to 1e-9 relative; names alone are not enough), actuated at A0 and
+        B0 in this order (the closed forms' inputs Theta = [phi, psi], Eq. 2, whose
+        singularities are the input and output modes). Gravity and inertias do not enter."""
+        return (ex.is_paper_fivebar(mechanism)
+                and tuple(mechanism.actuated_joints) == ex.PAPER_ACTUATED)
 
     def paper(self, q) -> np.ndarray:
         """Paper angles [phi, psi, rho, theta] of Pinocchio's q (also (4, K) arrays)."""
