@@ -77,6 +77,51 @@ def format_vector(values) -> str:
     return "[" + ", ".join(f"{float(v):.4f}" for v in np.ravel(values)) + "]"
 
 
+def format_given(values) -> str:
+    """A target as the user gave it, for a message: "[2, 2, 2]", "[0.2, -0.1, 0.3]"
+    (``%g``, not rounded to 4 decimals as :func:`format_vector`)."""
+    return "[" + ", ".join(f"{float(v):g}" for v in np.ravel(values)) + "]"
+
+
+class _NewtonFailure(AssemblyError):
+    """An :meth:`Assembler.newton` failure (its message unchanged) with ``short``: the
+    reason in a few words, for :class:`ContinuationError`."""
+
+    def __init__(self, message: str, short: str | None = None):
+        super().__init__(message)
+        self.short = short
+
+    def __reduce__(self):
+        return (type(self), (str(self), self.short))
+
+
+def _short_reason(exc: Exception) -> str:
+    return getattr(exc, "short", None) or str(exc)
+
+
+class ContinuationError(AssemblyError):
+    """The continuation of :meth:`Assembler.assemble` stopped before its target.
+
+    Attributes: ``label`` (the target as named, e.g. ``"--to-actuated [2, 2, 2]"``),
+    ``target``, ``start`` and ``reached`` (independent coordinates [rad or m]: asked, where
+    the continuation started, the last it assembled), ``fraction`` (of the way, in [0, 1)),
+    ``reason`` (why the next step failed) and ``detail`` (the message without the label).
+    """
+
+    def __init__(self, label: str, target, start, reached, fraction: float, reason: str):
+        self.label, self.reason, self.fraction = label, reason, float(fraction)
+        self.target, self.start, self.reached = (np.asarray(a, float).copy()
+                                                 for a in (target, start, reached))
+        self.detail = (f"not reachable on this branch (the continuation from "
+                       f"{format_vector(self.start)} reached {format_vector(self.reached)}, "
+                       f"{100 * self.fraction:.0f} % of the way, and stopped: {reason})")
+        super().__init__(f"{label}: {self.detail}")
+
+    def __reduce__(self):  # picklable (Dask workers): rebuilt from the constructor's arguments
+        return (type(self), (self.label, self.target, self.start, self.reached, self.fraction,
+                             self.reason))
+
+
 def is_singular(matrix: np.ndarray, rtol: float = SINGULAR_RCOND, row_scale=None,
                 col_scale=None) -> bool:
     """singularity_measure(A, row_scale, col_scale) < rtol (False for an empty A)."""
@@ -125,14 +170,20 @@ class Assembler:
 
     def assemble(self, q_independent: np.ndarray, q_start: np.ndarray, tol: float = 1e-12,
                  max_iter: int = 30, max_step: float = 0.5, continuation_steps: int = 64,
-                 ) -> AssemblyReport:
+                 what: str | None = None) -> AssemblyReport:
         """Solve eta(q) = 0 for the passive coordinates, on the branch continuous with
         ``q_start``: Newton from ``q_start``, and if that fails, continuation along the straight
         line from the start's independent coordinates to the target in ``continuation_steps``
         steps, or more so that no step exceeds 0.05 (rad or m) (needs ``q_start`` assembled).
 
+        ``what`` names the target in messages (the option it came from, e.g.
+        ``"--to-actuated"``; default: the independent joints' names).
+
         Raises:
-            AssemblyError: as :meth:`newton`, for the last continuation step that failed.
+            AssemblyError: as :meth:`newton` when the continuation cannot start (``q_start``
+                not assembled, or ``continuation_steps`` < 1); :class:`ContinuationError`
+                when a continuation step fails: its message names the target as given, and
+                how far the continuation got (the last independent coordinates it assembled).
         """
         try:
             return self.newton(q_independent, q_start, tol, max_iter, max_step)
@@ -143,11 +194,24 @@ class Assembler:
         target = np.asarray(q_independent, float)
         start = q0[self.independent]
         steps = max(continuation_steps, int(np.ceil(np.max(np.abs(target - start)) / 0.05)))
-        q = q0
+        q, reached, done = q0, start, 0.0
         for s in np.linspace(0.0, 1.0, steps + 1)[1:]:
-            rep = self.newton(start + s * (target - start), q, tol, max_iter, max_step)
-            q = rep.q
+            step_target = start + s * (target - start)
+            try:
+                rep = self.newton(step_target, q, tol, max_iter, max_step)
+            except AssemblyError as exc:
+                raise ContinuationError(self._target_label(target, what), target, start,
+                                        reached, done, _short_reason(exc)) from None
+            q, reached, done = rep.q, step_target, float(s)
         return rep
+
+    def _target_label(self, target: np.ndarray, what: str | None) -> str:
+        given = format_given(target)
+        if what:
+            return f"{what} {given}"
+        names = self.dynamics.mechanism.joint_names
+        joints = ", ".join(names[int(i)] for i in self.independent)
+        return f"independent coordinates ({joints}) = {given}"
 
     def newton(self, q_independent: np.ndarray, q_start: np.ndarray, tol: float = 1e-12,
                max_iter: int = 30, max_step: float = 0.5) -> AssemblyReport:
@@ -167,20 +231,26 @@ class Assembler:
             if np.max(np.abs(eta), initial=0.0) < tol:
                 return AssemblyReport(q, it, float(np.linalg.norm(eta)), det, jac)
             if is_singular(jp, SINGULAR_RCOND, *self._scales):
-                raise AssemblyError(
+                raise _NewtonFailure(
                     f"singular passive Jacobian at q = {format_vector(q)} "
-                    f"(input singularity); cannot assemble there")
+                    f"(input singularity); cannot assemble there",
+                    "an input singularity (singular passive Jacobian)")
             step = np.linalg.solve(jp, eta)
             if np.max(np.abs(step)) > max_step:
-                raise AssemblyError(
+                raise _NewtonFailure(
                     f"Newton step of {np.max(np.abs(step)):.3g} rad from q = "
                     f"{format_vector(q)}: the independent coordinates "
                     f"{format_vector(np.asarray(q_independent))} are not "
-                    f"reachable on this branch (|eta| = {np.linalg.norm(eta):.3g} m)")
+                    f"reachable on this branch (|eta| = {np.linalg.norm(eta):.3g} m)",
+                    f"the next step, to {format_vector(np.asarray(q_independent))}, needs a "
+                    f"Newton step of {np.max(np.abs(step)):.3g} rad, off the branch "
+                    f"(|eta| = {np.linalg.norm(eta):.3g} m)")
             q[self.passive] -= step
-        raise AssemblyError(
+        raise _NewtonFailure(
             f"no convergence in {max_iter} Newton steps (|eta| = {np.linalg.norm(eta):.3g} m) "
-            f"for independent coordinates {format_vector(np.asarray(q_independent))}")
+            f"for independent coordinates {format_vector(np.asarray(q_independent))}",
+            f"no Newton convergence in {max_iter} steps at "
+            f"{format_vector(np.asarray(q_independent))} (|eta| = {np.linalg.norm(eta):.3g} m)")
 
     def lift_velocity(self, q: np.ndarray, v_independent: np.ndarray,
                       jacobian: np.ndarray | None = None) -> np.ndarray:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .assembly import Assembler, is_singular
+from .assembly import Assembler, format_given, is_singular
 from .dynamics import SymbolicDynamics
 from .errors import AssemblyError, ModelError, ProblemError
 from .mechanism import Mechanism, joint_vector
@@ -63,12 +63,18 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
     singular. Mode labels: the signs of det J_p (input mode) and det J_out (output mode);
     a label changes only across the corresponding singularity.
     """
+    if end_effector is not None:  # every path checks the frame before it reports
+        _check_frame(mechanism, end_effector)
     if getattr(mechanism, "passive", None) is not None and mechanism.passive.has_springs:
-        return spring_statics_report(mechanism, q_actuated, q_start)
+        return _without_output_test(spring_statics_report(mechanism, q_actuated, q_start),
+                                    end_effector, "for a mechanism with springs")
     from .ocp.redundancy import is_redundant
 
     if is_redundant(mechanism):
-        return redundant_statics_report(mechanism, q_actuated, q_start)
+        return _without_output_test(
+            redundant_statics_report(mechanism, q_actuated, q_start), end_effector,
+            f"under redundant actuation, {mechanism.n_actuated} actuators for "
+            f"{mechanism.nv - mechanism.n_constraints} degrees of freedom")
     dyn = SymbolicDynamics(mechanism)
     asm = Assembler(dyn)
     q0 = mechanism.neutral() if q_start is None else joint_vector(q_start, mechanism.nv,
@@ -87,21 +93,20 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
     for name, values in (("q_start (--branch)", q0), ("q_actuated (--actuated-q)", q_actuated)):
         if not np.all(np.isfinite(values)):
             raise ProblemError(f"{name} must be finite, got {np.asarray(values).tolist()}")
-    if end_effector is not None and not isinstance(end_effector, str):
-        raise ProblemError(f"end_effector must be a frame name (str), got {end_effector!r:.60}")
     jac = mechanism.closure_jacobian(q0)
     jp = jac[:, asm.passive]
     row_scale, col_scale = mechanism.closure_scales()
     singular_here = is_singular(jp, SINGULAR_RCOND, row_scale, col_scale[asm.passive])
     try:
-        rep = asm.assemble(q_actuated, q0)
+        rep = asm.assemble(q_actuated, q0, what="--actuated-q")
     except AssemblyError as exc:
         if singular_here and np.allclose(q_actuated, q0[asm.independent]) and \
                 np.max(np.abs(mechanism.closure_residual(q0)), initial=0) < 1e-12:
             rep = None  # assembled already, but singular: report it as such
-        else:
+        else:  # a ContinuationError says how far it got (its label is this target)
             raise AssemblyError(f"{mechanism.name}: cannot assemble at actuated coordinates "
-                                f"{q_actuated.tolist()}: {exc}") from None
+                                f"{format_given(q_actuated)} (--actuated-q): "
+                                f"{getattr(exc, 'detail', exc)}") from None
     q = q0 if rep is None else rep.q
     jp = mechanism.closure_jacobian(q)[:, asm.passive]
     singular = is_singular(jp, SINGULAR_RCOND, row_scale, col_scale[asm.passive])
@@ -214,13 +219,32 @@ def spring_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None) -
     }
 
 
-def _output_singularity(mechanism: Mechanism, q, asm: Assembler, frame: str) -> dict:
-    import pinocchio as pin
-
+def _check_frame(mechanism: Mechanism, frame) -> None:
+    """ProblemError unless ``frame`` is a str, ModelError unless the model has that frame
+    (the CLI: exit 2, one line naming it)."""
+    if not isinstance(frame, str):
+        raise ProblemError(f"end_effector (--end-effector) must be a frame name (str), got "
+                           f"{frame!r:.60}")
     model = mechanism.model
     if not model.existFrame(frame):
         raise ModelError(f"{mechanism.name}: no frame named \"{frame}\" "
                          f"(frames: {', '.join(f.name for f in model.frames)})")
+
+
+def _without_output_test(report: dict, end_effector: str | None, why: str) -> dict:
+    """A report whose path does not test output singularities: with ``end_effector`` (a
+    frame :func:`_check_frame` accepted), say so (``output_singular`` None, ``output_note``)."""
+    if end_effector is not None:
+        report.update({"end_effector": end_effector, "output_singular": None,
+                       "output_note": f"not evaluated {why}"})
+    return report
+
+
+def _output_singularity(mechanism: Mechanism, q, asm: Assembler, frame: str) -> dict:
+    import pinocchio as pin
+
+    model = mechanism.model
+    _check_frame(mechanism, frame)
     data = model.createData()
     fid = model.getFrameId(frame)
     pin.computeJointJacobians(model, data, q)
@@ -231,8 +255,11 @@ def _output_singularity(mechanism: Mechanism, q, asm: Assembler, frame: str) -> 
     jp_out = rows @ jp_out  # planar: in-plane output coordinates
     a, p = asm.independent, asm.passive
     if jp_out.shape[0] != len(a):
-        return {"output_singular": None,
-                "output_note": f"{len(a)} actuators but {jp_out.shape[0]} output coordinates"}
+        return {"end_effector": frame, "output_singular": None,
+                "output_note": (f"not evaluated: {len(a)} actuators but {jp_out.shape[0]} "
+                                f"output coordinates, the frame's position along the "
+                                f"loop's {jp_out.shape[0]} directions; the test needs as many "
+                                f"as actuators")}
     j_out = jp_out[:, a] - jp_out[:, p] @ np.linalg.solve(jac[:, p], jac[:, a])
     singular = is_singular(j_out, SINGULAR_RCOND, None, mechanism.closure_scales()[1][a])
     det = float(np.linalg.det(j_out))
@@ -265,7 +292,9 @@ def format_statics(report: dict) -> str:
                         f"{report['moved_to_closure_rad']:.1e} rad onto the closure)")
             lines.append(report["redundancy"]["note"])
         if "output_singular" in report:
-            lines.append(f"output singular: {report['output_singular']}")
+            note = report.get("output_note") if report["output_singular"] is None else None
+            lines.append(f"output singular: {report['output_singular']}"
+                         + (f" ({note})" if note else ""))
         if "working_modes" in report:
             lines.append("working modes " + ", ".join(
                 f"{leg['name']} {s:+d} ({m:+.3f})" for leg, s, m in

@@ -21,7 +21,10 @@ order (nq == nv here) and actuated order for efforts. Unbounded entries are +-in
 The planner makes them bounds of the NLP (:mod:`fivebar_pin.ocp.transcription`) at every knot
 and collocation point, unless the problem says ``use_model_limits=False``
 (``--ignore-limits``). :func:`limit_use` reports, per kind, the largest use of a limit along a
-trajectory (1 = at the bound); :func:`limit_violations` names the samples beyond them.
+trajectory (1 = at the bound; how close a sample comes to the nearer bound, each side on its
+own scale, defined there); :func:`limit_violations` names the samples beyond them, with the
+tolerance of :func:`outside_limits` (each side's own bound sets its slack), which
+:meth:`JointLimits.state_violations` applies to a start or goal as well.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 UNBOUNDED = 1e9  # |limit| >= this is no limit
-LIMIT_RTOL = 1e-6  # a sample beyond a bound by more than this fraction of it is a violation
+LIMIT_RTOL = 1e-6  # a sample beyond a bound by more than this fraction of that bound: violation
 LIMIT_ATOL = 1e-9  # ... plus this absolute slack [rad, rad/s, N m] (IPOPT's bound relaxation)
 KINDS = ("position", "velocity", "effort")
 
@@ -121,39 +124,61 @@ class JointLimits:
                 "v_max": js(self.v_max), "tau_max": js(self.tau_max)}
 
     def state_violations(self, x: np.ndarray, what: str) -> list[str]:
-        """Why a state [q; v] breaks the position or velocity limits (empty if it does not)."""
+        """Why a state [q; v] breaks the position or velocity limits (empty if it does not).
+
+        The tolerance is :func:`outside_limits`'s, the one :func:`limit_violations` applies
+        to a trajectory."""
         n = self.q_lower.size
-        q, v = np.asarray(x[:n]), np.asarray(x[n:])
+        q, v = np.asarray(x[:n], float), np.asarray(x[n:], float)
+        bad_q = outside_limits(q, self.q_lower, self.q_upper)
+        bad_v = outside_limits(v, -self.v_max, self.v_max)
         out = []
         for i in range(n):
             name = self.joint_names[i] if i < len(self.joint_names) else str(i)
             lo, hi = self.q_lower[i], self.q_upper[i]
-            if not lo - _slack(lo) <= q[i] <= hi + _slack(hi):
+            if bad_q[i]:
                 out.append(f"{what}: joint {name} at {q[i]:.6g} is outside its position limits "
                            f"[{lo:.6g}, {hi:.6g}]")
-            if abs(v[i]) > self.v_max[i] + _slack(self.v_max[i]):
+            if bad_v[i]:
                 out.append(f"{what}: joint {name} moves at {v[i]:.6g}, beyond its velocity "
                            f"limit {self.v_max[i]:.6g}")
         return out
 
 
-def _slack(bound: float) -> float:
-    return LIMIT_ATOL + LIMIT_RTOL * abs(bound) if np.isfinite(bound) else 0.0
+def _slack(bound) -> np.ndarray:
+    """The tolerance of one bound: LIMIT_ATOL + LIMIT_RTOL * |bound| (0 for no bound)."""
+    b = np.asarray(bound, float)
+    with np.errstate(invalid="ignore", over="ignore"):
+        return np.where(np.isfinite(b), LIMIT_ATOL + LIMIT_RTOL * np.abs(b), 0.0)
+
+
+def outside_limits(values, lower, upper) -> np.ndarray:
+    """Which ``values`` (..., n) break the bounds ``lower``, ``upper`` (n,): below
+    ``lower - slack(lower)`` or above ``upper + slack(upper)``, where the slack of each side is
+    LIMIT_ATOL + LIMIT_RTOL * |that side's bound| (the bound that is crossed, not the larger
+    one: with limits [-1e3, 0.5] the upper side's tolerance is 5e-7, not 1e-3). NaN is
+    outside. The one test of :meth:`JointLimits.state_violations` and
+    :func:`limit_violations`."""
+    x = np.asarray(values, float)
+    lo, hi = np.asarray(lower, float), np.asarray(upper, float)
+    inside = (x >= lo - _slack(lo)) & (x <= hi + _slack(hi))
+    return ~inside
+
+
+USE_UNIT = 1.0  # [rad or m, rad/s or m/s, N m or N]: floor of a side's use scale, |bound| + 1
 
 
 def _use(values: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """(K, n) use of two-sided bounds: |x - mid| / half-range (symmetric bounds: |x| / L);
-    1 at a bound, > 1 beyond, 0 where unbounded. One-sided: x+ / |upper| or x- / |lower|."""
-    use = np.zeros_like(values)
-    both = np.isfinite(lower) & np.isfinite(upper)
-    mid = np.where(both, 0.5 * (lower + upper), 0.0)
-    half = np.where(both, 0.5 * (upper - lower), 1.0)
-    use = np.where(both[None, :], np.abs(values - mid[None, :]) / np.maximum(half, 1e-300)[None, :],
-                   use)
-    up_only = np.isfinite(upper) & ~np.isfinite(lower)
-    lo_only = np.isfinite(lower) & ~np.isfinite(upper)
-    use = np.where(up_only[None, :], np.maximum(values, 0) / np.maximum(abs(upper), 1e-300), use)
-    use = np.where(lo_only[None, :], np.maximum(-values, 0) / np.maximum(abs(lower), 1e-300), use)
+    """(K, n) use of the bounds (definition in :func:`limit_use`); 0 where unbounded."""
+    x = np.asarray(values, float)
+    lo, hi = np.asarray(lower, float), np.asarray(upper, float)
+    with np.errstate(invalid="ignore", over="ignore"):
+        half = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (hi - lo), np.inf)
+        use = np.zeros_like(x)
+        for bound, dist in ((lo, x - lo[None, :]), (hi, hi[None, :] - x)):
+            scale = np.maximum(np.minimum(half, np.abs(bound) + USE_UNIT), 1e-300)
+            side = np.where(np.isfinite(bound)[None, :], 1.0 - dist / scale[None, :], 0.0)
+            use = np.maximum(use, side)  # NaN (a NaN sample) propagates
     return use
 
 
@@ -163,9 +188,24 @@ def limit_use(limits: JointLimits, times: np.ndarray, q: np.ndarray, v: np.ndarr
     (K', m) at ``tau_times`` (K',) (default: ``times``).
 
     Returns ``{kind: {"use": u, "joint": name, "value": x, "limit": [lo, hi] or L, "t_s": t}``
-    or ``{kind: None}`` where no joint has that limit. ``use``: |x - mid| / half-range for
-    positions (1 at a bound, so 0.5 is half-way from the middle), |x| / L for velocities and
-    efforts.
+    or ``{kind: None}`` where no joint has that limit; ``value`` and ``t_s`` are the sample
+    of largest use.
+
+    ``use`` says how close a sample comes to the nearer bound it approaches: per side with a
+    bound b, u_b = 1 - d_b / S_b, where d_b is the distance from x to b (negative beyond it)
+    and S_b = min(half-range, |b| + USE_UNIT) with USE_UNIT = 1 [rad or m; rad/s; N m]; the
+    use is the larger of the two sides' u_b, and never below 0. So 1 = at a bound, > 1 beyond
+    it, 0 at the middle or farther than S_b from both bounds.
+
+    - For an ordinary range (half-range <= |b| + 1 on both sides: every symmetric [-L, L],
+      hence every velocity and effort limit, and e.g. [-1, 3]) this is the earlier measure,
+      |x - mid| / half-range: |x| / L for symmetric bounds, 0.5 half-way from the middle.
+    - For a range with one huge side, e.g. [-1e3, 0.5] (a one-sided limit written with a
+      large stand-in), the half-range (500) no longer sets the scale of the 0.5 side: x = 0
+      has use 1 - 0.5 / 1.5 = 0.667 (|x - mid| / half-range said 0.999 for any x near 0),
+      and x = 0.5 use 1. The scale of a side stays finite for huge bounds of the other side,
+      and does not vanish for a bound at 0 (S_b >= 1).
+    - A one-sided bound (the other side none): S_b = |b| + 1.
     """
     out: dict = {}
     times = np.asarray(times, float)
@@ -179,26 +219,41 @@ def limit_use(limits: JointLimits, times: np.ndarray, q: np.ndarray, v: np.ndarr
         use = _use(values, lo, hi)
         k, i = np.unravel_index(int(np.argmax(use)), use.shape)
         t = times if kind != "effort" or tau_times is None else np.asarray(tau_times, float)
-        limit = ([float(lo[i]), float(hi[i])] if kind == "position" else float(hi[i]))
-        out[kind] = {"use": float(use[k, i]), "joint": names[i] if i < len(names) else str(i),
-                     "value": float(values[k, i]), "limit": limit, "t_s": float(t[k])}
+        out[kind] = _use_entry(kind, use, values, lo, hi, names, t, k, i)
     return out
 
 
+def _use_entry(kind, use, values, lo, hi, names, t, k, i) -> dict:
+    limit = [float(lo[i]), float(hi[i])] if kind == "position" else float(hi[i])
+    return {"use": float(use[k, i]), "joint": names[i] if i < len(names) else str(i),
+            "value": float(values[k, i]), "limit": limit, "t_s": float(t[k])}
+
+
 def limit_violations(limits: JointLimits, times, q, v, tau, tau_times=None) -> list[str]:
-    """One line per kind whose limit a sample breaks (beyond LIMIT_RTOL of the bound plus
-    LIMIT_ATOL), naming the worst joint, value and time; empty when all are kept."""
-    use = limit_use(limits, times, q, v, tau, tau_times)
+    """One line per kind whose limit a sample breaks (:func:`outside_limits`: beyond the
+    crossed bound by more than LIMIT_RTOL of that bound plus LIMIT_ATOL), naming the worst
+    joint (largest use among the breaking samples), its value and time; empty when all are
+    kept."""
+    times = np.asarray(times, float)
+    sets = {"position": (np.asarray(q), limits.q_lower, limits.q_upper, limits.joint_names),
+            "velocity": (np.asarray(v), -limits.v_max, limits.v_max, limits.joint_names),
+            "effort": (np.asarray(tau), -limits.tau_max, limits.tau_max, limits.actuated_joints)}
     out = []
-    for kind, u in use.items():
-        if u is None:
+    for kind, (values, lo, hi, names) in sets.items():
+        if not limits.bounded[kind] or values.size == 0:
             continue
-        lim = u["limit"]
-        bound = max(abs(lim[0]), abs(lim[1])) if isinstance(lim, list) else abs(lim)
-        half = (lim[1] - lim[0]) / 2 if isinstance(lim, list) else bound
-        if np.isfinite(half) and u["use"] > 1.0 + (LIMIT_ATOL + LIMIT_RTOL * bound) / max(half, 1e-300):
-            out.append(f"{kind} limit of joint {u['joint']} broken: {u['value']:.6g} at "
-                       f"t = {u['t_s']:.3f} s (limit {lim}, use {u['use']:.4f})")
+        values = np.asarray(values, float).reshape(-1, lo.size)
+        bounded = (np.isfinite(lo) | np.isfinite(hi))[None, :]
+        bad = outside_limits(values, lo, hi) & bounded
+        if not np.any(bad):
+            continue
+        use = _use(values, lo, hi)
+        rank = np.where(bad, np.nan_to_num(use, nan=np.inf), -np.inf)
+        k, i = np.unravel_index(int(np.argmax(rank)), rank.shape)
+        t = times if kind != "effort" or tau_times is None else np.asarray(tau_times, float)
+        u = _use_entry(kind, use, values, lo, hi, names, t, k, i)
+        out.append(f"{kind} limit of joint {u['joint']} broken: {u['value']:.6g} at "
+                   f"t = {u['t_s']:.3f} s (limit {u['limit']}, use {u['use']:.4f})")
     return out
 
 

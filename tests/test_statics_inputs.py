@@ -1,0 +1,114 @@
+"""Input handling of the generic statics report and of assembly by continuation on the 3-RRR
+(models/three_rrr.urdf, three actuated joints A1 A2 A3, reference configuration q = 0).
+
+- An unknown --end-effector is bad input (exit 2, one line) with and without redundant
+  actuation (the redundant path used to skip the check and exit 0).
+- An unreachable --to-actuated / --actuated-q names the target as given and how far the
+  continuation got (it used to name an intermediate continuation step as "the independent
+  coordinates").
+- "output singular: None" says why it is not evaluated.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fivebar_pin import cli
+from fivebar_pin.assembly import Assembler, ContinuationError, format_vector
+from fivebar_pin.dynamics import SymbolicDynamics
+from fivebar_pin.mechanism import Mechanism
+
+THREE_RRR = Path(__file__).resolve().parents[1] / "models" / "three_rrr.urdf"
+
+
+def run(capsys, *argv) -> tuple[int, str, str]:
+    code = cli.main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture(scope="module")
+def rrr():
+    mech = Mechanism.from_urdf(THREE_RRR)
+    return mech, Assembler(SymbolicDynamics(mech))
+
+
+@pytest.mark.parametrize("actuated", [[], ["--actuated", "A1", "A2", "A3", "B1"]],
+                         ids=["3 actuators", "4 actuators (redundant)"])
+def test_unknown_end_effector_is_bad_input_on_every_path(capsys, actuated):
+    code, out, err = run(capsys, "statics", "--urdf", THREE_RRR, *actuated,
+                         "--end-effector", "nope")
+    assert code == 2 and out == "", (code, out)
+    assert err.startswith('fivebar-pin statics: error: three_rrr: no frame named "nope"')
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_redundant_statics_with_a_frame_say_the_output_test_is_not_done(capsys):
+    code, out, err = run(capsys, "statics", "--urdf", THREE_RRR, "--actuated", "A1", "A2",
+                         "A3", "B1", "--end-effector", "end_effector")
+    assert code == 0, err
+    assert ("output singular: None (not evaluated under redundant actuation, 4 actuators for "
+            "3 degrees of freedom)") in out.splitlines()
+
+
+def test_output_singular_none_says_why(capsys):
+    """3 actuators, but the output test takes the frame's position along the loop's 2
+    in-plane directions: the printed line gives the JSON's output_note beside None."""
+    code, out, err = run(capsys, "statics", "--urdf", THREE_RRR, "--end-effector",
+                         "end_effector")
+    assert code == 0, err
+    (line,) = [ln for ln in out.splitlines() if ln.startswith("output singular")]
+    assert line.startswith("output singular: None (not evaluated: 3 actuators but 2 output "
+                           "coordinates")
+
+
+def test_continuation_reports_the_target_and_how_far_it_got(rrr):
+    """From q = 0 to [2, 2, 2]: 64 continuation steps of 2/64 rad; step 3 (0.09375) fails,
+    so the continuation reached 2 * 2/64 = 0.0625 per joint, which assembles (closure
+    residual < 1e-12 m)."""
+    mech, asm = rrr
+    q0 = mech.neutral()
+    with pytest.raises(ContinuationError) as info:
+        asm.assemble([2.0, 2.0, 2.0], q0, what="--to-actuated")
+    exc = info.value
+    np.testing.assert_allclose(exc.reached, [0.0625] * 3, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(exc.target, [2.0] * 3, rtol=0, atol=0)
+    assert exc.fraction == pytest.approx(2 / 64, abs=1e-15)
+    msg = str(exc)
+    assert msg.startswith("--to-actuated [2, 2, 2]: not reachable on this branch (the "
+                          "continuation from [0.0000, 0.0000, 0.0000] reached "
+                          "[0.0625, 0.0625, 0.0625], 3 % of the way, and stopped: ")
+    assert "the independent coordinates [0.0938" not in msg
+    rep = asm.assemble(exc.reached, q0)
+    assert np.max(np.abs(mech.closure_residual(rep.q))) < 1e-12
+    with pytest.raises(ContinuationError, match=r"^independent coordinates \(A1, A2, A3\) = "
+                                                r"\[2, 2, 2\]: not reachable on this branch"):
+        asm.assemble([2.0, 2.0, 2.0], q0)
+
+
+def test_switch_to_actuated_names_the_given_target(capsys, tmp_path):
+    code, out, err = run(capsys, "switch", "--urdf", THREE_RRR, "--to-actuated", "2", "2",
+                         "2", "--out", tmp_path)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "--to-actuated [2, 2, 2]: not reachable on this branch" in err  # the option too
+    assert "reached [0.0625, 0.0625, 0.0625]" in err
+    assert "the independent coordinates [0.0938, 0.0938, 0.0938] are not reachable" not in err
+
+
+def test_statics_actuated_q_names_the_option_and_the_reached_value(capsys, rrr):
+    mech, asm = rrr
+    with pytest.raises(ContinuationError) as info:
+        asm.assemble([0.2, -0.1, 0.3], mech.neutral())
+    reached = info.value.reached
+    np.testing.assert_allclose(reached / np.array([0.2, -0.1, 0.3]), info.value.fraction,
+                               rtol=1e-12)
+    code, out, err = run(capsys, "statics", "--urdf", THREE_RRR, "--actuated-q", "0.2",
+                         "-0.1", "0.3")
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1, err
+    assert err.startswith("fivebar-pin statics: error: three_rrr: cannot assemble at actuated "
+                          "coordinates [0.2, -0.1, 0.3] (--actuated-q): not reachable on this "
+                          "branch (the continuation from [0.0000, 0.0000, 0.0000] reached "
+                          f"{format_vector(reached)}, ")
