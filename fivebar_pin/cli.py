@@ -258,20 +258,16 @@ def _example_arg(text: str):
 def _apply_example(args, mesh_defaults: dict) -> None:
     """A named --example (e.g. dual-panda): its model (when --urdf is omitted), its gravity
     (when --gravity is omitted), its start and goal, and its mesh/horizon/guess where the
-    command line leaves them unset; otherwise the commands' usual defaults. --example with
-    --from/--to (or another goal) is refused."""
+    command line leaves them unset; otherwise the commands' usual defaults. Any --example
+    (the paper's 1 and 2 too) with --from/--to or another start or goal is refused
+    (:func:`fivebar_pin.switch_targets.check_example_alone`, the one check of every command
+    that takes --example)."""
     from .examples import EXAMPLES
+    from .switch_targets import check_example_alone
 
+    check_example_alone(args)
     ex = EXAMPLES.get(args.example) if isinstance(args.example, str) else None
     if ex is not None:
-        given = [flag for flag, key in (("--from", "q_from"), ("--to", "q_to"),
-                                        ("--to-actuated", "to_actuated"),
-                                        ("--from-actuated", "from_actuated"),
-                                        ("--to-point", "to_point"), ("--to-pose", "to_pose"))
-                 if getattr(args, key, None) is not None]
-        if given:
-            raise ProblemError(f"--example {ex.name} has its own start and goal; drop "
-                               f"{', '.join(given)}")
         if not getattr(args, "urdf", None):
             args.urdf = str(ex.urdf)
         if not getattr(args, "gravity", None):
@@ -299,6 +295,32 @@ def _example_mechanism(args):
     return mech
 
 
+def _baumgarte_gains(args, methods) -> dict:
+    """The TranscriptionSettings keywords of --baumgarte-gains (none when not given: the
+    settings' defaults). ProblemError, naming both, when they are given and no method of
+    ``methods`` uses them (only baumgarte does), as --project-points is refused without
+    the projection method."""
+    gains = getattr(args, "baumgarte_gains", None)
+    if gains is None:
+        return {}
+    if "baumgarte" not in methods:
+        given = f"--baumgarte-gains {gains[0]:g} {gains[1]:g}"
+        if args.command == "switch":
+            raise ProblemError(f"{given}: only the baumgarte transcription uses them, not "
+                               f"--transcription {args.transcription}; give --transcription "
+                               "baumgarte or drop them")
+        raise ProblemError(f"{given}: only the baumgarte transcription uses them, and "
+                           f"--methods {', '.join(methods)} does not include it; add "
+                           "baumgarte or drop them")
+    return {"baumgarte_alpha": gains[0], "baumgarte_beta": gains[1]}
+
+
+def _gains_used(settings) -> dict:
+    """The Baumgarte gains of ``settings`` as recorded with a baumgarte result [1/s, 1/s^2]."""
+    return {"baumgarte_alpha": settings.baumgarte_alpha,
+            "baumgarte_beta": settings.baumgarte_beta}
+
+
 SWITCH_MESH_DEFAULTS = {"N": 100, "Nc": 4, "T": 1.5, "guess": "auto"}
 COMPARE_MESH_DEFAULTS = {"N": 100, "Nc": 4, "T": 1.5}
 
@@ -316,11 +338,11 @@ def cmd_switch(args) -> int:
     name = args.name or example_name or (f"example{args.example}" if args.example else "switch")
     _name_fits(out_dir, result_path(name).name)
     try:
-        settings = TranscriptionSettings(method=Method(args.transcription), N=args.N, Nc=args.Nc,
+        method = Method(args.transcription)
+        settings = TranscriptionSettings(method=method, N=args.N, Nc=args.Nc,
                                          scheme=CollocationScheme(args.scheme),
                                          project_points=args.project_points,
-                                         baumgarte_alpha=args.baumgarte_gains[0],
-                                         baumgarte_beta=args.baumgarte_gains[1])
+                                         **_baumgarte_gains(args, [method.value]))
         options = SolverOptions(max_iter=args.max_iter, progress=not args.quiet,
                                 objective_scaling=args.objective_scaling,
                                 fast_step=not args.kkt_refinement)
@@ -355,6 +377,9 @@ def cmd_switch(args) -> int:
                               Engine(workers=args.workers, address=args.scheduler),
                               writable_directory(Path(args.store), "--store")
                               if args.store else None, retry_failed=args.retry_failed)
+    if settings.method is Method.BAUMGARTE:  # the gains used, with the result (and its file)
+        result.summary["settings"] = dict(result.summary.get("settings") or {},
+                                          **_gains_used(settings))
     wanted = result_path(out_dir / name)
     try:
         path = result.save(wanted, force=args.force)
@@ -449,8 +474,7 @@ def cmd_compare(args) -> int:
     try:
         settings = TranscriptionSettings(N=args.N, Nc=args.Nc,
                                          scheme=CollocationScheme(args.scheme),
-                                         baumgarte_alpha=args.baumgarte_gains[0],
-                                         baumgarte_beta=args.baumgarte_gains[1])
+                                         **_baumgarte_gains(args, args.methods))
         options = SolverOptions(max_iter=args.max_iter, progress=False)
     except ValueError as exc:
         raise ProblemError(str(exc)) from None
@@ -468,6 +492,9 @@ def cmd_compare(args) -> int:
     rows = compare(problem, args.methods, settings, options, guess=guess, quiet=args.quiet,
                    time_limit_s=args.time_limit)
     wall = time.perf_counter() - t0
+    for row in rows:  # the gains the baumgarte row used (the other methods use none)
+        if row.get("method") == "baumgarte":
+            row.update(_gains_used(settings))
     if rows and all(r.get("refused") for r in rows):  # the input, not a transcription: exit 2
         raise ProblemError(rows[0]["reasons"][0].removeprefix("ProblemError: "))
     if args.json:
@@ -477,6 +504,9 @@ def cmd_compare(args) -> int:
                      "time_limit_s": args.time_limit})
     else:
         print(format_table(rows))
+        if any(r.get("method") == "baumgarte" for r in rows):
+            print(f"baumgarte gains alpha {settings.baumgarte_alpha:g} 1/s, beta "
+                  f"{settings.baumgarte_beta:g} 1/s^2")
         print(f"{len(rows)} methods in {wall:.1f} s")
     if rows and not any(r["accepted"] for r in rows):  # a table of failures: say so, exit 1
         print(f"fivebar-pin compare: none of the {len(rows)} methods gave an accepted result "
@@ -689,12 +719,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("switch", help="plan a minimum-Joule-heat switch and save the result")
     _add_model_args(p)
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--example", type=_example_arg, metavar="1|2|dual-panda",
+    p.add_argument("--example", type=_example_arg, metavar="1|2|dual-panda",
                    help="the paper's Example 1 or 2, or the dual-Panda benchmark (its model "
                         "models/dual_panda.urdf unless --urdf, gravity 0 0 -9.81 unless "
-                        "--gravity; N 10, Nc 3, T 3 s, linear guess unless given)")
-    g.add_argument("--from", dest="q_from", nargs="+", type=FINITE, metavar="Q",
+                        "--gravity; N 20, Nc 3, T 3 s, linear guess unless given); its own "
+                        "start and goal: not with --from, --to or another goal")
+    p.add_argument("--from", dest="q_from", nargs="+", type=FINITE, metavar="Q",
                    help="start configuration (five-bar: paper angles phi psi rho theta [rad]; "
                         "other mechanisms: Pinocchio joint order); default: q_I = 0")
     p.add_argument("--to", dest="q_to", nargs="+", type=FINITE, metavar="Q",
@@ -718,15 +748,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output-mode", nargs=2, type=int, choices=(-1, 1), metavar=("SA", "SB"),
                    help="five-bar: the goal's output mode (signs of dyads A0CP, B0DF: +1/-1), "
                         "its name for --working-mode")
-    p.add_argument("--N", type=_integer(1), help="elements (default 100; dual-panda 10)")
+    p.add_argument("--N", type=_integer(1), help="elements (default 100; dual-panda 20)")
     p.add_argument("--Nc", type=_integer(1, 10),
                    help="collocation points per element, 1..10 (default 4; dual-panda 3)")
     p.add_argument("--T", type=POSITIVE, help="horizon [s] (default 1.5; dual-panda 3)")
     p.add_argument("--transcription", choices=transcription_names(), default="projection",
                    help="how the closure is transcribed (plain = basic; default projection)")
-    p.add_argument("--baumgarte-gains", nargs=2, type=NONNEGATIVE, default=(2.0, 0.5),
-                   metavar=("ALPHA", "BETA"),
-                   help="Baumgarte's alpha [1/s], beta [1/s^2] (default 2 0.5, Bordalba's)")
+    p.add_argument("--baumgarte-gains", nargs=2, type=NONNEGATIVE, metavar=("ALPHA", "BETA"),
+                   help="Baumgarte's alpha [1/s], beta [1/s^2] (default 2 0.5, Bordalba's); "
+                        "--transcription baumgarte only")
     p.add_argument("--objective", default="joule", metavar="|".join(objective_names()),
                    help="what to minimise, or a weighted sum such as joule+0.1*time "
                         "(default joule, the paper's Eq. 14)")
@@ -820,12 +850,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--methods", nargs="+", choices=transcription_names(),
                    default=[m for m in transcription_names() if m != "basic"],
                    help="transcriptions to compare (default: all)")
-    p.add_argument("--N", type=_integer(1), help="elements (default 100; dual-panda 10)")
+    p.add_argument("--N", type=_integer(1), help="elements (default 100; dual-panda 20)")
     p.add_argument("--Nc", type=_integer(1, 10), help="points per element (4; dual-panda 3)")
     p.add_argument("--T", type=POSITIVE, help="horizon [s] (default 1.5; dual-panda 3)")
     p.add_argument("--scheme", choices=("radau", "legendre"), default="radau")
-    p.add_argument("--baumgarte-gains", nargs=2, type=NONNEGATIVE, default=(2.0, 0.5),
-                   metavar=("ALPHA", "BETA"), help="Baumgarte's alpha [1/s], beta [1/s^2]")
+    p.add_argument("--baumgarte-gains", nargs=2, type=NONNEGATIVE, metavar=("ALPHA", "BETA"),
+                   help="Baumgarte's alpha [1/s], beta [1/s^2] of the baumgarte row (default "
+                        "2 0.5); refused if baumgarte is not among --methods")
     p.add_argument("--objective", default="joule", metavar="|".join(objective_names()))
     p.add_argument("--T-bounds", dest="T_bounds", nargs=2, type=POSITIVE, metavar=("MIN", "MAX"))
     p.add_argument("--torque-bound", type=POSITIVE, help="|tau| bound [N m]")

@@ -4,7 +4,8 @@ Every way goes through the mechanism's mode kinematics (:func:`fivebar_pin.modes
 so the paper's five-bar and any other mechanism are named the same way:
 
 - ``--example K``: the mechanism's example K (the paper's five-bar: q_I and the q_F of
-  Example K, paper angles, projected).
+  Example K, paper angles, projected); refused together with any other way of naming the
+  start or the goal (:func:`check_example_alone`).
 - ``--from Q --to Q``: configurations in the mechanism's user coordinates (the five-bar: the
   paper's absolute angles [phi, psi, rho, theta] [rad]; otherwise Pinocchio joint order),
   projected onto the closure manifold (refused if more than 0.05 away); both at rest.
@@ -16,7 +17,9 @@ so the paper's five-bar and any other mechanism are named the same way:
   orientation at q = 0, unwrapped): the goal by inverse kinematics of each leg on the asked
   branch, ``--working-mode S1 S2 ..`` (one +1/-1 per leg; default the start's; the
   five-bar's ``--output-mode SA SB`` is the same) and ``--assembly-mode S`` (default: what
-  the legs give). Refused with the reason when no such configuration exists.
+  the legs give). Refused with the reason when no such configuration exists, and when the
+  mechanism has fewer actuators than degrees of freedom. Under redundant actuation (more
+  actuators) there is no assembly mode: the labels give None and an ``assembly_note``.
 
 The returned labels record the start's and the goal's modes (``start_modes``,
 ``goal_modes``) and, for a task-space goal, what was asked (``asked_modes``).
@@ -33,14 +36,64 @@ from .modes import mode_kinematics
 from .ocp.guess_taskspace import natural_goal
 
 
+#: every other way of naming the start or the goal (option, attribute of the parsed
+#: arguments): none goes with ``--example K``, which has its own start and goal
+TARGET_OPTIONS = (("--from", "q_from"), ("--to", "q_to"), ("--from-actuated", "from_actuated"),
+                  ("--to-actuated", "to_actuated"), ("--to-point", "to_point"),
+                  ("--to-pose", "to_pose"), ("--branch", "branch"),
+                  ("--working-mode", "working_mode"), ("--assembly-mode", "assembly_mode"),
+                  ("--output-mode", "output_mode"))
+
+
+def check_example_alone(args) -> None:
+    """ProblemError naming them when ``args`` give ``--example`` together with another way of
+    naming the start or goal (:data:`TARGET_OPTIONS`; the boundary velocities
+    ``--from-velocity`` / ``--to-velocity`` are not one). The one check of every command that
+    takes ``--example``, before any work."""
+    example = getattr(args, "example", None)
+    if example is None:
+        return
+    given = [flag for flag, key in TARGET_OPTIONS if getattr(args, key, None) is not None]
+    if given:
+        raise ProblemError(f"--example {example} has its own start and goal; drop "
+                           f"{', '.join(given)} (or drop --example)")
+
+
 def _at_rest(q: np.ndarray) -> np.ndarray:
     return np.concatenate([q, np.zeros_like(q)])
 
 
+def _actuation_counts(mechanism) -> tuple[int, int, int, int]:
+    """(actuated m, degrees of freedom nv - nc, passive nv - m, closure rows nc)."""
+    nv, m, nc = mechanism.nv, mechanism.n_actuated, mechanism.n_constraints
+    return m, nv - nc, nv - m, nc
+
+
 def _mode_labels(mk, q) -> dict:
+    """Working modes per leg and the assembly mode; the assembly mode None, with the reason
+    in ``assembly_note``, when the mode kinematics define none (the generic ones under
+    redundant actuation: the passive Jacobian has more rows than columns, no determinant)."""
     lab = mk.labels(q)
-    return {"working": list(lab.working), "assembly": lab.assembly,
-            "legs": [leg.name for leg in mk.legs]}
+    out = {"working": list(lab.working), "assembly": lab.assembly,
+           "legs": [leg.name for leg in mk.legs]}
+    if lab.assembly is None:
+        m, dof, _, _ = _actuation_counts(mk.mechanism)
+        out["assembly_note"] = getattr(mk, "no_assembly_reason", "") or (
+            f"{m} actuated joints for {dof} degrees of freedom: no assembly mode")
+    return out
+
+
+def _check_task_actuation(mechanism, flag: str) -> None:
+    """ProblemError unless the mechanism has at least as many actuators as degrees of
+    freedom: with fewer, the actuated coordinates do not determine the passive ones (as for
+    --to-actuated)."""
+    m, dof, n_passive, nc = _actuation_counts(mechanism)
+    if m < dof:
+        raise ProblemError(
+            f"{flag}: {mechanism.name} has {m} actuated joints "
+            f"({', '.join(mechanism.actuated_joints)}) for {dof} degrees of freedom: too few "
+            f"to hold a task-space goal ({n_passive} passive coordinates but {nc} closure "
+            f"rows); actuate at least {dof} joints (--actuated)")
 
 
 def _task_goal(mechanism, mk, args, q_start, labels) -> np.ndarray | None:
@@ -55,6 +108,7 @@ def _task_goal(mechanism, mk, args, q_start, labels) -> np.ndarray | None:
                            f"legs; {mechanism.name}: {getattr(mk, 'no_legs_reason', 'none')}")
     x = np.asarray(point if point is not None else pose, float)
     flag = "--to-point" if point is not None else "--to-pose"
+    _check_task_actuation(mechanism, flag)
     n_task = len(mk.task_labels)
     want_pose = any(lab.startswith("phi") for lab in mk.task_labels)
     if flag == "--to-pose" and not want_pose:
@@ -84,6 +138,9 @@ def _task_goal(mechanism, mk, args, q_start, labels) -> np.ndarray | None:
         raise ProblemError(f"--working-mode needs one +1 or -1 per leg "
                            f"({', '.join(leg.name for leg in mk.legs)}), got {list(working)}")
     assembly = getattr(args, "assembly_mode", None)
+    if assembly is not None and mk.assembly_mode(q_start) is None:
+        raise ProblemError(f"--assembly-mode: {mechanism.name} has none to ask for: "
+                           f"{getattr(mk, 'no_assembly_reason', '')}")
     try:
         q_goal = mk.inverse_kinematics(x, working, assembly, q_ref=q_start)
     except AssemblyError as exc:
@@ -124,7 +181,8 @@ def resolve_targets(mechanism, args) -> tuple[np.ndarray, np.ndarray, dict]:
         labels[what] = lab
         return q_pin
 
-    if getattr(args, "example", None):
+    check_example_alone(args)
+    if getattr(args, "example", None) is not None:
         q_start, q_goal, lab = mk.example(args.example)
         labels.update(lab)
         return finish(q_start, q_goal)
@@ -142,7 +200,7 @@ def resolve_targets(mechanism, args) -> tuple[np.ndarray, np.ndarray, dict]:
                                f"joint ({', '.join(mechanism.actuated_joints)}), got {v.size}")
         if not np.all(np.isfinite(v)):
             raise ProblemError(f"{what} contains NaN or inf: {values}")
-        q = Assembler(dyn).assemble(v, q_ref).q
+        q = Assembler(dyn).assemble(v, q_ref, what=what).q
         labels[what] = {"actuated": v.tolist(), "q": q.tolist()}
         return q
 

@@ -271,7 +271,7 @@ def test_example_dual_panda_has_its_own_goal(capsys, tmp_path):
 
 def test_example_dual_panda_settings_reach_the_planner(capsys, tmp_path, monkeypatch):
     """Without --urdf/--gravity/--N/--Nc/--T/--guess the example's own (models/dual_panda.urdf,
-    0 0 -9.81, 10, 3, 3 s, linear) reach plan_with_starts, with its start and goal (1e-12 rad
+    0 0 -9.81, 20, 3, 3 s, linear) reach plan_with_starts, with its start and goal (1e-12 rad
     from the files: they are closed to 1e-12); a given --N wins. The solve itself is
     tests/test_dual_panda.py's (slow)."""
     import fivebar_pin.batch.multistart as ms
@@ -287,7 +287,7 @@ def test_example_dual_panda_settings_reach_the_planner(capsys, tmp_path, monkeyp
     code, _, err = run(capsys, "switch", "--example", "dual-panda", "--out", tmp_path, "--quiet")
     assert code == 2 and "stopped by the test" in err
     p, s = seen["problem"], seen["settings"]
-    assert (s.N, s.Nc, p.horizon, seen["guess"]) == (10, 3, 3.0, "linear")
+    assert (s.N, s.Nc, p.horizon, seen["guess"]) == (20, 3, 3.0, "linear")
     assert p.mechanism.name == "dual_panda"
     np.testing.assert_array_equal(p.mechanism.gravity, [0.0, 0.0, -9.81])
     for x, name in ((p.x_start, "start"), (p.x_goal, "goal")):
@@ -315,7 +315,7 @@ def test_compare_example_dual_panda_defaults(capsys, monkeypatch):
     assert code == 0
     s = seen["settings"]
     assert (s.N, s.Nc, seen["problem"].horizon, seen["guess"], seen["limit"]) == \
-        (10, 3, 3.0, "linear", 240.0)
+        (20, 3, 3.0, "linear", 240.0)
     assert json.loads(out)["time_limit_s"] == 240.0
     run(capsys, "compare", "--example", "dual-panda", "--time-limit", "50", "--json")
     assert seen["limit"] == 50.0

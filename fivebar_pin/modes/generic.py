@@ -45,7 +45,10 @@ def default_output_frame(mechanism: Mechanism) -> str | None:
 
 def hadamard_ratio(matrix: np.ndarray) -> float:
     """det(A) / prod(column norms of A), in [-1, 1] (1.0 for an empty A, 0.0 if a column is
-    zero)."""
+    zero; NaN for a matrix that is not square, which has no determinant)."""
+    matrix = np.asarray(matrix, float)
+    if matrix.ndim != 2 or matrix.shape[0] != matrix.shape[1]:
+        return float("nan")
     if matrix.size == 0:
         return 1.0
     norms = np.linalg.norm(matrix, axis=0)
@@ -253,8 +256,43 @@ class GenericModes(ModeKinematics):
         jac = self.mechanism.closure_jacobian(np.asarray(q, float))
         return (self._row_scale[:, None] * jac)[:, self._passive]
 
+    @property
+    def assembly_defined(self) -> bool:
+        """Whether J_p is square (as many actuators as degrees of freedom): only then are the
+        input measure and the assembly mode defined. Redundant actuation (more actuators)
+        leaves fewer passive coordinates than closure rows; too few actuators, more."""
+        return len(self._passive) == self.mechanism.n_constraints
+
+    @property
+    def no_assembly_reason(self) -> str:
+        """Why there is no assembly mode ("" when there is one)."""
+        if self.assembly_defined:
+            return ""
+        m, nc = self.mechanism.n_actuated, self.mechanism.n_constraints
+        kind = "redundant actuation" if m > self.dof else "too few actuators"
+        return (f"{kind} ({m} actuated joints for {self.dof} degrees of freedom): the passive "
+                f"Jacobian is {nc} x {len(self._passive)}, not square, so there is no input "
+                "measure and no assembly mode")
+
     def input_measure(self, q: np.ndarray) -> float:
+        """The Hadamard ratio of J_p; NaN when J_p is not square (:attr:`assembly_defined`)."""
+        if not self.assembly_defined:
+            return float("nan")
         return hadamard_ratio(self.passive_jacobian(q))
+
+    def assembly_mode(self, q: np.ndarray) -> int | None:
+        """The sign of the input measure; None when it is not defined (J_p not square)."""
+        if not self.assembly_defined:
+            return None
+        return super().assembly_mode(q)
+
+    def crossing_measures(self) -> dict:
+        """As :meth:`ModeKinematics.crossing_measures`, without the input one when J_p is not
+        square (no assembly mode to change)."""
+        out = super().crossing_measures()
+        if not self.assembly_defined:
+            out.pop("input_assembly", None)
+        return out
 
     def output_measure(self, q: np.ndarray) -> float:
         """Product of the leg measures; without legs, NaN."""
@@ -375,6 +413,8 @@ class GenericModes(ModeKinematics):
         if np.max(np.abs(self.mechanism.closure_residual(q))) > 1e-9:
             raise AssemblyError("leg inverse kinematics did not close the loops "
                                 f"(|eta| = {np.linalg.norm(self.mechanism.closure_residual(q)):.3g})")
+        if assembly is not None and not self.assembly_defined:
+            raise AssemblyError(f"no assembly mode to ask for: {self.no_assembly_reason}")
         if assembly is not None and self.assembly_mode(q) != int(assembly):
             raise AssemblyError(f"at {np.round(x, 6).tolist()} with working modes "
                                 f"{self.working_modes(q)} the assembly mode is "
