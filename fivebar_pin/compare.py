@@ -135,7 +135,7 @@ def compare(problem, methods=METHODS, settings: TranscriptionSettings | None = N
             options=None, guess="auto", quiet: bool = True, time_limit_s: float | None = None,
             ) -> list[dict]:
     """Solve ``problem`` with each transcription of ``methods`` on the same mesh and guess
-    rule; one row per method (keys :data:`ROW_KEYS` plus E_K_max, E_D_max, time_build_s).
+    rule; one row per method (keys :data:`ROW_KEYS` plus e_K_max, e_D_max, time_build_s).
 
     A method that cannot be built or solved still gets its row: ``solved`` False and the
     reason in ``reasons`` (never an exception for one method's failure); ``refused`` is True

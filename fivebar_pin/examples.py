@@ -483,7 +483,7 @@ DUAL_PANDA = Example(
     urdf=MODELS_DIR / "dual_panda.urdf",
     start_file=MODELS_DIR / "dual_panda_start.txt",
     goal_file=MODELS_DIR / "dual_panda_goal.txt",
-    horizon_s=3.0, N=10, Nc=3, guess="linear",
+    horizon_s=3.0, N=20, Nc=3, guess="linear",  # N = 10 is rejected: re-simulation 4 %
     gravity=(0.0, 0.0, -9.81),
     joint_names=tuple(f"{side}_panda_joint{i}" for side in ("left", "right")
                       for i in range(1, 8)),

@@ -108,10 +108,12 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
         measures = {}
     solved = outcome.success
     warnings = []
-    if s.method is Method.PROJECTION and check.max_projection_jump > 0.99 * s.jump_bound:
+    # every transcription that bounds a jump between elements (projection, local coordinates)
+    if nlp.transcription.jump_groups and check.max_projection_jump > 0.99 * s.jump_bound:
+        jump_name = "projection jump" if s.method is Method.PROJECTION else "jump"
         warnings.append(
-            f"the projection jump reaches its bound ({check.max_projection_jump:.3g}): the "
-            f"optimiser uses the projection to leave the dynamics; refine the mesh (N = {s.N}) "
+            f"the {jump_name} reaches its bound ({check.max_projection_jump:.3g}): the "
+            f"optimiser uses the {jump_name} to leave the dynamics; refine the mesh (N = {s.N}) "
             f"and compare (re-simulation error {check.resim_max_error_q:.3g} rad)")
     if outcome.fast_step_retry is not None:
         warnings.append(f"IPOPT without KKT refinement (fast step) ended in "

@@ -67,16 +67,27 @@ GATED (a result is rejected, with a reason naming the check, when one fails):
   the planner derives them (:func:`fivebar_pin.ocp.collocation.knot_values`); they are what
   a result plays, samples and feeds forward, so a mismatch beyond round-off
   (ACCEPT_KNOT_TORQUE = 1e-9 of the largest torque, at least 1e-9 N m) rejects;
+- the re-simulation: each element integrated from its knot under its torque polynomial
+  must end within ACCEPT_RESIM_RTOL = 1 % of the largest element step of the trajectory
+  (max |q_{k+1} - q_k| over knots and coordinates, ``resim_step_q``; the same for the
+  velocities) of the next knot, plus ACCEPT_RESIM_ATOL = 1e-8 for a motion that barely
+  moves. This is the check that the torques produce the planned motion BETWEEN the
+  collocation points: Eq. (7) holds at the points by construction, and with as many
+  actuators and closure rows as joints it holds for any acceleration, so the dynamics
+  residual cannot see a mesh that does not resolve the motion. Measured (re-simulation error
+  over the largest step, positions / velocities): Example 1 at N = 100 1e-9 / 2.4e-9, N = 20
+  1.8e-5 / 1.3e-4, N = 10 1.1e-3 / 1.5e-3; a 3-RRR switch (``--to-actuated 0.05 0.05 0.05``)
+  at N = 10 2.9 / 2.5 (the "trajectory" is an artefact of the mesh: 2.93 rad off after one
+  element) and at N = 50 0.023 / 0.022; the dual-Panda benchmark at N = 10 0.041 / 0.11.
+  The 1 % is the energy balance's tolerance below, applied to the motion. The error is the
+  collocation's local truncation error (plus RK4's, 20 steps an element; an independent
+  DOP853 integration of the 3-RRR case agreed to 2 %), so a rejected result is refined by a
+  finer mesh;
 - every metric finite: a NaN or inf anywhere (e.g. a re-simulation that blew up on an
   unstable model) rejects, naming the metric.
 
 REPORTED ONLY (no limit): the conventional RMS and the maxima of r_p, r_v, e; the energy
-balance's maximum and signed sum and the actuators' work; the re-simulation error
-``resim_max_error_q/v``. The re-simulation error is the collocation's local truncation error
-of an element (plus RK4's), which depends on the mesh and the motion (Example 1: 1.5e-10 rad
-at N = 100; 3-RRR at N = 50: 2.1e-5 rad), so no limit independent of the mesh separates a
-good result from a bad one; the cause it would reveal, torques that do not produce the
-motion, is gated directly by the dynamics residual, and a non-finite re-simulation rejects.
+balance's maximum and signed sum and the actuators' work.
 """
 
 from __future__ import annotations
@@ -101,6 +112,10 @@ ACCEPT_DYNAMICS = 1e-8
 # knot torques against the collocation torques' polynomials, relative to max(1, max |tau|):
 # the planner computes them by the same formula, so only an edit leaves more than round-off
 ACCEPT_KNOT_TORQUE = 1e-9
+# re-simulated element ends against the next knot, relative to the largest element step (of
+# the positions, and of the velocities), plus an absolute floor for a motion that barely moves
+ACCEPT_RESIM_RTOL = 0.01
+ACCEPT_RESIM_ATOL = 1e-8  # [rad or m, rad/s or m/s]
 
 
 def _max_abs(values: np.ndarray) -> float:
@@ -134,8 +149,10 @@ class Verification:
     energy_balance_sum_J: float
     energy_balance_abs_sum_J: float  # sum_k |E(x_k+1) - E(x_k) - W_k|
     actuator_work_abs_J: float  # integral of |tau . theta_dot| dt, the energy flow scale
-    resim_max_error_q: float  # [rad]
-    resim_max_error_v: float  # [rad/s]
+    resim_max_error_q: float  # [rad or m]
+    resim_max_error_v: float  # [rad/s or m/s]
+    resim_step_q: float  # [rad or m] largest |q_{k+1} - q_k| entry: the gate's scale
+    resim_step_v: float  # [rad/s or m/s] largest |v_{k+1} - v_k| entry
     dynamics_residual_max: float  # [N m or N] max |Eq. (7) residual| over the collocation points
     knot_torque_mismatch_max: float  # [N m or N] max |tau_k - element polynomial at the knot|
     accepted: bool
@@ -273,6 +290,7 @@ class Verifier:
             actuator_work_abs_J=float(np.sum(h * (np.abs(power) @ self.w))),
             resim_max_error_q=float(err[:, : self.n].max()),
             resim_max_error_v=float(err[:, self.n:].max()),
+            resim_step_q=_max_abs(np.diff(q, axis=0)), resim_step_v=_max_abs(np.diff(v, axis=0)),
             knot_torque_mismatch_max=_max_abs(np.asarray(tau, float)
                                               - knot_values(self.tau_nodes, tau_points)),
             dynamics_residual_max=_max_abs(self.dynamics_residual(X, a_points, tau_points,
@@ -304,11 +322,34 @@ class Verifier:
                 f"dynamics residual {metrics['dynamics_residual_max']:.3g} (N m or N) > "
                 f"{ACCEPT_DYNAMICS:g}: the torques and loop forces do not produce the motion "
                 "(Eq. 7, M a + C v + G - B tau - J^T lambda, at a collocation point)")
+        drift = [(part, unit, metrics[f"resim_max_error_{part}"], metrics[f"resim_step_{part}"])
+                 for part, unit in (("q", "rad or m"), ("v", "rad/s or m/s"))
+                 if f"resim_step_{part}" not in bad and over(
+                     f"resim_max_error_{part}",
+                     ACCEPT_RESIM_RTOL * metrics[f"resim_step_{part}"] + ACCEPT_RESIM_ATOL)]
+        if drift:
+            reasons.append(
+                "re-simulation: integrated from each knot under its element's torques, the "
+                "mechanism ends "
+                + " and ".join(f"{error:.3g} ({unit}) from the next knot's "
+                               f"{'positions' if part == 'q' else 'velocities'}"
+                               for part, unit, error, _ in drift)
+                + f", more than {100 * ACCEPT_RESIM_RTOL:g} % of the largest element step ("
+                + " and ".join(f"{step:.3g}" for *_, step in drift)
+                + f"): the torques do not produce the planned motion, which the mesh ({n_el} "
+                "elements) does not resolve"
+                + (" (and the optimiser uses the jump to leave the dynamics)"
+                   if jump >= 0.99 * ACCEPT_JUMP else "")
+                + ": refine the mesh")
         leak, flow = metrics["energy_balance_abs_sum_J"], metrics["actuator_work_abs_J"]
         if "energy_balance_abs_sum_J" not in bad and "actuator_work_abs_J" not in bad and \
                 not leak <= ACCEPT_ENERGY_RTOL * flow:
             reasons.append(
                 f"energy balance: the elements gain or lose {leak:.3g} J that the actuators did "
                 f"not supply, more than {100 * ACCEPT_ENERGY_RTOL:g} % of the actuators' work "
-                f"{flow:.3g} J (the projection of Eq. 19 acts as a source or a brake)")
+                f"{flow:.3g} J ("
+                + ("the transcription's jump between elements, e.g. the projection of Eq. 19, "
+                   "acts as a source or a brake" if jump > 0.0 else
+                   "the mesh does not resolve the motion")
+                + ")")
         return Verification(**metrics, accepted=not reasons, reasons=tuple(reasons))

@@ -1,7 +1,7 @@
 """Benchmark: the dual-Panda switch (issue 13): NLP build and IPOPT solve against the targets.
 
 Each run is a fresh `fivebar-pin switch --example dual-panda` process (models/dual_panda.urdf,
-start/goal models/dual_panda_{start,goal}.txt, N = 10, Nc = 3, T = 3 s, linear guess,
+start/goal models/dual_panda_{start,goal}.txt, N = 20, Nc = 3, T = 3 s, linear guess,
 gravity 0 0 -9.81, every URDF limit a bound), so imports and CasADi's construction are
 counted as a user meets them. Prints per run and as medians: NLP build, guess, IPOPT solve,
 iterations, time per iteration, the whole command, CPU time of the process (user + system:

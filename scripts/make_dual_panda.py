@@ -31,7 +31,7 @@ The benchmark (fivebar_pin.examples.DUAL_PANDA; scripts/bench_dual_panda.py time
 which is, spelled out,
     fivebar-pin switch --urdf models/dual_panda.urdf --gravity 0 0 -9.81 \
         --from $(cat models/dual_panda_start.txt) --to $(cat models/dual_panda_goal.txt) \
-        --guess linear --N 10 --Nc 3 --T 3
+        --guess linear --N 20 --Nc 3 --T 3
 """
 
 from __future__ import annotations

@@ -183,7 +183,7 @@ def _example_table(k, s, guess_note=""):
         _row("dynamics residual, max [N m]", None, s["dynamics_residual_max"],
              "Eq. (7) at every collocation point; accept ≤ 1e-8"),
         _row("re-simulation error, max [rad]", None, s["resim_max_error_q"],
-             "reported (the mesh's truncation error); NaN rejects"),
+             "accept ≤ 1 % of the largest element step (positions; velocities alike)"),
         _row("iterations", None, s["iterations"]),
         _row("build / guess / solve [s]", None,
              f"{s['time_build_s']:.2f} / {s['time_guess_s']:.2f} / {s['time_solve_s']:.2f}"),
@@ -308,7 +308,8 @@ EXPLANATIONS = """## Why ours differ from the paper
   dE/dt - P reduces to λᵀ J q̇, which the knot constraints make zero: the paper's e only
   measures round-off. The element energy balance and the dynamics residual (the saved
   torques and loop forces against Eq. (7) at every collocation point) are the checks that
-  can fail; the re-simulation error is reported beside them (docs/conventions.md, Metrics).
+  can fail, with the re-simulation of every element (the torques between the collocation
+  points, which Eq. (7) at the points cannot see; docs/conventions.md, Metrics).
 - **r_p and r_v** are at machine precision because Eq. (20) is enforced exactly at the
   knots and IPOPT converges to 1e-11 in those rows.
 - **RMS.** The paper prints (1/N)√Σ τ², but its table is the conventional √(mean τ²):

@@ -2,7 +2,7 @@
 after a killed run, the CLI and its interrupt.
 
 Dask runs on a LocalCluster of threads started and closed by each test (the CLI tests: one
-small process cluster each). Switch solves on N = 6 keep a cell within a second or two.
+small process cluster each). Switch solves on N = 10 keep a cell within a second or two.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from fivebar_pin.batch.store import TaskStore
 from fivebar_pin.examples import load_fivebar
 from conftest import default_sigint
 
-FAST = AtlasSettings(N=6, max_iter=100, time_limit_s=5.0)
+FAST = AtlasSettings(N=10, max_iter=100, time_limit_s=5.0)
 THREADS = Engine(workers=1, processes=False)  # in-process: one worker thread (CasADi)
 MODES = {"++", "+-", "-+", "--"}
 
@@ -115,13 +115,14 @@ def test_deleted_cells_are_the_only_ones_recomputed(fivebar, atlas3, tmp_path):
     assert atlas_json(again) == atlas_json(atlas)
 
 
+# the settings of FAST (the resumed run must find the killed run's records)
 KILLED_RUN = """
 import sys, numpy as np
 from fivebar_pin.examples import load_fivebar
 from fivebar_pin.batch.atlas import AtlasSettings, run_atlas
 from fivebar_pin.batch.engine import Engine
 run_atlas(load_fivebar(), np.zeros(4), 3, sys.argv[1], Engine(workers=1, processes=False),
-          AtlasSettings(N=6, max_iter=100, time_limit_s=5.0), quiet=True)
+          AtlasSettings(N=10, max_iter=100, time_limit_s=5.0), quiet=True)
 """
 
 

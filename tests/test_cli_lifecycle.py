@@ -203,8 +203,10 @@ def test_a_name_too_long_to_save_is_refused_before_the_solve(capsys, tmp_path):
 
 
 def test_compare_with_every_method_refused_is_bad_input(capsys):
+    # 10 iterations of N = 10 take at least 0.018 s (budget.py's lower bound): 0.005 s is
+    # refused before any solve, for every method
     code, out, err = run(capsys, "compare", "--example", "1", "--N", "10", "--time-limit",
-                         "0.05", "--methods", "projection", "plain", "--quiet")
+                         "0.005", "--methods", "projection", "plain", "--quiet")
     assert_one_line_error(code, err, "time", command="compare")
     assert code == 2 and out == ""
 

@@ -107,17 +107,18 @@ def test_cli_compare_json_rows(tmp_path, capsys, monkeypatch):
 @pytest.mark.benchmark  # about 10 minutes: not in CI's slow step (pytest -m benchmark)
 def test_cli_compare_dual_panda_every_method_solves_or_says_why(capsys, monkeypatch):
     """`fivebar-pin compare --example dual-panda --json` (the dual-Panda benchmark's mesh,
-    N = 10, Nc = 3, T = 3 s, linear guess; minutes: docs/performance.md): one row per
+    N = 20, Nc = 3, T = 3 s, linear guess; minutes: docs/performance.md): one row per
     transcription, each solved or with its reasons; the projection method (the benchmark's)
-    accepted with the benchmark's optimum (measured 288.29 J, 0.1 % here)."""
+    accepted with the benchmark's optimum (measured by `switch --example dual-panda`:
+    286.37 J, 0.1 % here)."""
     monkeypatch.setenv("FIVEBAR_PIN_CACHE", "off")  # see test_dual_panda's benchmark test
     rc = cli.main(["compare", "--example", "dual-panda", "--json", "--quiet"])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["labels"]["example"] == "dual-panda" and (out["N"], out["Nc"]) == (10, 3)
+    assert out["labels"]["example"] == "dual-panda" and (out["N"], out["Nc"]) == (20, 3)
     rows = {r["method"]: r for r in out["rows"]}
     assert set(rows) == set(METHODS)  # projection, plain, baumgarte, local
     for r in out["rows"]:
         assert r["solved"] or r["reasons"], r
     assert rows["projection"]["accepted"], rows["projection"]["reasons"]
-    assert rows["projection"]["objective"] == pytest.approx(288.29, rel=1e-3)
+    assert rows["projection"]["objective"] == pytest.approx(286.37, rel=1e-3)

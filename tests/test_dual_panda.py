@@ -93,8 +93,11 @@ def test_generator_reproduces_the_shipped_model(tmp_path):
 
 @pytest.mark.slow
 def test_benchmark_is_accepted_within_every_limit(mech, start_goal, monkeypatch):
-    """N = 10, Nc = 3, T = 3 s from a linear guess (fivebar_pin.examples.DUAL_PANDA; measured:
-    300 iterations, accepted, velocity and effort limits active, 288.29 J; with the loop
+    """N = 20, Nc = 3, T = 3 s from a linear guess (fivebar_pin.examples.DUAL_PANDA; measured:
+    169 iterations, accepted, velocity and effort limits active, 286.37 J, IPOPT 29.6 s at
+    load 3-4. At N = 10 (300 iterations, 288.29 J) the re-simulation gate rejects it: the
+    torques integrated from a knot end 4 % (positions) and 11 % (velocities) of the largest
+    element step from the next knot. Before that gate, at N = 10: with the loop
     frames' accelerations from a forward pass, build 11.8 s and solve 40.1 s at load 3.3,
     44.6 s and 84.1 s at load 7, against 89.7 s and 220.8 s at load 5-8 for the
     Jacobian-of-J-v rows, docs/performance.md)."""
@@ -107,10 +110,10 @@ def test_benchmark_is_accepted_within_every_limit(mech, start_goal, monkeypatch)
     monkeypatch.setenv("FIVEBAR_PIN_CACHE", "off")
     q0, qg = start_goal
     problem = SwitchProblem(mech, np.r_[q0, 0 * q0], np.r_[qg, 0 * qg], horizon=3.0)
-    result = plan_switch(problem, TranscriptionSettings(N=10, Nc=3), guess="linear",
+    result = plan_switch(problem, TranscriptionSettings(N=20, Nc=3), guess="linear",
                          quiet=True)
     s = result.summary
     assert s["accepted"], s["rejection_reasons"]
-    assert s["joule_energy_J"] == pytest.approx(288.29, rel=1e-3)
+    assert s["joule_energy_J"] == pytest.approx(286.37, rel=1e-3)
     for kind, use in s["limits"]["use"].items():
         assert use["use"] <= 1 + 1e-6, (kind, use)

@@ -158,10 +158,14 @@ def test_cli_to_pose_and_bad_task_input(capsys, tmp_path):
                      "--working-mode", "1", "-1", "-1", "--N", "10", "--out", str(tmp_path),
                      "--quiet", "--json"])
     out = capsys.readouterr().out
-    assert code == 0, out
     import json
 
     s = json.loads(out)
+    # N = 10 does not resolve this motion under gravity: integrated from a knot, the torques
+    # end about 2 rad from the next one (an accepted exit 0 before the re-simulation gate)
+    assert code == 1 and s["solved"] and not s["accepted"], out
+    assert any(r.startswith("re-simulation") for r in s["rejection_reasons"])
+    assert s["resim_max_error_q"] > 0.5
     assert s["labels"]["goal_modes"]["working"] == [1, -1, -1]
     assert s["labels"]["start_modes"]["working"] == [-1, -1, -1]
     for argv, words in (

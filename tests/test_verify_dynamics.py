@@ -104,7 +104,9 @@ def test_a_work_free_torque_perturbation_is_rejected_by_the_dynamics_residual(
     # the largest entry of a vector of length `magnitude` in the two actuated rows
     assert magnitude / np.sqrt(2) <= check.dynamics_residual_max <= magnitude * (1 + 1e-9)
     assert not check.accepted
-    assert len(check.reasons) == 1 and check.reasons[0].startswith("dynamics residual")
+    assert check.reasons[0].startswith("dynamics residual")
+    # the re-simulation gate sees the torque error too (between the points), never alone
+    assert all(r.startswith("re-simulation") for r in check.reasons[1:]), check.reasons
     # and a summary that carries this verification is not accepted
     rechecked = TrajectoryResult(arrays, dict(solved.summary, **check.as_dict()))
     assert not rechecked.accepted
@@ -210,3 +212,50 @@ def test_knot_torques_that_are_not_the_solutions_are_rejected(solved, fivebar):
         [r for r in check.reasons]
     assert check.knot_torque_mismatch_max == pytest.approx(
         9 * np.max(np.abs(solved.arrays["tau"])), rel=1e-12)
+
+
+class _OffsetResimulation:
+    """Stands in for Verifier._resim: every element's re-simulated end is the next knot
+    moved by ``dq`` in every position and ``dv`` in every velocity (rad, rad/s)."""
+
+    def __init__(self, x_next: np.ndarray, n: int, dq: float, dv: float):
+        self.ends = (x_next + np.r_[np.full(n, dq), np.full(n, dv)]).T
+
+    def map(self, count):
+        return lambda x0, taus, h: self.ends[:, :count]
+
+
+def test_the_re_simulation_gate_is_one_percent_of_the_largest_step(solved, fivebar):
+    """Eq. (7) holds at the collocation points whatever the mesh (the audit's 3-RRR switch
+    at N = 10 was accepted with its torques ending 2.93 rad from the next knot): the
+    re-simulated element ends must lie within 1 % of the largest element step (positions,
+    and velocities, each on its own) of the next knot. Offsets of 0.9 % pass, 1.1 % of
+    either reject, naming the part that drifts and nothing else."""
+    from fivebar_pin.verify import ACCEPT_RESIM_ATOL, ACCEPT_RESIM_RTOL
+
+    assert ACCEPT_RESIM_RTOL == 0.01 and ACCEPT_RESIM_ATOL == 1e-8
+    col = collocation(CollocationScheme.RADAU, 4)
+    verifier = Verifier(SymbolicDynamics(fivebar), col.tau, col.w)
+    base = _verify(verifier, solved)
+    assert base.accepted
+    step_q, step_v = base.resim_step_q, base.resim_step_v
+    a = solved.arrays
+    assert step_q == pytest.approx(np.max(np.abs(np.diff(a["q"], axis=0))), rel=1e-15)
+    assert step_v == pytest.approx(np.max(np.abs(np.diff(a["v"], axis=0))), rel=1e-15)
+    # Example 1 at N = 20: measured 1.8e-5 / 1.3e-4 of the largest step (docs/conventions.md)
+    assert base.resim_max_error_q < 1e-3 * step_q and base.resim_max_error_v < 1e-3 * step_v
+    x_next = np.hstack([a["q"], a["v"]])[1:]
+    n = fivebar.nv
+    for fq, fv, rejected in ((0.009, 0.009, ""), (0.011, 0.0, "positions"),
+                             (0.0, 0.011, "velocities")):
+        verifier._resim = _OffsetResimulation(x_next, n, fq * step_q, fv * step_v)
+        check = _verify(verifier, solved)
+        assert check.resim_max_error_q == pytest.approx(fq * step_q, rel=1e-9, abs=1e-15)
+        if not rejected:
+            assert check.accepted, check.reasons
+            continue
+        assert not check.accepted and len(check.reasons) == 1, check.reasons
+        reason = check.reasons[0]
+        assert reason.startswith("re-simulation:") and f"next knot's {rejected}" in reason
+        assert ("positions" in reason) == (rejected == "positions")
+        assert "1 % of the largest element step" in reason and "refine the mesh" in reason
