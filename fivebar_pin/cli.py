@@ -463,6 +463,21 @@ def _rejected_label(result) -> str | None:
     return None if result.accepted else "REJECTED: " + "; ".join(result.rejection_reasons)
 
 
+def _distinct_methods(names) -> None:
+    """ProblemError when two of ``names`` are one transcription (``basic`` is ``plain``):
+    compare would solve it twice and print two rows of the same name."""
+    from .ocp.transcription import Method
+
+    first: dict = {}
+    for name in names:
+        method = Method(name)
+        if method in first:
+            same = name if first[method] == name else f"{first[method]} and {name}"
+            raise ProblemError(f"--methods names one transcription twice ({same}: "
+                               f"{method.value}); give each once")
+        first[method] = name
+
+
 def cmd_compare(args) -> int:
     from .compare import compare, format_table
     from .ocp.collocation import CollocationScheme
@@ -471,6 +486,7 @@ def cmd_compare(args) -> int:
     from .ocp.transcription import TranscriptionSettings
 
     _apply_example(args, COMPARE_MESH_DEFAULTS)
+    _distinct_methods(args.methods)
     try:
         settings = TranscriptionSettings(N=args.N, Nc=args.Nc,
                                          scheme=CollocationScheme(args.scheme),

@@ -67,7 +67,7 @@ def test_a_model_path_must_be_a_path():
     (dict(q_actuated=["a"]), ProblemError, "must be numbers"),
     (dict(q_actuated=[[1.0, 2.0]]), AssemblyError, "shape (1, 2)"),
     (dict(q_start=[0.0]), ProblemError, "q_start (--branch) must be 3 numbers"),
-    (dict(end_effector=3), ProblemError, "end_effector must be a frame name"),
+    (dict(end_effector=3), ProblemError, "end_effector (--end-effector) must be a frame name"),
 ])
 def test_statics_inputs_are_checked(kwargs, error, says):
     mech = Mechanism.from_file(FOURBAR)

@@ -200,3 +200,14 @@ def test_compare_passes_the_gains_to_compare(capsys, monkeypatch):
     assert code == 0, err
     assert "baumgarte" in seen["methods"]
     assert (seen["settings"].baumgarte_alpha, seen["settings"].baumgarte_beta) == (7.0, 3.0)
+
+
+@pytest.mark.parametrize("methods, named", [(["basic", "plain"], "basic and plain: plain"),
+                                            (["local", "local"], "local: local")])
+def test_compare_refuses_one_transcription_twice(capsys, methods, named):
+    """`--methods basic plain` had solved the same transcription twice, two rows "plain"."""
+    t0 = time.perf_counter()
+    code = main(["compare", "--example", "1", "--N", "10", "--methods", *methods, "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and time.perf_counter() - t0 < 5.0
+    assert len(err.strip().splitlines()) == 1 and f"twice ({named})" in err, err
