@@ -139,3 +139,37 @@ def example1_problem(mechanism):
 
     q_f = example_configurations(mechanism)["example1_q_F"].q
     return SwitchProblem(mechanism, np.zeros(8), np.r_[q_f, np.zeros(4)], horizon=1.5)
+
+
+# A 1 kg cart on a prismatic x joint with the limits given (tests/test_limits*.py)
+CART_TEMPLATE = """<?xml version="1.0"?>
+<robot name="cart">
+  <link name="base"/>
+  <link name="cart"><inertial><origin xyz="0 0 0"/><mass value="1"/>
+      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+  <joint name="slider" type="prismatic"><parent link="base"/><child link="cart"/>
+    <origin xyz="0 0 0"/><axis xyz="1 0 0"/>
+    <limit lower="{lower}" upper="{upper}" effort="{effort}" velocity="{velocity}"/></joint>
+</robot>
+"""
+
+
+def cart(tmp_path, lower=-10, upper=10, effort=100, velocity=100) -> Mechanism:
+    """The cart of CART_TEMPLATE with these limits (a file in tmp_path), slider actuated."""
+    path = tmp_path / f"cart_{effort}_{velocity}_{upper}.urdf"
+    path.write_text(CART_TEMPLATE.format(lower=lower, upper=upper, effort=effort,
+                                         velocity=velocity))
+    return Mechanism.from_urdf(path, actuated=["slider"], gravity=(0, 0, 0))
+
+
+def timed_run(capsys, *argv) -> tuple[int, str, str, float]:
+    """fivebar_pin.cli.main(argv): (exit code, stdout, stderr, wall time [s])."""
+    import time
+
+    from fivebar_pin.cli import main
+
+    t0 = time.perf_counter()
+    code = main([str(a) for a in argv])
+    elapsed = time.perf_counter() - t0
+    out, err = capsys.readouterr()
+    return code, out, err, elapsed

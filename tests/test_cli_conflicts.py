@@ -18,16 +18,12 @@ import time
 import pytest
 
 from fivebar_pin.cli import main
+from conftest import timed_run
 
 REFUSAL_S = 5.0  # [s] a refusal happens before any solve
 
 
-def run(capsys, *argv):
-    t0 = time.perf_counter()
-    code = main([str(a) for a in argv])
-    elapsed = time.perf_counter() - t0
-    out, err = capsys.readouterr()
-    return code, out, err, elapsed
+run = timed_run  # (exit code, stdout, stderr, wall time [s])
 
 
 def assert_refused(code, err, elapsed, command, *fragments):

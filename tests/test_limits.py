@@ -20,22 +20,7 @@ from fivebar_pin.ocp.problem import SwitchProblem
 from fivebar_pin.ocp.transcription import Method, TranscriptionSettings
 from fivebar_pin.planner import plan_switch
 
-CART = """<?xml version="1.0"?>
-<robot name="cart">
-  <link name="base"/>
-  <link name="cart"><inertial><origin xyz="0 0 0"/><mass value="1"/>
-      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
-  <joint name="slider" type="prismatic"><parent link="base"/><child link="cart"/>
-    <origin xyz="0 0 0"/><axis xyz="1 0 0"/>
-    <limit lower="{lower}" upper="{upper}" effort="{effort}" velocity="{velocity}"/></joint>
-</robot>
-"""
-
-
-def cart(tmp_path, lower=-10, upper=10, effort=100, velocity=100) -> Mechanism:
-    path = tmp_path / f"cart_{effort}_{velocity}_{upper}.urdf"
-    path.write_text(CART.format(lower=lower, upper=upper, effort=effort, velocity=velocity))
-    return Mechanism.from_urdf(path, actuated=["slider"], gravity=(0, 0, 0))
+from conftest import cart
 
 
 SETTINGS = TranscriptionSettings(method=Method.PROJECTION, N=10, Nc=3)

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 from fivebar_pin import cli
-from fivebar_pin.mechanism import Mechanism
 from fivebar_pin.ocp.limits import (LIMIT_ATOL, LIMIT_RTOL, JointLimits, limit_use,
                                     limit_violations, limits_report)
 from fivebar_pin.ocp.problem import SwitchProblem
+from conftest import cart
 
 REPO = Path(__file__).resolve().parents[1]
 T = np.array([0.0, 1.0])
@@ -62,18 +62,7 @@ def test_ignored_huge_sided_limit_is_warned(tmp_path):
     """The end-to-end defect in small: a slider with <limit lower="-1e8" upper="0.5">,
     --ignore-limits, a trajectory reaching 1.521 (1.021 past 0.5): a warning naming it (the
     old code: use 1.00000002, within 1 + 2e-6, no warning); enforced, it is a rejection."""
-    path = tmp_path / "slider.urdf"
-    path.write_text("""<?xml version="1.0"?>
-<robot name="slider">
-  <link name="base"/>
-  <link name="cart"><inertial><origin xyz="0 0 0"/><mass value="1"/>
-      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
-  <joint name="slider" type="prismatic"><parent link="base"/><child link="cart"/>
-    <origin xyz="0 0 0"/><axis xyz="1 0 0"/>
-    <limit lower="-1e8" upper="0.5" effort="100" velocity="100"/></joint>
-</robot>
-""")
-    mech = Mechanism.from_urdf(path, actuated=["slider"], gravity=(0, 0, 0))
+    mech = cart(tmp_path, lower="-1e8", upper="0.5")
     t = np.linspace(0.0, 1.0, 5)
     q = np.array([0.0, 0.8, 1.521, 0.8, 0.4])[:, None]
     v, tau = np.zeros_like(q), np.zeros_like(q)

@@ -9,13 +9,12 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from fivebar_pin.cli import main
+from conftest import timed_run
 
 REFUSAL_S = 5.0  # [s]
 MODELS = Path(__file__).resolve().parents[1] / "models"
@@ -38,12 +37,7 @@ def stopped_planner(monkeypatch):
     return seen
 
 
-def run(capsys, *argv):
-    t0 = time.perf_counter()
-    code = main([str(a) for a in argv])
-    elapsed = time.perf_counter() - t0
-    out, err = capsys.readouterr()
-    return code, out, err, elapsed
+run = timed_run  # (exit code, stdout, stderr, wall time [s])
 
 
 TOO_FEW = [
