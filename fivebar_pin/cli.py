@@ -546,10 +546,12 @@ def cmd_show(args) -> int:
 def cmd_play(args) -> int:
     from .viz.player import export_html, serve, stop
 
+    if args.html is not None and not args.html:  # "" is a path given empty, not no --html
+        raise ProblemError("--html: an empty path")
     mech = _mechanism(args)
     result = _load_result(args, mech)
-    kw = _player_kwargs(mech, result, args.end_effector)
-    if args.html:
+    kw = _player_kwargs(mech, result, args.end_effector, args)
+    if args.html is not None:
         html = Path(args.html)
         writable_directory(html.parent if str(html.parent) else Path("."), "--html")
         if html.is_dir():
@@ -569,19 +571,33 @@ def cmd_play(args) -> int:
         _flush_notes(args)
         print(f"wrote {path} (open it in a browser: it replays with no server)")
         return EXIT_OK
+    from .viz.player import detached_idle_s
+
+    idle_s = detached_idle_s() if args.no_wait else None
+
     vis, url = serve(mech, result.t, result.q, port=args.port, open_browser=not args.no_browser,
-                     **kw)
-    _flush_notes(args)
-    print(f"Meshcat viewer: {url}  (play/pause/scrub under Animations; Ctrl-C to stop)",
-          flush=True)
+                     detach=args.no_wait, **kw)
+    detached = False
     try:
-        if not args.no_wait:
-            while True:
-                time.sleep(1.0)
+        _flush_notes(args)
+        if args.no_wait:  # the server outlives this command
+            pid = vis.window.server_proc.pid
+            print(f"Meshcat viewer: {url}  (play/pause/scrub under Animations; the server, "
+                  f"process {pid}, keeps running: stop it with `kill {pid}`; it stops by "
+                  f"itself once no browser tab has been open on it for "
+                  + (f"{idle_s / 60:g} min)" if idle_s >= 60 else f"{idle_s:g} s)"),
+                  flush=True)
+            detached = True
+            return EXIT_OK
+        print(f"Meshcat viewer: {url}  (play/pause/scrub under Animations; Ctrl-C to stop)",
+              flush=True)
+        while True:
+            time.sleep(1.0)
     except KeyboardInterrupt:
         pass
     finally:
-        stop(vis)  # never leave a Meshcat server behind
+        if not detached:
+            stop(vis)  # never leave a Meshcat server behind (but the one --no-wait promises)
     return EXIT_OK
 
 
@@ -589,21 +605,28 @@ def _raise_interrupted(signum, frame):
     raise Interrupted(signum)
 
 
-def _player_kwargs(mech, result, frame: str | None = None) -> dict:
-    """End-effector frame (given, else the five-bar's payload, else the last body) and the
-    singularity crossings of the result as markers."""
-    import pinocchio as pin
+def _player_kwargs(mech, result, frame: str | None = None, args=None) -> dict:
+    """End-effector frame (given, else the mechanism's output frame as the modes layer
+    defines it: :func:`fivebar_pin.viz.player.output_frame`) and the singularity crossings
+    of the result as markers at it. A mechanism without an output frame gets neither path nor
+    markers; when the result has crossings, a note (on ``args``) says they are not marked and
+    names ``--end-effector``."""
+    from .viz.player import output_frame
 
     markers = []
     for name, times in result.summary.get("crossings_s", {}).items():
         kind = "input" if name.startswith("input") else "output"
         markers += [(t, name, kind) for t in times]
-    model = mech.model
-    if frame is None:
-        bodies = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
-        frame = "link_payload" if model.existFrame("link_payload") else bodies[-1]
-    elif not model.existFrame(frame):
+    if frame is not None and not mech.model.existFrame(frame):
         raise ProblemError(f"--end-effector: no frame named \"{frame}\" in {mech.name}")
+    frame = output_frame(mech, frame)
+    if frame is None:
+        if args is not None and markers:
+            _note(args, f"{mech.name} has no output frame (end_effector, platform, "
+                  f"link_payload, ...): no end-effector path is drawn and the result's "
+                  f"{len(markers)} singularity crossings are not marked; name a frame with "
+                  "--end-effector FRAME")
+        markers = []
     return {"ee_frame": frame, "markers": markers, "banner": _rejected_label(result)}
 
 
@@ -898,9 +921,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="replace an existing --html file")
     p.add_argument("--port", type=_integer(1, MAX_PORT), help="Meshcat server port (1..65535)")
     p.add_argument("--end-effector", metavar="FRAME", type=_model_name,
-                   help="frame whose path is drawn (default: link_payload, else the last body)")
+                   help="frame whose path is drawn and where the crossings are marked "
+                   "(default: the output frame, as statics and switch: end_effector, "
+                   "platform, link_payload, ...)")
     p.add_argument("--no-browser", action="store_true", help="do not open a browser tab")
-    p.add_argument("--no-wait", action="store_true", help="return after starting the server")
+    p.add_argument("--no-wait", action="store_true",
+                   help="return after starting the server; it keeps running (its process id "
+                   "is printed: stop it with kill PID; it stops by itself after 10 min with "
+                   "no browser tab open)")
     p.set_defaults(func=cmd_play)
 
     p = sub.add_parser("plot", help="figures of a result (PNG and SVG next to it)")

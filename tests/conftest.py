@@ -13,6 +13,10 @@ import pytest
 # would otherwise compile for 2-4 s and fill the user's ~/.cache. tests/test_element_cache.py
 # and tests/test_replan.py turn it on in temporary directories.
 os.environ.setdefault("FIVEBAR_PIN_CACHE", "off")
+# `play --no-wait` leaves its Meshcat server running until no browser tab has been open on it
+# for 10 min (fivebar_pin.viz.player.detached_idle_s): the servers the suite starts (the CLI
+# fuzz reaches play --no-wait) stop after 3 s instead
+os.environ.setdefault("FIVEBAR_PIN_DETACHED_IDLE_S", "3")
 
 from fivebar_pin.dynamics import SymbolicDynamics
 from fivebar_pin.mechanism import Mechanism

@@ -549,7 +549,7 @@ def cmd_atlas(args) -> int:
         for note in notes:
             print(f"            {note}")
         print("best mode   " + ", ".join(f"{m}: {k} cells" for m, k in sorted(best.items())))
-        print(f"figures     {out / 'atlas.html'} ({len(figures) - 1} heat maps)")
+        print(f"figures     {out / 'atlas.html'} ({sum(p.suffix == '.png' for p in figures)} heat maps)")
         if store:
             print(f"store       {store / 'cells'}")
     return EXIT_OK if stats["failed"] == 0 and stats["switch_failed"] == 0 else EXIT_REJECTED

@@ -18,9 +18,13 @@ A file without visuals gets fallback geometry: a dark sphere per joint, a blue c
 each joint to each child joint and to each loop point on its link, and a red line between the
 two points of each loop constraint (zero length when the loop is closed).
 
-Legend: black line = end-effector path; small spheres at the end effector at the marker
-times: magenta = output singularity crossing (kind "output"), cyan = input singularity
-(kind "input").
+Legend: black line = end-effector path (the output frame, :func:`output_frame`); small
+spheres centred on that path at the marker times: magenta = output singularity crossing
+(kind "output"), cyan = input singularity (kind "input").
+
+Frames: :func:`animate` samples at ``fps`` (default 30 frames/s) in real time, at most
+:data:`MAX_FRAMES` frames: a longer clip is animated at the lower rate that fits (still in
+real time), said in one :class:`FrameRateWarning`.
 """
 
 from __future__ import annotations
@@ -48,7 +52,8 @@ import numpy as np
 import pinocchio as pin
 from meshcat.animation import Animation
 
-from ..errors import FivebarPinError
+from ..checks import check_number
+from ..errors import FivebarPinError, ProblemError
 from ..formats._xml import origin_of
 from ..result import atomic_write
 
@@ -58,6 +63,38 @@ _Y_TO_Z = mtf.rotation_matrix(np.pi / 2, [1, 0, 0])  # Meshcat cylinders lie alo
 MESH_FORMATS = {".stl": mg.StlMeshGeometry, ".dae": mg.DaeMeshGeometry,
                 ".obj": mg.ObjMeshGeometry}
 _STAND_IN = 0xA6A6AD  # grey: the simple shapes drawn for a mesh that was not found
+DEFAULT_FPS = 30.0  # frames/s of the animation when none is asked
+#: the most frames one animation gets. Every frame is a set of transforms (one per drawn
+#: shape) in the page and in the browser's memory: 2-5 kB of HTML and 1-2.5 ms of export a
+#: frame (3000 frames: 6.5 MB and 3 s for the five-bar, 11 MB and 6 s for the 3-RRR, 14 MB
+#: and 7 s for the dual Panda; a 20000 s horizon at 30 frames/s, 600000 frames, had run for
+#: minutes at 840 MB). 1800 = one minute at 30 frames/s (a page of about 4-9 MB, a few
+#: seconds); a longer clip gets a lower rate.
+MAX_FRAMES = 1800
+#: a server started with ``serve(..., detach=True)`` (``play --no-wait``) stops by itself once
+#: no browser tab has been connected to it for this long [s]
+DETACHED_IDLE_S = 600.0
+
+
+def detached_idle_s() -> float:
+    """The idle limit of a detached server [s]: ``$FIVEBAR_PIN_DETACHED_IDLE_S`` (a number
+    > 0; the test suite sets a few seconds, so that the servers its ``play --no-wait`` runs
+    start do not outlive it for 10 minutes), else :data:`DETACHED_IDLE_S`."""
+    text = os.environ.get("FIVEBAR_PIN_DETACHED_IDLE_S")
+    if text is None:
+        return float(DETACHED_IDLE_S)
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (np.isfinite(value) and value > 0):
+        raise ProblemError(f"FIVEBAR_PIN_DETACHED_IDLE_S={text!r}: not a number of seconds > 0")
+    return value
+
+
+class FrameRateWarning(UserWarning):
+    """The clip would need more than :data:`MAX_FRAMES` frames: it is animated at a lower
+    frame rate (still in real time)."""
 
 
 class MeshFallbackWarning(UserWarning):
@@ -345,14 +382,69 @@ def build_scene(vis, mechanism, q=None) -> None:
     frame_camera(vis, scene.root, scene.points([q]), view=view_direction(mechanism))
 
 
+def output_frame(mechanism, frame: str | None = None) -> str | None:
+    """The frame whose path the player draws and at which it marks the crossings: ``frame``
+    when given (ProblemError if the model has no such frame), else the mechanism's output
+    frame as the modes layer defines it, the one ``statics`` and ``switch`` use
+    (:func:`fivebar_pin.modes.mode_kinematics`' ``end_effector``: the paper's five-bar
+    ``link_payload``, else the first of :data:`fivebar_pin.modes.generic.OUTPUT_FRAME_NAMES`
+    the model has, e.g. ``end_effector`` of the 3-RRR and the Delta); None when the
+    mechanism has no output frame (a four-bar without one: nothing to draw a path of)."""
+    from ..modes import default_output_frame, mode_kinematics
+
+    model = mechanism.model
+    if frame is not None:
+        if not model.existFrame(frame):
+            raise ProblemError(f"{mechanism.name}: no frame named \"{frame}\"")
+        return frame
+    try:
+        return mode_kinematics(mechanism).end_effector
+    except FivebarPinError:  # modes not computable for this model: its named output frame
+        return default_output_frame(mechanism)
+
+
+def _check_fps(fps) -> float:
+    """``fps`` [frames/s] as a float (default :data:`DEFAULT_FPS`); ProblemError unless it is
+    a finite number > 0."""
+    return DEFAULT_FPS if fps is None else check_number(
+        "fps", fps, "positive", what="a finite number of frames per second > 0")
+
+
+def frame_times(t0: float, t1: float, fps) -> tuple[np.ndarray, float]:
+    """The animation's frame times [s] from t0 to t1 (both included) and the frame rate used
+    [frames/s]: ``fps`` (validated by :func:`_check_fps`), lowered so that there are at most
+    :data:`MAX_FRAMES` frames (with a :class:`FrameRateWarning` saying so)."""
+    def times(rate):
+        tt = t0 + np.arange(int(np.floor(span * rate + 1e-9)) + 1) / rate
+        return np.append(tt, t1) if tt[-1] < t1 - 1e-9 else tt
+
+    fps, span = _check_fps(fps), float(t1 - t0)
+    wanted = np.floor(span * fps + 1e-9) + 1  # a float: no overflow for a huge span * fps
+    if wanted <= MAX_FRAMES:  # the end time may add one frame
+        tt = times(fps)
+        if tt.size <= MAX_FRAMES:
+            return tt, fps
+    lowered = (MAX_FRAMES - 2) / span  # floor(span * lowered) + 2 <= MAX_FRAMES frames
+    warnings.warn(f"the {span:g} s clip at {fps:g} frames/s would need {wanted:.0f} frames, "
+                  f"more than the player's cap of {MAX_FRAMES} (each frame adds 2-5 kB to the "
+                  f"page and 1-2.5 ms to the export): animated at {lowered:.4g} frames/s "
+                  "instead, still in real time", FrameRateWarning, stacklevel=3)
+    return times(lowered), lowered
+
+
 def animate(vis, mechanism, t, q, ee_frame=None, markers=(), fps=None, play=True) -> None:
     """Build the scene and animate ``q`` (K, nq) [rad] at times ``t`` (K,) [s] in real time.
 
     Animation time 0 is t[0]; q is resampled by linear interpolation at ``fps`` (default
-    30 frames/s). ``ee_frame``: a Pinocchio frame name; draws the end-effector path.
-    ``markers``: (time_s, label, kind) with kind "output" (magenta) or "input" (cyan), drawn
-    at the end effector at time_s (needs ``ee_frame``).
+    :data:`DEFAULT_FPS`; ProblemError unless a finite number > 0), at most
+    :data:`MAX_FRAMES` frames: a clip that would need more is animated at the rate that
+    fits, with a :class:`FrameRateWarning`. ``ee_frame``: a Pinocchio frame name; draws the
+    end-effector path (:func:`output_frame` gives the default). ``markers``: (time_s, label,
+    kind) with kind "output" (magenta) or "input" (cyan), drawn at the end effector at
+    time_s (needs ``ee_frame``): each sphere's centre is the path's point at time_s (a
+    vertex of the drawn line).
     """
+    fps = _check_fps(fps)
     t, q, nq = np.asarray(t, float).ravel(), np.asarray(q, float), mechanism.nq
     if q.ndim != 2 or q.shape != (t.size, nq) or t.size == 0:
         raise FivebarPinError(f"animate: t has shape {t.shape} and q {q.shape}; expected (K,) "
@@ -367,9 +459,7 @@ def animate(vis, mechanism, t, q, ee_frame=None, markers=(), fps=None, play=True
     if ee_frame is not None and not model.existFrame(ee_frame):
         raise FivebarPinError(f"animate: no frame \"{ee_frame}\" (frames: "
                               f"{', '.join(f.name for f in model.frames)})")
-    fps = 30.0 if fps is None else float(fps)
-    tt = t[0] + np.arange(int(np.floor((t[-1] - t[0]) * fps + 1e-9)) + 1) / fps
-    tt = np.append(tt, t[-1]) if tt[-1] < t[-1] - 1e-9 else tt
+    tt, fps = frame_times(t[0], t[-1], fps)
 
     def q_at(times):
         return np.column_stack([np.interp(times, t, q[:, i]) for i in range(nq)])
@@ -388,7 +478,9 @@ def animate(vis, mechanism, t, q, ee_frame=None, markers=(), fps=None, play=True
             pin.framesForwardKinematics(model, data, np.asarray(qk, float))
             return data.oMf[fid].translation.copy()
 
-        path = np.array([ee(qk) for qk in qq])
+        # the path's vertices: the frames and the marker times (each marker on a vertex)
+        t_path = np.union1d(tt, [float(ts) for ts, _, _ in markers])
+        path = np.array([ee(qk) for qk in q_at(t_path)])
         lift = np.zeros(3)  # a path in an xy plane is drawn just in front of the geometry
         if np.ptp(path[:, 2]) < 1e-9:
             lift[2] = points[0][:, 2].max() + 1e-3 - path[0, 2]
@@ -401,7 +493,8 @@ def animate(vis, mechanism, t, q, ee_frame=None, markers=(), fps=None, play=True
             node = scene.root["markers"][f"{i:02d}_{kind}_{str(label).replace('/', '_')}"]
             node.set_object(mg.Mesh(mg.Sphere(radius), mg.MeshPhongMaterial(
                 color=MARKER_COLORS[kind])))
-            node.set_transform(mtf.translation_matrix(ee(q_at([ts])[0]) + lift + [0, 0, radius]))
+            centre = path[np.searchsorted(t_path, float(ts))]  # the path's point at ts
+            node.set_transform(mtf.translation_matrix(centre))
     frame_camera(vis, scene.root, np.vstack(points), view=view_direction(mechanism))
     vis.set_animation(anim, play=play, repetitions=1)
 
@@ -430,20 +523,67 @@ def mark_rejected(vis, banner: str | None) -> None:
         vis["/Background"].set_property("bottom_color", bottom)
 
 
+#: the exported page's layout with a banner: the banner in the page's flow above the viewer,
+#: one line (a long text ends in an ellipsis; hover shows it all, a click unfolds it), the
+#: viewer filling the rest of the window, with Meshcat's controls at its own top right
+_BANNER_STYLE = """<style>
+html, body {height: 100%; margin: 0;}
+body {display: flex; flex-direction: column; overflow: hidden;}
+#fivebar-pin-banner {flex: none; max-height: 40vh; overflow: auto; background: #b00020;
+  color: #fff; font: bold 15px sans-serif; padding: 4px 10px;}
+#fivebar-pin-banner summary {display: block; cursor: pointer; white-space: nowrap;
+  overflow: hidden; text-overflow: ellipsis;}
+#fivebar-pin-banner[open] summary {white-space: normal;}
+#fivebar-pin-viewer {position: relative; flex: 1 1 auto; min-height: 0; overflow: hidden;}
+#fivebar-pin-viewer > #meshcat-pane {width: 100%; height: 100%;}
+</style>"""
+#: Meshcat 0.3.2 sizes its canvas to the window's height: to the viewer's box instead (also
+#: when the banner unfolds)
+_VIEWER_SIZE_SCRIPT = """<script>
+(function () {
+  var pane = document.getElementById("meshcat-pane");
+  if (typeof viewer === "undefined" || !pane) { return; }
+  var setSize = viewer.set_3d_pane_size.bind(viewer);
+  viewer.set_3d_pane_size = function (w, h) {
+    setSize(w === undefined ? pane.offsetWidth : w, h === undefined ? pane.offsetHeight : h);
+  };
+  if (window.ResizeObserver) {
+    new ResizeObserver(function () { viewer.set_3d_pane_size(); }).observe(pane);
+  }
+  viewer.set_3d_pane_size();
+})();
+</script>"""
+_PANE = re.compile(r'<div id="meshcat-pane">\s*</div>')
+
+
 def _banner_html(banner: str) -> str:
     text = html_lib.escape(banner)
-    return ('<div id="fivebar-pin-banner" style="position:fixed;top:0;left:0;right:0;'
-            'z-index:10;background:#b00020;color:#fff;font:bold 15px sans-serif;'
-            f'padding:6px 10px">{text}</div>')
+    return (f'<details id="fivebar-pin-banner" title="{text}"><summary>{text}</summary>'
+            '</details>')
+
+
+def _with_banner(page: str, banner: str) -> str:
+    """The static page with ``banner`` above the viewer (see :data:`_BANNER_STYLE`)."""
+    if not _PANE.search(page) or "</body>" not in page:
+        raise FivebarPinError("export_html: this Meshcat version's page has no "
+                              "<div id=\"meshcat-pane\"></div> to put the banner above")
+    page = _PANE.sub(lambda m: _banner_html(banner) + '<div id="fivebar-pin-viewer">'
+                     + m.group(0) + "</div>", page, count=1)
+    head, _, tail = page.rpartition("</body>")
+    return head + _BANNER_STYLE + _VIEWER_SIZE_SCRIPT + "</body>" + tail
 
 
 def export_html(mechanism, t, q, path, banner: str | None = None, **kw) -> Path:
     """Write a self-contained HTML player (replays with no server) to ``path``, atomically.
 
-    ``banner``: a text shown across the top of the page and a red background (a rejected
-    result). ``kw``: as :func:`animate` (ee_frame, markers, fps, play).
+    ``banner``: a text shown in a red bar above the viewer and a red background (a rejected
+    result); the bar is one line (a long text is cut with an ellipsis, shown whole on hover
+    and unfolded by a click) and the viewer fills the rest of the window, Meshcat's controls
+    at its top right. ``kw``: as :func:`animate` (ee_frame, markers, fps, play; the frame
+    count capped at :data:`MAX_FRAMES`).
     """
     path = Path(path)
+    _check_fps(kw.get("fps"))  # before a server is started
     vis = _visualizer()
     try:
         animate(vis, mechanism, t, q, **kw)
@@ -452,21 +592,47 @@ def export_html(mechanism, t, q, path, banner: str | None = None, **kw) -> Path:
     finally:
         stop(vis)
     if banner:
-        html = re.sub(r"(<body[^>]*>)", lambda m: m.group(1) + _banner_html(banner), html,
-                      count=1)
+        html = _with_banner(html, banner)
     atomic_write(path, lambda f: f.write(html.encode("utf-8")))
     return path
 
 
-_SERVER = ("import sys; from meshcat.servers.zmqserver import ZMQWebSocketBridge as B\n"
-           "b = B(port=int(sys.argv[1])); print('zmq_url=' + b.zmq_url, flush=True); b.run()")
+# Meshcat's bridge (its web and websocket server) run by this module: argv = web port (0: the
+# first free one from 7000) and idle limit [s] (0: none; else it stops once no browser tab has
+# been connected for that long). Its start-up errors go to stderr (read by the launcher); once
+# it prints its zmq URL, stdout and stderr go to /dev/null (the pipe is closed once read and
+# nobody reads the rest: a detached server must not die of a write, nor fill a file).
+_SERVER = """import os, sys, time
+import tornado.ioloop
+from meshcat.servers.zmqserver import ZMQWebSocketBridge as B
+port, idle = int(sys.argv[1]) or None, float(sys.argv[2])
+b = B(port=port)
+print('zmq_url=' + b.zmq_url, flush=True)
+null = os.open(os.devnull, os.O_WRONLY)
+os.dup2(null, 1)
+os.dup2(null, 2)
+sys.stdout = sys.stderr = open(os.devnull, 'w')
+last = [time.monotonic()]
+def watch():
+    if b.websocket_pool:
+        last[0] = time.monotonic()
+    elif time.monotonic() - last[0] > idle:
+        b.ioloop.stop()
+if idle > 0:
+    tornado.ioloop.PeriodicCallback(watch, 1000 * min(1.0, idle / 4)).start()
+b.run()
+"""
 
 
-def _visualizer_on_port(port: int):
-    """meshcat 0.3.2's launcher cannot choose the web port: run its bridge with ``port``."""
+def _visualizer_on_port(port: int | None, idle_s: float = 0.0, detach: bool = False):
+    """A Visualizer on a Meshcat server of its own (its own session: a Ctrl-C in the terminal
+    does not reach it), on web ``port`` (None: the first free one from 7000; meshcat 0.3.2's
+    launcher cannot choose it). The server is killed when Python exits unless ``detach``;
+    ``idle_s`` > 0: it stops by itself once no browser tab has been connected for idle_s."""
     err = tempfile.TemporaryFile()
-    proc = subprocess.Popen([sys.executable, "-u", "-c", _SERVER, str(port)],
-                            stdout=subprocess.PIPE, stderr=err, start_new_session=True)
+    proc = subprocess.Popen([sys.executable, "-u", "-c", _SERVER, str(port or 0), str(idle_s)],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=err,
+                            start_new_session=True)
     line = proc.stdout.readline().decode().strip()
     proc.stdout.close()
     if not line.startswith("zmq_url="):
@@ -475,24 +641,40 @@ def _visualizer_on_port(port: int):
         err.seek(0)
         lines = err.read().decode(errors="replace").strip().splitlines() or ["no output"]
         why = "the port is in use" if "in use" in lines[-1] else lines[-1]
-        raise FivebarPinError(f"cannot start the Meshcat server on port {port}: {why}")
+        raise FivebarPinError(f"cannot start the Meshcat server on port {port}: {why}"
+                              if port else f"cannot start the Meshcat server: {why}")
     err.close()
-    atexit.register(lambda: proc.poll() is None and (proc.kill(), proc.wait()))
-    vis = _visualizer(line[len("zmq_url="):])
+    if not detach:
+        atexit.register(lambda: proc.poll() is None and (proc.kill(), proc.wait()))
+    try:
+        vis = _visualizer(line[len("zmq_url="):])
+    except BaseException:
+        proc.kill()
+        proc.wait()
+        raise
     vis.window.server_proc = proc
     return vis
 
 
-def serve(mechanism, t, q, port=None, open_browser=True, banner: str | None = None, **kw):
+def serve(mechanism, t, q, port=None, open_browser=True, banner: str | None = None,
+          detach: bool = False, **kw):
     """Start a Meshcat server and animate in it; returns (visualizer, url).
 
     ``port``: the web port (default: the first free one from 7000); FivebarPinError if it is
-    in use. The server lives until ``vis.window.server_proc`` is killed or Python exits.
+    in use. The server lives until ``vis.window.server_proc`` is killed (:func:`stop`) or
+    Python exits; with ``detach``, it outlives Python (its process id:
+    ``vis.window.server_proc.pid``; stop it with ``kill PID``) and stops by itself once no
+    browser tab has been connected to it for :func:`detached_idle_s` (10 min).
     A browser tab is opened only if ``open_browser`` and ``webbrowser`` finds a browser.
     ``banner``: a rejected result's label: the scene gets a red background.
     ``kw``: as :func:`animate`.
     """
-    vis = _visualizer() if port is None else _visualizer_on_port(int(port))
+    _check_fps(kw.get("fps"))  # before a server is started
+    if port is None and not detach:
+        vis = _visualizer()
+    else:
+        vis = _visualizer_on_port(None if port is None else int(port),
+                                  detached_idle_s() if detach else 0.0, detach)
     try:
         animate(vis, mechanism, t, q, **kw)
         mark_rejected(vis, banner)
