@@ -319,4 +319,9 @@ def format_statics(report: dict) -> str:
     lines.append("holding Joule power drop, example 1: " + (
         "none (no holding power at q_I)" if d["example1"] is None else f"{d['example1']:.1f} %")
         + " (paper 80 %)")
+    if not report.get("paper_dynamics_match", True):  # the paper's figures are another model's
+        diffs = report.get("paper_dynamics_differences") or []
+        lines.append("not the paper's dynamics, so its figures are not comparable: "
+                     + "; ".join(diffs[:3]) + (f" (+{len(diffs) - 3} more)" if len(diffs) > 3
+                                               else ""))
     return "\n".join(lines)

@@ -112,3 +112,14 @@ def test_statics_actuated_q_names_the_option_and_the_reached_value(capsys, rrr):
                           "coordinates [0.2, -0.1, 0.3] (--actuated-q): not reachable on this "
                           "branch (the continuation from [0.0000, 0.0000, 0.0000] reached "
                           f"{format_vector(reached)}, ")
+
+
+def test_paper_table_says_when_the_dynamics_are_not_the_papers(capsys):
+    """The five-bar's table prints the paper's W_IF and power drop beside ours; under
+    another gravity (here normal to the plane: no holding torque) they are another model's
+    figures, and the table says so; with the paper's own, it does not."""
+    code, out, _ = run(capsys, "statics", "--gravity", "0", "0", "-9.81")
+    assert code == 0 and "W_IF: example 1 0.0000 J (paper 0.062)" in out
+    assert "not the paper's dynamics, so its figures are not comparable: gravity" in out
+    code, out, _ = run(capsys, "statics")
+    assert code == 0 and "W_IF: example 1 0.0499 J" in out and "not the paper's" not in out
