@@ -207,3 +207,12 @@ def test_compare_refuses_one_transcription_twice(capsys, methods, named):
     err = capsys.readouterr().err
     assert code == 2 and time.perf_counter() - t0 < 5.0
     assert len(err.strip().splitlines()) == 1 and f"twice ({named})" in err, err
+
+
+def test_an_unreachable_input_mode_names_the_point_as_numbers(capsys):
+    """The five-bar's inverse kinematics had written the point as numpy reprs:
+    "no assembly at P = [np.float64(0.03), np.float64(-0.12)] m"."""
+    code, _, err, elapsed = run(capsys, "switch", "--to-point", "0.03", "-0.12",
+                                "--output-mode", "1", "-1", "--assembly-mode", "1", "--N", "10")
+    assert code == 2 and elapsed < 5.0
+    assert "no assembly at P = [0.03, -0.12] m in input mode +1" in err and "np." not in err

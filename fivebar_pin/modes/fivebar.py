@@ -95,13 +95,13 @@ class FiveBarModes(ModeKinematics):
             want = tuple(int(s) for s in working)
             sols = [s for s in sols if fb.output_mode(s) == want]
             if not sols:
-                raise AssemblyError(f"no assembly reaches P = {list(np.round(x, 6))} m in output "
+                raise AssemblyError(f"no assembly reaches P = {np.round(x, 6).tolist()} m in output "
                                     f"mode {want}: unreachable goal")
         if assembly is not None:
             sols = [s for s in sols if fb.input_mode(s) == int(assembly)]
             if not sols:
-                raise AssemblyError(f"no assembly at P = {list(np.round(x, 6))} m in input mode "
-                                    f"{int(assembly):+d}")
+                raise AssemblyError(f"no assembly at P = {np.round(x, 6).tolist()} m in input "
+                                    f"mode {int(assembly):+d}")
         same = [s for s in sols if sign_of(fb.input_mode_measure(s))
                 == sign_of(fb.input_mode_measure(ref_paper))]
         return fb.q_paper_to_pinocchio((same or sols)[0], self._names)
