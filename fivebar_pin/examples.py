@@ -144,7 +144,8 @@ PAPER_IDENTITY_RTOL = 1e-9
 PAPER_LENGTH_SCALE_M = max(float(np.linalg.norm(getattr(fb.PAPER_GEOMETRY, k)))
                            for k in ("A0", "B0", "C0", "D0", "F0", "P0"))
 
-#: The mass model of models/fivebar.urdf (scripts/make_fivebar_urdf.py, paper Sec. IV):
+#: The mass model of models/fivebar.urdf (scripts/make_fivebar_urdf.py writes it from
+#: these values, paper Sec. IV):
 #: bars A0C, B0D, DF solid steel cylinders (radius [m], density [kg/m^3]) with the centre of
 #: mass at their midpoint; plate CFP [kg] with the centre of mass at the centroid of C, F, P;
 #: payload [kg], a point mass at P; every link's moment of inertia about its centre of mass

@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fivebar_pin.examples import PAPER_MASS_MODEL
+
 CM = 0.01  # [m] / [cm]
 TABLE_I_CM = {  # reference configuration, world frame, x right, y up
     "A0": (0.0, 0.0),
@@ -32,11 +34,12 @@ TABLE_I_CM = {  # reference configuration, world frame, x right, y up
     "F0": (-5.43, -6.45),
     "P0": (3.19, -11.75),
 }
-BAR_RADIUS = 0.003  # [m]
-DENSITY = 8000.0  # [kg/m^3]
-PLATE_MASS = 0.2  # [kg]
-PAYLOAD_MASS = 0.5  # [kg]
-IZZ = 0.01  # [kg m^2] about each centre of mass
+# the mass model, as fivebar_pin.examples states it (its identity check compares with it)
+BAR_RADIUS = PAPER_MASS_MODEL["bar_radius_m"]  # [m]
+DENSITY = PAPER_MASS_MODEL["bar_density_kgpm3"]  # [kg/m^3]
+PLATE_MASS = PAPER_MASS_MODEL["plate_mass_kg"]  # [kg]
+PAYLOAD_MASS = PAPER_MASS_MODEL["payload_mass_kg"]  # [kg]
+IZZ = PAPER_MASS_MODEL["link_inertia_kgm2"]  # [kg m^2] about each centre of mass
 
 COLOURS = {
     "bar": "0.20 0.45 0.80 1",
