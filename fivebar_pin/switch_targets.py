@@ -63,12 +63,6 @@ def _at_rest(q: np.ndarray) -> np.ndarray:
     return np.concatenate([q, np.zeros_like(q)])
 
 
-def _actuation_counts(mechanism) -> tuple[int, int, int, int]:
-    """(actuated m, degrees of freedom nv - nc, passive nv - m, closure rows nc)."""
-    nv, m, nc = mechanism.nv, mechanism.n_actuated, mechanism.n_constraints
-    return m, nv - nc, nv - m, nc
-
-
 def _mode_labels(mk, q) -> dict:
     """Working modes per leg and the assembly mode; the assembly mode None, with the reason
     in ``assembly_note``, when the mode kinematics define none (the generic ones under
@@ -77,9 +71,7 @@ def _mode_labels(mk, q) -> dict:
     out = {"working": list(lab.working), "assembly": lab.assembly,
            "legs": [leg.name for leg in mk.legs]}
     if lab.assembly is None:
-        m, dof, _, _ = _actuation_counts(mk.mechanism)
-        out["assembly_note"] = getattr(mk, "no_assembly_reason", "") or (
-            f"{m} actuated joints for {dof} degrees of freedom: no assembly mode")
+        out["assembly_note"] = mk.no_assembly_reason
     return out
 
 
@@ -87,7 +79,8 @@ def _check_task_actuation(mechanism, flag: str) -> None:
     """ProblemError unless the mechanism has at least as many actuators as degrees of
     freedom: with fewer, the actuated coordinates do not determine the passive ones (as for
     --to-actuated)."""
-    m, dof, n_passive, nc = _actuation_counts(mechanism)
+    nv, m, nc = mechanism.nv, mechanism.n_actuated, mechanism.n_constraints
+    dof, n_passive = nv - nc, nv - m
     if m < dof:
         raise ProblemError(
             f"{flag}: {mechanism.name} has {m} actuated joints "
@@ -140,7 +133,7 @@ def _task_goal(mechanism, mk, args, q_start, labels) -> np.ndarray | None:
     assembly = getattr(args, "assembly_mode", None)
     if assembly is not None and mk.assembly_mode(q_start) is None:
         raise ProblemError(f"--assembly-mode: {mechanism.name} has none to ask for: "
-                           f"{getattr(mk, 'no_assembly_reason', '')}")
+                           f"{mk.no_assembly_reason}")
     try:
         q_goal = mk.inverse_kinematics(x, working, assembly, q_ref=q_start)
     except AssemblyError as exc:

@@ -77,6 +77,9 @@ class ModeKinematics(ABC):
     default_guess = "paper"
     #: a callable () -> dict with the statics of the mechanism's examples, or None
     examples_statics_report = None
+    #: why :meth:`assembly_mode` is None ("": it is defined; the generic modes say why not
+    #: under redundant actuation)
+    no_assembly_reason = ""
 
     @property
     @abstractmethod
