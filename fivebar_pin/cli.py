@@ -315,12 +315,6 @@ def _baumgarte_gains(args, methods) -> dict:
     return {"baumgarte_alpha": gains[0], "baumgarte_beta": gains[1]}
 
 
-def _gains_used(settings) -> dict:
-    """The Baumgarte gains of ``settings`` as recorded with a baumgarte result [1/s, 1/s^2]."""
-    return {"baumgarte_alpha": settings.baumgarte_alpha,
-            "baumgarte_beta": settings.baumgarte_beta}
-
-
 SWITCH_MESH_DEFAULTS = {"N": 100, "Nc": 4, "T": 1.5, "guess": "auto"}
 COMPARE_MESH_DEFAULTS = {"N": 100, "Nc": 4, "T": 1.5}
 
@@ -377,9 +371,6 @@ def cmd_switch(args) -> int:
                               Engine(workers=args.workers, address=args.scheduler),
                               writable_directory(Path(args.store), "--store")
                               if args.store else None, retry_failed=args.retry_failed)
-    if settings.method is Method.BAUMGARTE:  # the gains used, with the result (and its file)
-        result.summary["settings"] = dict(result.summary.get("settings") or {},
-                                          **_gains_used(settings))
     wanted = result_path(out_dir / name)
     try:
         path = result.save(wanted, force=args.force)
@@ -483,14 +474,15 @@ def cmd_compare(args) -> int:
     from .ocp.collocation import CollocationScheme
     from .ocp.problem import SwitchProblem
     from .ocp.solve import SolverOptions
-    from .ocp.transcription import TranscriptionSettings
+    from .ocp.transcription import Method, TranscriptionSettings
 
     _apply_example(args, COMPARE_MESH_DEFAULTS)
     _distinct_methods(args.methods)
     try:
-        settings = TranscriptionSettings(N=args.N, Nc=args.Nc,
-                                         scheme=CollocationScheme(args.scheme),
-                                         **_baumgarte_gains(args, args.methods))
+        gains = _baumgarte_gains(args, args.methods)
+        settings = TranscriptionSettings(  # compare() sets each row's method
+            method=Method.BAUMGARTE if gains else Method.PROJECTION, N=args.N, Nc=args.Nc,
+            scheme=CollocationScheme(args.scheme), **gains)
         options = SolverOptions(max_iter=args.max_iter, progress=False)
     except ValueError as exc:
         raise ProblemError(str(exc)) from None
@@ -508,9 +500,6 @@ def cmd_compare(args) -> int:
     rows = compare(problem, args.methods, settings, options, guess=guess, quiet=args.quiet,
                    time_limit_s=args.time_limit)
     wall = time.perf_counter() - t0
-    for row in rows:  # the gains the baumgarte row used (the other methods use none)
-        if row.get("method") == "baumgarte":
-            row.update(_gains_used(settings))
     if rows and all(r.get("refused") for r in rows):  # the input, not a transcription: exit 2
         raise ProblemError(rows[0]["reasons"][0].removeprefix("ProblemError: "))
     if args.json:

@@ -32,7 +32,7 @@ import numpy as np
 from .dynamics import SymbolicDynamics
 from .errors import FivebarPinError, ProblemError
 from .ocp.collocation import CollocationScheme, collocation
-from .ocp.transcription import Method, TranscriptionSettings
+from .ocp.transcription import BAUMGARTE_GAINS, Method, TranscriptionSettings
 from .ocp.transcriptions import TRANSCRIPTIONS
 
 GRID_DT = 1e-3  # [s] the uniform part of the error grid (Bordalba: hsim = 1e-3)
@@ -137,6 +137,10 @@ def compare(problem, methods=METHODS, settings: TranscriptionSettings | None = N
     """Solve ``problem`` with each transcription of ``methods`` on the same mesh and guess
     rule; one row per method (keys :data:`ROW_KEYS` plus e_K_max, e_D_max, time_build_s).
 
+    ``settings`` gives the mesh; each row's method is set here, and Baumgarte's gains
+    (``settings.baumgarte_*``, which need ``method=Method.BAUMGARTE`` in ``settings``) are
+    used, and recorded in its row, by the baumgarte row only.
+
     A method that cannot be built or solved still gets its row: ``solved`` False and the
     reason in ``reasons`` (never an exception for one method's failure); ``refused`` is True
     when the problem was refused as posed (a ProblemError, e.g. a time limit too short for
@@ -149,9 +153,12 @@ def compare(problem, methods=METHODS, settings: TranscriptionSettings | None = N
     rows = []
     for name in methods:
         method = Method(name)
-        s = replace(settings, method=method,
+        own = {} if method is Method.BAUMGARTE else {  # each method with only what it uses
+            "baumgarte_alpha": BAUMGARTE_GAINS[0], "baumgarte_beta": BAUMGARTE_GAINS[1]}
+        s = replace(settings, method=method, **own,
                     project_points=settings.project_points and method is Method.PROJECTION)
-        row = {"method": method.value, "solved": False, "accepted": False, "iterations": None,
+        row = {"method": method.value, **s.gains(), "solved": False, "accepted": False,
+               "iterations": None,
                "time_solve_s": None, "objective": None, "E_K": None, "E_D": None,
                "status": None, "reasons": []}
         t0 = time.perf_counter()

@@ -14,6 +14,8 @@ import contextlib
 import numpy as np
 import pytest
 
+from conftest import example1_problem
+
 from fivebar_pin.checks import check_flag, check_integer, check_number, describe_value
 from fivebar_pin.errors import FivebarPinError, ProblemError, ResultFileError
 from fivebar_pin.examples import example_configurations
@@ -127,6 +129,43 @@ def test_check_integer_and_flag():
 def test_transcription_settings_refuse_bad_values(kwargs, named):
     with raises(*named):
         TranscriptionSettings(**kwargs)
+
+
+@pytest.mark.parametrize("method", [Method.PROJECTION, Method.PLAIN, Method.LOCAL])
+def test_baumgarte_gains_with_another_method_are_refused(method):
+    """TranscriptionSettings(method=LOCAL, baumgarte_alpha=50) had been accepted, and the
+    gains silently ignored: only the command line refused them."""
+    with raises("baumgarte_alpha=50, baumgarte_beta=0.5", f"not {method.value}",
+                "Method.BAUMGARTE"):
+        TranscriptionSettings(method=method, baumgarte_alpha=50)
+    with raises("baumgarte_alpha=2, baumgarte_beta=0"):
+        TranscriptionSettings(method=method, baumgarte_beta=0)
+    s = TranscriptionSettings(method=method, baumgarte_alpha=2.0, baumgarte_beta=0.5)
+    assert s.gains() == {}  # the defaults: nothing to refuse, nothing recorded
+    assert TranscriptionSettings(method=Method.BAUMGARTE, baumgarte_alpha=50).gains() == {
+        "baumgarte_alpha": 50.0, "baumgarte_beta": 0.5}
+
+
+def test_compare_uses_the_gains_for_the_baumgarte_row_only(mech, monkeypatch):
+    """compare() reuses one settings object for every method: the baumgarte row gets its
+    gains (and records them), the others the defaults, which they do not use."""
+    import fivebar_pin.compare as cmp
+    import fivebar_pin.planner as planner
+
+    seen = []
+
+    def fake_plan(problem, settings, **kw):
+        seen.append(settings)
+        raise ProblemError("not solved here")
+
+    monkeypatch.setattr(planner, "plan_switch", fake_plan)
+    rows = cmp.compare(example1_problem(mech), ["projection", "baumgarte", "local"],
+                       TranscriptionSettings(method=Method.BAUMGARTE, N=10,
+                                             baumgarte_alpha=50, baumgarte_beta=25))
+    assert [s.method for s in seen] == [Method.PROJECTION, Method.BAUMGARTE, Method.LOCAL]
+    assert [(s.baumgarte_alpha, s.baumgarte_beta) for s in seen] == [(2.0, 0.5), (50.0, 25.0),
+                                                                    (2.0, 0.5)]
+    assert [r.get("baumgarte_alpha") for r in rows] == [None, 50.0, None]
 
 
 def test_transcription_settings_take_numpy_scalars_as_plain_numbers():

@@ -79,6 +79,10 @@ MAX_NC = 10  # collocation points per element: beyond this the nodes' weights lo
 __all__ = ["CollocationNLP", "Layout", "Method", "TranscriptionSettings", "MAX_NC"]
 
 
+#: Baumgarte's default gains (alpha [1/s], beta [1/s^2]), Bordalba et al.'s
+BAUMGARTE_GAINS = (2.0, 0.5)
+
+
 @dataclass(frozen=True)
 class TranscriptionSettings:
     """Mesh and method.
@@ -103,7 +107,8 @@ class TranscriptionSettings:
             is the knot x_{k+1} itself (Xp = x_{k+1}, nu = 0), which keeps the constraint
             Jacobian full rank. Projection method only.
         baumgarte_alpha, baumgarte_beta: Baumgarte's gains [1/s], [1/s^2] of
-            J a + Jdot v + alpha J v + beta eta = 0 (Bordalba: 2 and 0.5); baumgarte only.
+            J a + Jdot v + alpha J v + beta eta = 0 (Bordalba: 2 and 0.5); baumgarte only:
+            other gains with another method are a ProblemError (they would be ignored).
 
     Every field is checked (type and range; numpy scalars are kept as plain numbers, bools
     are not numbers): ProblemError (also a ValueError) naming it.
@@ -116,8 +121,8 @@ class TranscriptionSettings:
     jump_bound: float = ACCEPT_JUMP
     length_scale: float = 0.05
     project_points: bool = False
-    baumgarte_alpha: float = 2.0
-    baumgarte_beta: float = 0.5
+    baumgarte_alpha: float = BAUMGARTE_GAINS[0]
+    baumgarte_beta: float = BAUMGARTE_GAINS[1]
 
     def __post_init__(self):
         for name in ("N", "Nc"):
@@ -140,6 +145,20 @@ class TranscriptionSettings:
         for name in ("baumgarte_alpha", "baumgarte_beta"):
             object.__setattr__(self, name, check_number(name, getattr(self, name),
                                                         "nonnegative"))
+        gains = (self.baumgarte_alpha, self.baumgarte_beta)
+        if self.method is not Method.BAUMGARTE and gains != BAUMGARTE_GAINS:
+            raise ProblemError(
+                f"baumgarte_alpha={gains[0]:g}, baumgarte_beta={gains[1]:g}: only the baumgarte "
+                f"method uses Baumgarte's gains, not {self.method.value}; choose "
+                f"method=Method.BAUMGARTE or leave the gains at their defaults "
+                f"{BAUMGARTE_GAINS[0]:g}, {BAUMGARTE_GAINS[1]:g}")
+
+    def gains(self) -> dict:
+        """The Baumgarte gains this method uses, as recorded with its results
+        ({"baumgarte_alpha": 1/s, "baumgarte_beta": 1/s^2}; {} for the other methods)."""
+        if self.method is not Method.BAUMGARTE:
+            return {}
+        return {"baumgarte_alpha": self.baumgarte_alpha, "baumgarte_beta": self.baumgarte_beta}
 
 
 @dataclass(frozen=True, eq=False)
