@@ -118,6 +118,19 @@ ACCEPT_RESIM_RTOL = 0.01
 ACCEPT_RESIM_ATOL = 1e-8  # [rad or m, rad/s or m/s]
 
 
+def _energy_leak_cause(jump: float, metrics: dict) -> str:
+    """What an energy balance that does not close points at: the jump between elements when
+    there is one beyond round-off (1e-6, a hundredth of the jump bound), else the drift off
+    the closure manifold (there the loop forces do work, lambda . J v), else the mesh."""
+    if jump >= 1e-2 * ACCEPT_JUMP:
+        return "the transcription's jump between elements, e.g. the projection of Eq. 19, acts " \
+               "as a source or a brake"
+    if not (metrics["r_p_m"] <= ACCEPT_R_P and metrics["r_v_mps"] <= ACCEPT_R_V):
+        return ("the motion drifts off the closure manifold, where the loop forces do work "
+                "(lambda . J v)")
+    return "the mesh does not resolve the motion"
+
+
 def _max_abs(values: np.ndarray) -> float:
     """Largest absolute entry; NaN if any entry is NaN (np.max propagates it), 0 if empty."""
     values = np.asarray(values, float)
@@ -298,7 +311,9 @@ class Verifier:
         # a NaN or inf anywhere rejects, naming the metric (and is not compared below: a
         # comparison with NaN would only repeat it)
         bad = {k for k, value in metrics.items() if not np.isfinite(value)}
-        reasons = [f"{k} is {metrics[k]} (not finite)" for k in metrics if k in bad]
+        reasons = [f"{k} is {metrics[k]} (not finite" + (
+            ": the re-simulation from the knots diverged)" if k.startswith("resim_") else ")")
+            for k in metrics if k in bad]
 
         def over(key, limit):
             return key not in bad and not metrics[key] <= limit
@@ -347,9 +362,5 @@ class Verifier:
             reasons.append(
                 f"energy balance: the elements gain or lose {leak:.3g} J that the actuators did "
                 f"not supply, more than {100 * ACCEPT_ENERGY_RTOL:g} % of the actuators' work "
-                f"{flow:.3g} J ("
-                + ("the transcription's jump between elements, e.g. the projection of Eq. 19, "
-                   "acts as a source or a brake" if jump > 0.0 else
-                   "the mesh does not resolve the motion")
-                + ")")
+                f"{flow:.3g} J ({_energy_leak_cause(jump, metrics)})")
         return Verification(**metrics, accepted=not reasons, reasons=tuple(reasons))

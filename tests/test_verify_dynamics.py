@@ -26,6 +26,7 @@ from fivebar_pin.planner import plan_switch
 from fivebar_pin.result import TrajectoryResult
 from fivebar_pin.verify import ACCEPT_DYNAMICS, Verifier
 from conftest import example1_problem
+from test_cli import REPO
 
 ACTUATED = [0, 2]  # A0, B0 in Pinocchio order (the five-bar's actuated joints)
 
@@ -146,8 +147,9 @@ def test_a_nan_re_simulation_rejects_naming_the_metric(solved, fivebar):
     check = _verify(verifier, solved)
     assert np.isnan(check.resim_max_error_q) and np.isnan(check.resim_max_error_v)
     assert not check.accepted
-    assert check.reasons == ("resim_max_error_q is nan (not finite)",
-                             "resim_max_error_v is nan (not finite)")
+    diverged = "(not finite: the re-simulation from the knots diverged)"
+    assert check.reasons == (f"resim_max_error_q is nan {diverged}",
+                             f"resim_max_error_v is nan {diverged}")
     assert check.as_dict()["checks_passed"] is False
     summary = dict(solved.summary, **check.as_dict())
     assert not TrajectoryResult(solved.arrays, summary).accepted
@@ -259,3 +261,20 @@ def test_the_re_simulation_gate_is_one_percent_of_the_largest_step(solved, fiveb
         assert reason.startswith("re-simulation:") and f"next knot's {rejected}" in reason
         assert ("positions" in reason) == (rejected == "positions")
         assert "1 % of the largest element step" in reason and "refine the mesh" in reason
+
+
+def test_an_energy_leak_without_a_jump_names_the_drift(capsys, tmp_path):
+    """The plain transcription has no jump between elements (round-off, 1.8e-14 here) but
+    drifts off the manifold: its energy balance reason had blamed "the transcription's jump
+    ..., e.g. the projection of Eq. 19" because the jump was > 0.0. It now names the drift
+    (the loop forces do work lambda . J v off the manifold). Measured: r_p 0.043 m, 3.06 J
+    leaked against 0.103 J of actuator work (the 3-RRR at N = 10, 5 s)."""
+    code = main(["switch", "--urdf", str(REPO / "models" / "three_rrr.urdf"), "--to-actuated",
+                 "0.05", "0.05", "0.05", "--N", "10", "--transcription", "plain", "--quiet",
+                 "--json", "--out", str(tmp_path)])
+    s = json.loads(capsys.readouterr().out)
+    assert code == 1 and not s["accepted"]
+    assert s["max_projection_jump"] < 1e-12 and s["r_p_m"] > 1e-3
+    energy = [r for r in s["rejection_reasons"] if r.startswith("energy balance")]
+    assert len(energy) == 1, s["rejection_reasons"]
+    assert "drifts off the closure manifold" in energy[0] and "jump" not in energy[0]
