@@ -117,6 +117,46 @@ def test_leg_singular_configuration_has_the_rod_normal_to_the_elbow_velocity(mec
     assert abs(elbow_velocity @ rod) / (np.linalg.norm(elbow_velocity) * np.linalg.norm(rod)) < 1e-8
 
 
+@pytest.mark.parametrize("point", [(0.0, 0.0, -0.1256), (0.02, 0.01, -0.15)])
+def test_a_universal_joint_flip_keeps_every_label(mech, point):
+    """Turning a leg's rod half a turn about its own axis (B_ku + pi, pi - B_kw: the same
+    joint points, the universal joint's other representation) is not a mode change. The
+    sign of det(J_leg) alone flips there (the audit found the two labels in leg_solutions);
+    the measures now carry each universal joint's representation sign (modes/generic.py),
+    so every working mode and the assembly mode stay, and the measures' magnitudes too."""
+    mk = mode_kinematics(mech)
+    assert [p.leg for p in mk.universal_pairs] == [0, 1, 2]
+    q = mk.inverse_kinematics(np.array(point), (-1, -1, -1), q_ref=mech.reference_configuration())
+    for leg in mk.legs:
+        flipped = q.copy()
+        u, w = leg.joints[1:]
+        flipped[u], flipped[w] = flipped[u] + np.pi, np.pi - flipped[w]
+        assert np.max(np.abs(mech.closure_residual(flipped))) < 1e-12
+        assert np.allclose(mk.task_coordinates(flipped), point, atol=1e-12)
+        for labels in (mk.labels(flipped), mk.labels(q)):
+            assert (labels.working, labels.assembly) == ((-1, -1, -1), 1)
+        np.testing.assert_allclose(mk.leg_measures(flipped), mk.leg_measures(q), atol=1e-12)
+        assert mk.input_measure(flipped) == pytest.approx(mk.input_measure(q), abs=1e-12)
+
+
+def test_the_working_mode_is_the_elbow_branch(mech):
+    """Every solution of a leg's inverse kinematics (both elbows, each in both universal-joint
+    representations) is labelled by its elbow alone: -1 on the reference's branch of the
+    closed-form arm angle (:func:`_arm_angles`), +1 on the other. (Each leg is solved with
+    the platform at the point, as the inverse kinematics does.)"""
+    mk = mode_kinematics(mech)
+    point = np.array([0.02, 0.01, -0.15])
+    theta, _ = _arm_angles(point)
+    q = mk.inverse_kinematics(point, (-1, -1, -1), q_ref=mech.reference_configuration())
+    for k, leg in enumerate(mk.legs):
+        sols = mk.leg_solutions(k, q, point)
+        arms = [math.remainder(s[leg.joints[0]] - theta[k], 2 * math.pi) for s in sols]
+        same = [abs(a) < 1e-9 for a in arms]
+        assert sum(same) >= 2 and len(sols) - sum(same) >= 2  # two representations each
+        for s, on_reference_branch in zip(sols, same, strict=True):
+            assert mk.working_modes(s)[k] == (-1 if on_reference_branch else 1)
+
+
 @pytest.mark.slow
 def test_working_mode_switch_is_accepted_in_the_asked_modes(mech):
     """scripts/delta_example.py's switch on a small mesh: accepted, leg 1 flipped, the others

@@ -20,12 +20,27 @@ by the mechanism's length L (so every column is in metres): a sine-like number i
 unchanged when all lengths are scaled, zero exactly at the leg's serial singularity (for a
 planar RR dyad it is cross(B - A, P - B) / (|P - A| |P - B|)). The input measure is the same
 ratio for the passive block J_p of the closure Jacobian; its sign is the assembly mode.
+
+Universal joints. A leg that ends in two perpendicular revolute joints whose axes intersect at
+a point C (a universal joint, as at the Delta's elbows) reaches every pose of its end point P
+twice: the last body turned half a turn about the line C-P is the same set of joint points,
+with the second axis w2 reversed (for the Delta: B_ku + pi, B_kw + pi). det(J) changes sign
+under that flip although no point moved (det(J) = (w1 . (w2 x (P - C))) times a factor of the
+points alone), so the sign of det(J) alone would label the two representations of one pose as
+two working modes. Each such pair's *representation sign* sign(w1 . (w2 x (P - C))), relative
+to its sign at the mechanism's reference configuration, multiplies the leg's measure, and the
+input measure when w2 is passive: the labels are then those of the points (the same for both
+representations, unchanged in the reference's branch) and change sign only at the legs' serial
+singularities. The measure is still zero where the universal joint itself locks (P - C in the
+plane of w1 and w2), but its sign does not change there.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+
+from dataclasses import dataclass
 
 from ..errors import AssemblyError, ModelError
 from ..mechanism import Mechanism, in_plane_basis, joint_axis, other_indices
@@ -35,6 +50,21 @@ from .base import Leg, ModeKinematics, sign_of
 OUTPUT_FRAME_NAMES = ("end_effector", "link_end_effector", "platform", "link_platform",
                       "link_payload")
 _TWO_PI = 2.0 * np.pi
+
+
+@dataclass(frozen=True)
+class UniversalPair:
+    """The last two joints of a leg, when they form a universal joint (see the module
+    docstring): Pinocchio joint ids ``joints`` (parent, child), the child's velocity index
+    ``second_v``, the local axes, the axes' intersection ``centre`` in the child joint's frame
+    [m], and ``reference`` = sign(w1 . (w2 x (P - C))) at the reference configuration."""
+
+    leg: int
+    joints: tuple[int, int]
+    second_v: int
+    axes: tuple[np.ndarray, np.ndarray]
+    centre: np.ndarray
+    reference: float = 1.0
 
 
 def default_output_frame(mechanism: Mechanism) -> str | None:
@@ -90,6 +120,7 @@ class GenericModes(ModeKinematics):
         self._revolute = np.array([joint_axis(model.joints[j]).revolute
                                    for j in range(1, model.njoints)])
         self._phi_row = self._platform_angle_row() if self._task_kind == "pose" else None
+        self._pairs = self._universal_pairs()
 
     # ------------------------------------------------------------------ structure
     def _length_scale(self) -> float:
@@ -155,6 +186,71 @@ class GenericModes(ModeKinematics):
                                    "Jacobians are not square")
             return (), ()
         return tuple(legs), tuple(ends)
+
+    def _universal_pairs(self) -> tuple[UniversalPair, ...]:
+        """The legs' final universal joints (module docstring), with their reference signs."""
+        model, pairs = self._model, []
+        data = model.createData()
+        pin.forwardKinematics(model, data, pin.neutral(model))
+        jid_of = {model.joints[j].idx_v: j for j in range(1, model.njoints)
+                  if model.joints[j].nv == 1}
+        for k, leg in enumerate(self._legs):
+            if len(leg.joints) < 2 or any(v not in jid_of for v in leg.joints[-2:]):
+                continue
+            j1, j2 = (jid_of[v] for v in leg.joints[-2:])
+            if model.parents[j2] != j1:
+                continue
+            ax = [joint_axis(model.joints[j]) for j in (j1, j2)]
+            if not (ax[0].revolute and ax[1].revolute):
+                continue
+            w1, w2 = (data.oMi[j].rotation @ np.asarray(a.axis) for j, a in zip((j1, j2), ax,
+                                                                                 strict=True))
+            o1, o2 = data.oMi[j1].translation, data.oMi[j2].translation
+            n = np.cross(w1, w2)
+            if abs(w1 @ w2) > 1e-9 or np.linalg.norm(n) < 0.5:  # not perpendicular
+                continue
+            if abs((o2 - o1) @ n) > 1e-9 * self.length_m:  # skew axes: no common point
+                continue
+            # C = o2 + t w2 on axis 1: (o2 + t w2 - o1) x w1 = 0
+            t = float(np.cross(o1 - o2, w1) @ np.cross(w2, w1)) / float(n @ n)
+            centre = data.oMi[j2].actInv(o2 + t * w2)
+            pairs.append(UniversalPair(k, (j1, j2), leg.joints[-1],
+                                       tuple(np.asarray(a.axis, float) for a in ax), centre))
+        if not pairs:
+            return ()
+        q_ref = self.mechanism.reference_configuration()
+        self._kinematics(q_ref)
+        return tuple(UniversalPair(p.leg, p.joints, p.second_v, p.axes, p.centre,
+                                   -1.0 if self._gimbal(p) < 0 else 1.0) for p in pairs)
+
+    def _leg_end_point(self, k: int) -> np.ndarray:
+        """World position [m] of leg k's end (the output frame's origin for the first leg,
+        the loop point for the others), after :meth:`_kinematics`."""
+        end = self._leg_ends[k]
+        if end is None:
+            return self._data.oMf[self._model.getFrameId(self.end_effector)].translation
+        return (self._data.oMi[end[0]] * end[1]).translation
+
+    def _gimbal(self, pair: UniversalPair) -> float:
+        """w1 . (w2 x (P - C)) [m] of a universal pair, after :meth:`_kinematics`."""
+        j1, j2 = pair.joints
+        w1 = self._data.oMi[j1].rotation @ pair.axes[0]
+        w2 = self._data.oMi[j2].rotation @ pair.axes[1]
+        c = self._data.oMi[j2].act(pair.centre)
+        return float(w1 @ np.cross(w2, self._leg_end_point(pair.leg) - c))
+
+    def _representation_sign(self, pairs) -> float:
+        """The product of the representation signs of ``pairs`` (module docstring), relative
+        to the reference configuration's, after :meth:`_kinematics`."""
+        out = 1.0
+        for p in pairs:
+            out *= p.reference * (-1.0 if self._gimbal(p) < 0 else 1.0)
+        return out
+
+    @property
+    def universal_pairs(self) -> tuple[UniversalPair, ...]:
+        """The legs' final universal joints whose flips the measures ignore."""
+        return self._pairs
 
     @property
     def legs(self) -> tuple[Leg, ...]:
@@ -249,7 +345,12 @@ class GenericModes(ModeKinematics):
         return out
 
     def leg_measures(self, q: np.ndarray) -> np.ndarray:
-        return np.array([hadamard_ratio(j) for j in self.leg_jacobians(q)])
+        """Each leg's Hadamard ratio, times its universal joint's representation sign (module
+        docstring)."""
+        out = np.array([hadamard_ratio(j) for j in self.leg_jacobians(q)])
+        for k in range(len(out)):  # leg_jacobians ran the kinematics at q
+            out[k] *= self._representation_sign(p for p in self._pairs if p.leg == k)
+        return out
 
     def passive_jacobian(self, q: np.ndarray) -> np.ndarray:
         """J_p = d eta / d q_passive (rotation and coupling rows scaled by L)."""
@@ -278,7 +379,12 @@ class GenericModes(ModeKinematics):
         """The Hadamard ratio of J_p; NaN when J_p is not square (:attr:`assembly_defined`)."""
         if not self.assembly_defined:
             return float("nan")
-        return hadamard_ratio(self.passive_jacobian(q))
+        ratio = hadamard_ratio(self.passive_jacobian(q))
+        flips = [p for p in self._pairs if p.second_v in self._passive]
+        if flips:
+            self._kinematics(np.asarray(q, float))
+            ratio *= self._representation_sign(flips)
+        return ratio
 
     def assembly_mode(self, q: np.ndarray) -> int | None:
         """The sign of the input measure; None when it is not defined (J_p not square)."""
