@@ -104,7 +104,7 @@ def test_cli_compare_json_rows(tmp_path, capsys, monkeypatch):
     assert Method(rows["plain"]["method"]) is Method.PLAIN
 
 
-@pytest.mark.benchmark  # about 10 minutes: not in CI's slow step (pytest -m benchmark)
+@pytest.mark.benchmark  # 2.5-10 minutes: not in CI's slow step (pytest -m benchmark)
 def test_cli_compare_dual_panda_every_method_solves_or_says_why(capsys, monkeypatch):
     """`fivebar-pin compare --example dual-panda --json` (the dual-Panda benchmark's mesh,
     N = 20, Nc = 3, T = 3 s, linear guess; minutes: docs/performance.md): one row per
