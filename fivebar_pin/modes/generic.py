@@ -28,9 +28,9 @@ with the second axis w2 reversed (for the Delta: B_ku + pi, B_kw + pi). det(J) c
 under that flip although no point moved (det(J) = (w1 . (w2 x (P - C))) times a factor of the
 points alone), so the sign of det(J) alone would label the two representations of one pose as
 two working modes. Each such pair's *representation sign* sign(w1 . (w2 x (P - C))), relative
-to its sign at the mechanism's reference configuration, multiplies the leg's measure, and the
+to its sign at the file's q = 0 (+1 if it is zero there), multiplies the leg's measure, and the
 input measure when w2 is passive: the labels are then those of the points (the same for both
-representations, unchanged in the reference's branch) and change sign only at the legs' serial
+representations, unchanged in the branch of q = 0) and change sign only at the legs' serial
 singularities. The measure is still zero where the universal joint itself locks (P - C in the
 plane of w1 and w2), but its sign does not change there.
 """
@@ -57,7 +57,7 @@ class UniversalPair:
     """The last two joints of a leg, when they form a universal joint (see the module
     docstring): Pinocchio joint ids ``joints`` (parent, child), the child's velocity index
     ``second_v``, the local axes, the axes' intersection ``centre`` in the child joint's frame
-    [m], and ``reference`` = sign(w1 . (w2 x (P - C))) at the reference configuration."""
+    [m], and ``reference`` = sign(w1 . (w2 x (P - C))) at q = 0 (+1 where it is 0)."""
 
     leg: int
     joints: tuple[int, int]
@@ -218,8 +218,7 @@ class GenericModes(ModeKinematics):
                                        tuple(np.asarray(a.axis, float) for a in ax), centre))
         if not pairs:
             return ()
-        q_ref = self.mechanism.reference_configuration()
-        self._kinematics(q_ref)
+        self._kinematics(pin.neutral(model))  # the file's q = 0 (closed or not) sets the signs
         return tuple(UniversalPair(p.leg, p.joints, p.second_v, p.axes, p.centre,
                                    -1.0 if self._gimbal(p) < 0 else 1.0) for p in pairs)
 
@@ -241,7 +240,7 @@ class GenericModes(ModeKinematics):
 
     def _representation_sign(self, pairs) -> float:
         """The product of the representation signs of ``pairs`` (module docstring), relative
-        to the reference configuration's, after :meth:`_kinematics`."""
+        to their signs at q = 0, after :meth:`_kinematics`."""
         out = 1.0
         for p in pairs:
             out *= p.reference * (-1.0 if self._gimbal(p) < 0 else 1.0)
