@@ -55,3 +55,10 @@ class Interrupted(KeyboardInterrupt):
     @property
     def exit_code(self) -> int:
         return 128 + self.signum
+
+
+class Cancelled(Exception):
+    """The Dask task running a solve was cancelled, or its worker is closing: the run it
+    belongs to was interrupted (or its cluster is going away). The solve stopped at its next
+    IPOPT iteration instead of running on until the worker is killed; nothing of it is kept.
+    Not a :class:`FivebarPinError`, so no task records it as a failed solve of its own."""

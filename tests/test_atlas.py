@@ -190,10 +190,15 @@ def test_cli_atlas_json_and_interrupt(tmp_path):
                 break
         slow.send_signal(signal.SIGINT)
         code = slow.wait(timeout=120)
+        rest = slow.stderr.read()
     finally:
         if slow.poll() is None:
             os.killpg(slow.pid, signal.SIGKILL)
     assert code == 130
+    # the cancelled tasks' workers log nothing (distributed's "... ended with
+    # CancelledError" warning is filtered in them), and no traceback
+    assert "CancelledError" not in rest and "Traceback" not in rest, rest
+    assert "interrupted (SIGINT)" in rest
     deadline = time.monotonic() + 30  # worker processes end with their nanny, shortly after
     while time.monotonic() < deadline:
         left = subprocess.run(["pgrep", "-g", str(slow.pid)], capture_output=True, text=True)

@@ -148,6 +148,65 @@ def test_interrupt_cancels_pending_tasks(tmp_path):
     assert time.perf_counter() - t0 < 8.0
 
 
+_LONG_SOLVE: list = []  # what _long_solve did, for the test in this (in-process) cluster
+
+
+def _long_solve(N: int) -> dict:
+    """Example 2 on N elements straight from its Case II guess (hundreds of iterations),
+    saying in _LONG_SOLVE when IPOPT starts and how the solve ended."""
+    from fivebar_pin.dynamics import SymbolicDynamics
+    from fivebar_pin.errors import Cancelled
+    from fivebar_pin.ocp.guess import case_two_guess
+    from fivebar_pin.ocp.solve import SolverOptions, solve_nlp
+    from fivebar_pin.ocp.transcription import CollocationNLP
+
+    problem = _example(load_fivebar(), 2)
+    nlp = CollocationNLP(problem, TranscriptionSettings(N=N), SymbolicDynamics(problem.mechanism))
+    w0 = case_two_guess(nlp).w
+    _LONG_SOLVE.append("solving")
+    try:
+        out = solve_nlp(nlp, w0, SolverOptions(progress=False))
+    except Cancelled as exc:
+        _LONG_SOLVE.append(("cancelled", str(exc)))
+        raise
+    _LONG_SOLVE.append(("finished", out.iterations))
+    return {"status": "ok"}
+
+
+@pytest.mark.parametrize("how", ["cancel", "close"])
+def test_a_solve_in_a_cancelled_task_stops_at_its_next_iteration(how):
+    """No signal reaches a solve in a Dask worker thread: on Ctrl-C the client cancels the
+    futures and closes its LocalCluster, and a worker inside IPOPT had run on until its
+    nanny killed it (3.3-4.1 s after the signal for `switch --example 2 --starts 8`; 0.44-0.53
+    s now). The iteration callback now sees the task cancelled (``Client.cancel``) or the
+    worker closing and stops IPOPT; solve_nlp raises Cancelled, which no task records as a
+    failed solve. Example 2 from Case II takes 147-301 iterations to converge; stopped 0.3 s
+    in, it ends after far fewer."""
+    import time
+
+    _LONG_SOLVE.clear()
+    with Engine(workers=1, **THREADS).connect() as client:
+        future = client.submit(_long_solve, 100, pure=False)
+        t0 = time.perf_counter()
+        while "solving" not in _LONG_SOLVE and time.perf_counter() - t0 < 60:
+            time.sleep(0.01)
+        assert "solving" in _LONG_SOLVE
+        time.sleep(0.3)
+        if how == "cancel":  # the cluster stays up until the solve has ended
+            client.cancel(future, force=True)
+            t1 = time.perf_counter()
+            while len(_LONG_SOLVE) < 2 and time.perf_counter() - t1 < 30:
+                time.sleep(0.01)
+    # "close": leaving the block closes the cluster while IPOPT runs
+    t1 = time.perf_counter()
+    while len(_LONG_SOLVE) < 2 and time.perf_counter() - t1 < 30:
+        time.sleep(0.01)
+    assert len(_LONG_SOLVE) == 2 and _LONG_SOLVE[1][0] == "cancelled", _LONG_SOLVE
+    stopped_after = int(_LONG_SOLVE[1][1].split("after ")[1].split()[0])
+    assert stopped_after < 120, _LONG_SOLVE[1]
+    assert "Dask task was cancelled or its worker is closing" in _LONG_SOLVE[1][1]
+
+
 @pytest.mark.parametrize("winding", ["nearest-start"])
 def test_cli_switch_with_two_starts(tmp_path, winding):
     """switch --example 1 --N 10 --starts 2 --workers 1 (a process cluster): exit 0, the

@@ -118,13 +118,23 @@ def dask_setup(worker) -> None:
     to every process of the foreground group; the client handles it (cancels the futures,
     closes the cluster, which ends the workers) and the workers need not see it. Only in the
     process's main thread (where Python allows signal handlers), never in the client's
-    own process."""
+    own process. Also drops the worker's one warning per cancelled task ("Async instruction
+    for <Task cancelled ...> ended with CancelledError"): cancelling is what the client does
+    on Ctrl-C, and its own message says so."""
+    import logging
     import multiprocessing
     import threading
 
     if (multiprocessing.parent_process() is not None  # a child process (the nanny's)
             and threading.current_thread() is threading.main_thread()):
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        logging.getLogger("distributed.worker.state_machine").addFilter(_not_a_cancellation)
+
+
+def _not_a_cancellation(record) -> bool:
+    """logging filter: False for distributed's warning that a cancelled task's instruction
+    ended with CancelledError."""
+    return not str(record.getMessage()).endswith("ended with CancelledError")
 
 
 def _cannot_connect(address: str, exc: BaseException) -> ProblemError:

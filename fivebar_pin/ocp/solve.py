@@ -9,7 +9,11 @@ last iterate is still returned for inspection.
 Interrupts: while IPOPT runs, SIGINT (Ctrl-C) and SIGTERM only set a flag (when called from
 the main thread); the iteration callback then stops IPOPT at the end of the iteration and
 :func:`solve_nlp` raises :class:`~fivebar_pin.errors.Interrupted` (a KeyboardInterrupt), so a
-caller never mistakes an interrupt for a failed solve and retries it.
+caller never mistakes an interrupt for a failed solve and retries it. In a Dask worker thread
+(the multi-start and the atlas, :mod:`fivebar_pin.batch`), where no signal reaches the solve,
+the callback instead stops IPOPT once the task is cancelled or the worker closes, and
+:func:`solve_nlp` raises :class:`~fivebar_pin.errors.Cancelled`: an interrupted run ends
+within an iteration instead of waiting for the worker's nanny to kill it.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ import casadi as ca
 import numpy as np
 
 from ..checks import check_flag, check_integer, check_number, describe_value, is_real_number
-from ..errors import Interrupted, ProblemError
+from ..errors import Cancelled, Interrupted, ProblemError
 from .transcription import CollocationNLP
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -160,6 +164,8 @@ class _Progress(ca.Callback):
         self._stream, self._label = stream, label
         self.iteration = 0
         self.stop_signal: int | None = None  # set by the signal handler of solve_nlp
+        self.task_cancelled = None  # in a Dask task: a probe, True once it is cancelled
+        self.cancelled = False
         self.construct("progress", {})
 
     def get_n_in(self):
@@ -189,6 +195,9 @@ class _Progress(ca.Callback):
     def eval(self, arg):
         if self.stop_signal is not None:
             return [1]  # IPOPT ends with User_Requested_Stop
+        if self.task_cancelled is not None and self.task_cancelled():
+            self.cancelled = True
+            return [1]
         if self._stream is not None:
             g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
             viol = np.max(np.maximum(self._lbg - g, g - self._ubg), initial=0.0)
@@ -207,6 +216,7 @@ def _stop_on_signals(callback: _Progress):
     """While IPOPT runs, SIGINT / SIGTERM set ``callback.stop_signal`` instead of unwinding
     through C++ (main thread only: elsewhere, signals cannot be caught)."""
     if threading.current_thread() is not threading.main_thread():
+        callback.task_cancelled = dask_task_cancelled()
         yield
         return
     def handler(signum, frame):
@@ -220,6 +230,33 @@ def _stop_on_signals(callback: _Progress):
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
+
+
+def dask_task_cancelled():
+    """In a Dask worker's task thread: a probe that is True once the task is cancelled (its
+    state no longer executing, e.g. ``Client.cancel``) or the worker closes (a LocalCluster
+    shut down after Ctrl-C). None elsewhere. A worker retiring gracefully is not a stop (its
+    tasks are moved, not lost)."""
+    if "distributed" not in sys.modules:  # not imported: cannot be in a worker
+        return None
+    from distributed import get_worker
+    from distributed.core import Status
+    from distributed.worker import thread_state
+
+    try:
+        worker = get_worker()
+    except ValueError:
+        return None
+    key = getattr(thread_state, "key", None)
+    stopping = {Status.closing, Status.closed, Status.failed}
+
+    def cancelled() -> bool:
+        if worker.status in stopping:
+            return True
+        task = worker.state.tasks.get(key) if key is not None else None
+        return task is not None and task.state not in ("executing", "long-running")
+
+    return cancelled
 
 
 def objective_scale(nlp: CollocationNLP, how: str | float | None) -> float | None:
@@ -389,6 +426,9 @@ def _solve_once(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions, fas
     elapsed = time.perf_counter() - start
     if callback.stop_signal is not None:
         raise Interrupted(callback.stop_signal)
+    if callback.cancelled:
+        raise Cancelled(f"IPOPT stopped after {callback.iteration} iterations: its Dask task "
+                        "was cancelled or its worker is closing")
     stats = solver.stats()
     status = str(stats.get("return_status", "unknown"))
     return SolveOutcome(
