@@ -207,6 +207,28 @@ def test_a_solve_in_a_cancelled_task_stops_at_its_next_iteration(how):
     assert "Dask task was cancelled or its worker is closing" in _LONG_SOLVE[1][1]
 
 
+def _cancelled_task(task):
+    from fivebar_pin.errors import Cancelled
+
+    if task == 0:
+        raise Cancelled("IPOPT stopped after 3 iterations: its Dask task was cancelled")
+    return {"status": "ok", "task": task}
+
+
+def test_a_cancelled_task_is_counted_but_not_stored(tmp_path):
+    """A task whose solve stopped on a cancellation (e.g. left running by an interrupted
+    client of a shared scheduler and seen by this run) is failed in this run, but its record
+    says nothing about the task: it is not stored, and the next run computes it."""
+    store = TaskStore(tmp_path, "t")
+    records, stats = run_tasks(_cancelled_task, {"0": 0, "1": 1}, store,
+                               Engine(workers=1, **THREADS))
+    assert records["0"]["status"] == "failed" and records["0"]["cancelled"] is True
+    assert records["0"]["reason"].startswith("Cancelled: IPOPT stopped after 3 iterations")
+    assert stats["failed"] == 1 and store.keys() == ["1"]
+    _, again = run_tasks(_slow, {"0": 0, "1": 1}, store, Engine(workers=1, **THREADS))
+    assert (again["reused"], again["computed"], again["failed"]) == (1, 1, 0)
+
+
 @pytest.mark.parametrize("winding", ["nearest-start"])
 def test_cli_switch_with_two_starts(tmp_path, winding):
     """switch --example 1 --N 10 --starts 2 --workers 1 (a process cluster): exit 0, the

@@ -12,7 +12,9 @@ input is one task), and collected with ``as_completed``. The engine:
 - records a task that raised, or whose worker died (``KilledWorker`` after
   ``allowed_failures`` reschedulings), as ``{"status": "failed", "reason": ...}``: it is
   never lost and never retried forever (a later run reuses its record and counts it as
-  failed, unless ``retry_failed`` asks to compute it again);
+  failed, unless ``retry_failed`` asks to compute it again); a task whose solve stopped
+  because it was cancelled (``Cancelled``) is counted as failed but not stored, since it says
+  nothing about the task;
 - prints a progress line per finished task (``progress``);
 - on KeyboardInterrupt (Ctrl-C; SIGTERM in the CLI) cancels every pending future, closes a
   cluster it started (which ends its worker processes) and re-raises. The worker processes
@@ -38,7 +40,7 @@ import traceback
 from dataclasses import dataclass, field
 from typing import Callable
 
-from ..errors import ProblemError
+from ..errors import Cancelled, ProblemError
 from .store import TaskStore
 
 WORKER_ENV = {"FIVEBAR_PIN_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
@@ -177,7 +179,10 @@ def failure_record(key: str, exc: BaseException) -> dict:
     """The record of a task that raised (or whose worker died)."""
     reason = f"{type(exc).__name__}: {exc}".strip()
     tb = "".join(traceback.format_exception_only(type(exc), exc)).strip()
-    return {"key": key, "status": "failed", "reason": reason[:2000], "traceback": tb[:4000]}
+    record = {"key": key, "status": "failed", "reason": reason[:2000], "traceback": tb[:4000]}
+    if isinstance(exc, Cancelled):  # stopped by a cancellation: nothing about the task
+        record["cancelled"] = True  # (run_tasks does not store it)
+    return record
 
 
 def run_tasks(fn: Callable[[object], dict], tasks: dict[str, object], store: TaskStore | None,
@@ -233,7 +238,7 @@ def run_tasks(fn: Callable[[object], dict], tasks: dict[str, object], store: Tas
                     except Exception as exc:  # noqa: BLE001 - a task's failure, recorded
                         record = failure_record(key, exc)
                     record = dict(record, key=key)
-                    if store is not None:
+                    if store is not None and not record.get("cancelled"):
                         store.put(key, record)
                     records[key] = record
                     stats["computed"] += 1
