@@ -99,13 +99,15 @@ STRATEGIES = (
 
 
 def settings_of(result: TrajectoryResult) -> TranscriptionSettings:
-    """The transcription settings a result was solved with (from its summary)."""
+    """The transcription settings a result was solved with (from its summary; Baumgarte's
+    gains are recorded with a baumgarte result)."""
     s = result.summary.get("settings", {})
     return TranscriptionSettings(
         method=Method(s.get("method", "projection")), N=int(s.get("N", result.t.size - 1)),
         Nc=int(s.get("Nc", result.tau_points.shape[1])),
         scheme=CollocationScheme(s.get("scheme", "radau")),
-        **{k: s[k] for k in ("jump_bound", "length_scale", "project_points") if k in s})
+        **{k: s[k] for k in ("jump_bound", "length_scale", "project_points", "baumgarte_alpha",
+                             "baumgarte_beta") if k in s})
 
 
 def _problem_key(problem: SwitchProblem) -> tuple:

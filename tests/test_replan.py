@@ -237,3 +237,20 @@ def test_a_replan_with_another_objective_solves_that_objective(fivebar, goal_cfg
     assert warm.summary["objective"]["value"] == pytest.approx(cold.summary["objective"]["value"],
                                                                rel=1e-6)
     assert planner.nlp_for(smooth)[0].problem.objective == smooth.objective
+
+
+def test_a_baumgarte_result_replans_with_its_own_gains(fivebar, goal_cfg):
+    """Baumgarte's gains are recorded with a baumgarte result (summary.settings) and read
+    back by the Replanner: they had been dropped, so a replan of a result solved with
+    alpha = 20, beta = 100 had used the default 2 and 0.5 without saying so."""
+    from fivebar_pin.replan import settings_of
+
+    settings = TranscriptionSettings(N=10, method=Method.BAUMGARTE, baumgarte_alpha=20.0,
+                                     baumgarte_beta=100.0)
+    start = plan_switch(moved_goal(fivebar, goal_cfg, 0.0, 0.0), settings, quiet=True)
+    assert (start.summary["settings"]["baumgarte_alpha"],
+            start.summary["settings"]["baumgarte_beta"]) == (20.0, 100.0)
+    assert settings_of(start) == settings
+    planner = Replanner(start)
+    nlp, _ = planner.nlp_for(moved_goal(fivebar, goal_cfg, 0.001, 0.0))
+    assert (nlp.settings.baumgarte_alpha, nlp.settings.baumgarte_beta) == (20.0, 100.0)
