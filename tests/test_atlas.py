@@ -206,3 +206,15 @@ def test_cli_atlas_json_and_interrupt(tmp_path):
             break
         time.sleep(0.5)
     assert left.stdout.strip() == "", f"processes left behind: {left.stdout}"
+
+
+def test_a_long_reason_is_cut_at_a_word_and_marked():
+    """A cell's reasons are kept to 300 characters; they had been cut mid-word ("the
+    torques do not produce the pl"), and a payback reason quoting one ended in "the )"."""
+    from fivebar_pin.batch.atlas import clipped
+
+    text = "not accepted: re-simulation: " + "the torques do not produce the planned motion " * 9
+    out = clipped(text)
+    assert len(out) <= 300 and out.endswith(" ...")
+    assert text.startswith(out[:-4]) and text[len(out) - 4] == " "  # a whole word before
+    assert clipped("short reason") == "short reason"

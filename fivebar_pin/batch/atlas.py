@@ -147,7 +147,7 @@ def cell_task(task: CellTask) -> dict:
                 q = kin.inverse_kinematics(point, working=mode, assembly=assembly, q_ref=q0)
                 break
             except FivebarPinError as exc:
-                reasons[label] = str(exc)[:300]
+                reasons[label] = clipped(str(exc))
         reachable[label] = q is not None
         if q is None:
             continue
@@ -166,7 +166,7 @@ def cell_task(task: CellTask) -> dict:
                                      time_limit_s=task.settings.time_limit_s)
             except FivebarPinError as exc:
                 energy[label] = None
-                switch_reason[label] = f"refused: {type(exc).__name__}: {exc}"[:300]
+                switch_reason[label] = clipped(f"refused: {type(exc).__name__}: {exc}")
                 continue
             energy[label] = (finite_or_none(result.summary["joule_energy_J"])
                              if result.accepted else None)
@@ -174,7 +174,7 @@ def cell_task(task: CellTask) -> dict:
                 why = "; ".join(result.rejection_reasons) or (
                     "its Joule energy is not finite" if result.accepted
                     else result.summary.get("status", "not accepted"))
-                switch_reason[label] = f"not accepted: {why}"[:300]
+                switch_reason[label] = clipped(f"not accepted: {why}")
     best = min((lbl for lbl in power if power[lbl] is not None), key=lambda lbl: power[lbl],
                default=None)
     payback, payback_reason = {}, {}
@@ -188,6 +188,17 @@ def cell_task(task: CellTask) -> dict:
             "switch_energy_J": energy, "switch_reason": switch_reason, "payback_s": payback,
             "payback_reason": payback_reason, "reasons": reasons,
             "time_s": time.perf_counter() - t0}
+
+
+def clipped(text: str, limit: int = 300) -> str:
+    """``text`` in at most ``limit`` characters for a cell's record: cut at a word boundary
+    and marked with " ..." when it is longer (a reason cut mid-word had read "the torques
+    do not produce the pl")."""
+    if len(text) <= limit:
+        return text
+    head = text[: limit - 4]
+    cut = head.rfind(" ")
+    return (head[:cut] if cut > limit // 2 else head).rstrip(" ,;:(") + " ..."
 
 
 def _payback(m, m0, power, energy, switch_reason, switched: bool = True):
