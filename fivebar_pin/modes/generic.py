@@ -24,7 +24,7 @@ ratio for the passive block J_p of the closure Jacobian; its sign is the assembl
 Universal joints. A leg that ends in two perpendicular revolute joints whose axes intersect at
 a point C (a universal joint, as at the Delta's elbows) reaches every pose of its end point P
 twice: the last body turned half a turn about the line C-P is the same set of joint points,
-with the second axis w2 reversed (for the Delta: B_ku + pi, B_kw + pi). det(J) changes sign
+with the second axis w2 reversed (for the Delta: B_ku + pi, pi - B_kw). det(J) changes sign
 under that flip although no point moved (det(J) = (w1 . (w2 x (P - C))) times a factor of the
 points alone), so the sign of det(J) alone would label the two representations of one pose as
 two working modes. Each such pair's *representation sign* sign(w1 . (w2 x (P - C))), relative
@@ -37,10 +37,10 @@ plane of w1 and w2), but its sign does not change there.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pinocchio as pin
-
-from dataclasses import dataclass
 
 from ..errors import AssemblyError, ModelError
 from ..mechanism import Mechanism, in_plane_basis, joint_axis, other_indices
