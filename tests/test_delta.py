@@ -139,6 +139,68 @@ def test_a_universal_joint_flip_keeps_every_label(mech, point):
         assert mk.input_measure(flipped) == pytest.approx(mk.input_measure(q), abs=1e-12)
 
 
+def _variant(tmp_path, name: str, edit) -> Mechanism:
+    """models/delta.urdf with ``edit(text) -> text`` applied, loaded."""
+    path = tmp_path / f"{name}.urdf"
+    path.write_text(edit(URDF.read_text()))
+    return Mechanism.from_urdf(path)
+
+
+def _tilt_wrist_axes(text: str, degrees: float) -> str:
+    """Each B_kw axis turned by ``degrees`` towards its B_ku axis (the axes still meet)."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(text)
+    joints = {j.get("name"): j for j in root.iter("joint")}
+    a = math.radians(degrees)
+    for k in (1, 2, 3):
+        u = np.array(joints[f"B{k}u"].find("axis").get("xyz").split(), float)
+        w = np.array(joints[f"B{k}w"].find("axis").get("xyz").split(), float)
+        tilted = math.cos(a) * w + math.sin(a) * u
+        joints[f"B{k}w"].find("axis").set("xyz", " ".join(repr(float(c)) for c in tilted))
+    return ET.tostring(root, encoding="unicode")
+
+
+@pytest.mark.parametrize("variant", ["rounded to 6 digits", "wrist axes tilted 10 deg"])
+def test_universal_joints_of_an_imprecise_or_skewed_file_are_seen(tmp_path, variant):
+    """The audit's Delta written with 6 significant digits (the axes then miss perpendicular
+    by 5e-8 and meeting by 1e-8 m; the loops close to 6e-14) had lost the correction on legs
+    2 and 3, and intersecting axes at 10 deg from perpendicular on every leg: each leg's flip
+    gave opposite labels again. The axes now only have to meet within 1e-6 m, at any angle."""
+    import re
+
+    if variant.startswith("rounded"):
+        mech = _variant(tmp_path, "rounded", lambda t: re.sub(
+            r"-?\d+\.\d+(?:e-?\d+)?", lambda m: f"{float(m.group(0)):.6g}", t))
+    else:
+        mech = _variant(tmp_path, "tilted", lambda t: _tilt_wrist_axes(t, 10.0))
+    mk = mode_kinematics(mech)
+    assert [p.leg for p in mk.universal_pairs] == [0, 1, 2]
+    point = np.array([0.02, 0.01, -0.15])
+    q = mk.inverse_kinematics(point, (-1, -1, -1), q_ref=mech.reference_configuration())
+    for k, leg in enumerate(mk.legs):
+        sols = mk.leg_solutions(k, q, point)
+        by_arm = {}
+        for s in sols:
+            arm = round(math.remainder(s[leg.joints[0]], 2 * math.pi), 6)
+            by_arm.setdefault(arm, set()).add(mk.working_modes(s)[k])
+        assert len(by_arm) == 2 and sorted(len(v) for v in by_arm.values()) == [1, 1], by_arm
+        assert {next(iter(v)) for v in by_arm.values()} == {-1, 1}
+
+
+def test_leg_solutions_are_distinct_poses(mech):
+    """A solution exactly pi from the reference wraps to +pi or -pi: the audit found 8
+    "distinct" solutions of leg 1 at (0, 0.03, -0.15) that were 4 poses. Now each pose once
+    (revolute joints compared modulo 2 pi): two elbows x two universal-joint representations."""
+    mk = mode_kinematics(mech)
+    q0 = mech.reference_configuration()
+    for point in ([0.0, 0.03, -0.15], [0.02, 0.01, -0.15]):
+        q = mk.inverse_kinematics(np.array(point), (-1, -1, -1), q_ref=q0)
+        for k, leg in enumerate(mk.legs):
+            sols = mk.leg_solutions(k, q, np.array(point))
+            assert len(sols) == 4, (point, k, [s[list(leg.joints)] for s in sols])
+
+
 def test_the_working_mode_is_the_elbow_branch(mech):
     """Every solution of a leg's inverse kinematics (both elbows, each in both universal-joint
     representations) is labelled by its elbow alone: -1 on the reference's branch of the

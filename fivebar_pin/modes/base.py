@@ -80,6 +80,9 @@ class ModeKinematics(ABC):
     #: why :meth:`assembly_mode` is None ("": it is defined; the generic modes say why not
     #: under redundant actuation)
     no_assembly_reason = ""
+    #: the legs' final universal joints, whose two representations are one mode
+    #: (:class:`~fivebar_pin.modes.generic.UniversalPair`; none unless the generic modes find them)
+    universal_pairs: tuple = ()
 
     @property
     @abstractmethod
@@ -132,10 +135,16 @@ class ModeKinematics(ABC):
 
     def crossing_values(self, Q: np.ndarray) -> dict[str, np.ndarray]:
         """Every :meth:`crossing_measures` measure at the configurations ``Q`` (K, nv):
-        name -> (K,). This default calls each measure per row; a mechanism with closed-form
-        measures overrides it with array arithmetic (the same numbers)."""
-        return {name: np.array([fun(q) for q in Q], dtype=float)
-                for name, fun in self.crossing_measures().items()}
+        name -> (K,). This default evaluates the measures per row (the legs' together, one
+        :meth:`leg_measures` call per row); a mechanism with closed-form measures overrides
+        it with array arithmetic (the same numbers)."""
+        measures = self.crossing_measures()
+        leg_of = {f"output_{leg.name}": i for i, leg in enumerate(self.legs)}
+        legs = (np.array([self.leg_measures(q) for q in Q], dtype=float).reshape(len(Q), -1)
+                if any(name in leg_of for name in measures) else None)
+        return {name: (legs[:, leg_of[name]] if name in leg_of else
+                       np.array([fun(q) for q in Q], dtype=float))
+                for name, fun in measures.items()}
 
     @abstractmethod
     def task_coordinates(self, q: np.ndarray) -> np.ndarray:

@@ -21,18 +21,21 @@ unchanged when all lengths are scaled, zero exactly at the leg's serial singular
 planar RR dyad it is cross(B - A, P - B) / (|P - A| |P - B|)). The input measure is the same
 ratio for the passive block J_p of the closure Jacobian; its sign is the assembly mode.
 
-Universal joints. A leg that ends in two perpendicular revolute joints whose axes intersect at
-a point C (a universal joint, as at the Delta's elbows) reaches every pose of its end point P
+Universal joints. A leg that ends in two revolute joints whose (non-parallel) axes meet at a
+point C (a universal joint, as at the Delta's elbows) reaches every pose of its end point P
 twice: the last body turned half a turn about the line C-P is the same set of joint points,
 with the second axis w2 reversed (for the Delta: B_ku + pi, pi - B_kw). det(J) changes sign
 under that flip although no point moved (det(J) = (w1 . (w2 x (P - C))) times a factor of the
-points alone), so the sign of det(J) alone would label the two representations of one pose as
-two working modes. Each such pair's *representation sign* sign(w1 . (w2 x (P - C))), relative
-to its sign at the file's q = 0 (+1 if it is zero there), multiplies the leg's measure, and the
-input measure when w2 is passive: the labels are then those of the points (the same for both
-representations, unchanged in the branch of q = 0) and change sign only at the legs' serial
-singularities. The measure is still zero where the universal joint itself locks (P - C in the
-plane of w1 and w2), but its sign does not change there.
+points alone: (a x r) x (b x r) = (a . (b x r)) r), so the sign of det(J) alone would label the
+two representations of one pose as two working modes. Each such pair's *representation sign*
+sign(w1 . (w2 x (P - C))), relative to its sign at the file's q = 0 (+1 if it is zero there),
+multiplies the leg's measure, and the input measure when w2 is passive: the labels are then
+those of the points (the same for both representations, unchanged in the branch of q = 0), and
+the measures change sign only where the points' factor does (the legs' serial singularities).
+The axes count as meeting when they pass within 1e-6 m of each other (the loops' own
+tolerance; a file written with 6 significant digits misses exact intersection by 1e-8 m).
+Only a universal joint that is the leg's last two joints is seen: one at the base followed by
+a prismatic joint along the leg (a UPS leg) is not, and its flip still changes the label.
 """
 
 from __future__ import annotations
@@ -50,6 +53,8 @@ from .base import Leg, ModeKinematics, sign_of
 OUTPUT_FRAME_NAMES = ("end_effector", "link_end_effector", "platform", "link_platform",
                       "link_payload")
 _TWO_PI = 2.0 * np.pi
+#: [m] two revolute axes closer than this meet (a universal joint); the loops' tolerance
+UNIVERSAL_AXES_TOL_M = 1e-6
 
 
 @dataclass(frozen=True)
@@ -207,9 +212,9 @@ class GenericModes(ModeKinematics):
                                                                                  strict=True))
             o1, o2 = data.oMi[j1].translation, data.oMi[j2].translation
             n = np.cross(w1, w2)
-            if abs(w1 @ w2) > 1e-9 or np.linalg.norm(n) < 0.5:  # not perpendicular
+            if np.linalg.norm(n) < 1e-3:  # parallel axes (a planar pair): no flip
                 continue
-            if abs((o2 - o1) @ n) > 1e-9 * self.length_m:  # skew axes: no common point
+            if abs((o2 - o1) @ n) / np.linalg.norm(n) > UNIVERSAL_AXES_TOL_M:  # skew axes
                 continue
             # C = o2 + t w2 on axis 1: (o2 + t w2 - o1) x w1 = 0
             t = float(np.cross(o1 - o2, w1) @ np.cross(w2, w1)) / float(n @ n)
@@ -231,12 +236,14 @@ class GenericModes(ModeKinematics):
         return (self._data.oMi[end[0]] * end[1]).translation
 
     def _gimbal(self, pair: UniversalPair) -> float:
-        """w1 . (w2 x (P - C)) [m] of a universal pair, after :meth:`_kinematics`."""
+        """w1 . (w2 x (P - C)) [m] of a universal pair, after :meth:`_kinematics` (the
+        triple product as det[w1; w2; P - C])."""
         j1, j2 = pair.joints
         w1 = self._data.oMi[j1].rotation @ pair.axes[0]
         w2 = self._data.oMi[j2].rotation @ pair.axes[1]
-        c = self._data.oMi[j2].act(pair.centre)
-        return float(w1 @ np.cross(w2, self._leg_end_point(pair.leg) - c))
+        r = self._leg_end_point(pair.leg) - self._data.oMi[j2].act(pair.centre)
+        return float(w1[0] * (w2[1] * r[2] - w2[2] * r[1]) + w1[1] * (w2[2] * r[0] - w2[0] * r[2])
+                     + w1[2] * (w2[0] * r[1] - w2[1] * r[0]))
 
     def _representation_sign(self, pairs) -> float:
         """The product of the representation signs of ``pairs`` (module docstring), relative
@@ -347,8 +354,8 @@ class GenericModes(ModeKinematics):
         """Each leg's Hadamard ratio, times its universal joint's representation sign (module
         docstring)."""
         out = np.array([hadamard_ratio(j) for j in self.leg_jacobians(q)])
-        for k in range(len(out)):  # leg_jacobians ran the kinematics at q
-            out[k] *= self._representation_sign(p for p in self._pairs if p.leg == k)
+        for p in self._pairs:  # leg_jacobians ran the kinematics at q
+            out[p.leg] *= self._representation_sign((p,))
         return out
 
     def passive_jacobian(self, q: np.ndarray) -> np.ndarray:
@@ -486,10 +493,18 @@ class GenericModes(ModeKinematics):
             if q is None:
                 continue
             q = self._wrap_leg(k, q, q_ref)
-            if not any(np.allclose(q[cols], o[cols], atol=1e-7) for o in sols):
+            if not any(self._same_leg_pose(q, o, cols) for o in sols):
                 sols.append(q)
         sols.sort(key=lambda qq: float(np.linalg.norm(qq[cols] - q_ref[cols])))
         return sols
+
+    def _same_leg_pose(self, q: np.ndarray, other: np.ndarray, cols: list[int]) -> bool:
+        """Whether two leg solutions are one pose: equal joints (1e-7), revolute ones modulo
+        2 pi (a solution pi from the reference wraps either way, and had been kept twice)."""
+        d = q[cols] - other[cols]
+        rev = self._revolute[cols]
+        d[rev] = np.mod(d[rev] + np.pi, _TWO_PI) - np.pi
+        return bool(np.all(np.abs(d) <= 1e-7))
 
     def inverse_kinematics(self, x, working=None, assembly=None, q_ref=None) -> np.ndarray:
         if not self._legs:
