@@ -15,7 +15,7 @@ from .assembly import Assembler, format_given, is_singular
 from .dynamics import SymbolicDynamics
 from .errors import AssemblyError, ModelError, ProblemError
 from .mechanism import Mechanism, joint_vector
-from .modes import GenericModes, mode_kinematics
+from .modes import mode_kinematics
 
 SINGULAR_RCOND = 1e-8  # assembly.singularity_measure (scaled 1 / cond) below this: singular
 SINGULAR_DET_RTOL = SINGULAR_RCOND  # the earlier name
@@ -37,9 +37,11 @@ def examples_statics_report(mechanism: Mechanism) -> dict:
 
 
 def _mode_report(mechanism: Mechanism, q: np.ndarray, end_effector: str | None) -> dict:
-    """Working modes per leg and the scale-invariant measures of the generic mode kinematics
-    (empty when the mechanism has no legs)."""
-    mk = GenericModes(mechanism, end_effector)
+    """Working modes per leg and the scale-invariant measures of the mode kinematics that
+    `switch` uses for the same mechanism and output frame (:func:`.modes.mode_kinematics`:
+    the paper's five-bar gets its closed forms and sign convention, the paper's input mode,
+    so that ``--assembly-mode`` takes what statics prints); empty when there are no legs."""
+    mk = mode_kinematics(mechanism, end_effector)
     if not mk.legs:
         return {}
     lab = mk.labels(q)
@@ -60,8 +62,10 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
     Input singularity: the passive block J_p of the closure Jacobian is singular. Output
     singularity (with ``end_effector``, a Pinocchio frame, and as many actuators as planar
     output coordinates): the actuator-to-output Jacobian J_out = J_P,a - J_P,p J_p^-1 J_a is
-    singular. Mode labels: the signs of det J_p (input mode) and det J_out (output mode);
-    a label changes only across the corresponding singularity.
+    singular. Mode labels: ``input_mode`` is the assembly mode of :func:`.modes.mode_kinematics`
+    (the sign of J_p's measure; for the paper's five-bar its closed form, the paper's input
+    mode, which is -sign det J_p with the loop cut at F), ``output_mode`` the sign of
+    det J_out; a label changes only across the corresponding singularity.
     """
     if end_effector is not None:  # every path checks the frame before it reports
         _check_frame(mechanism, end_effector)
@@ -116,7 +120,10 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
         "closure_residual": float(np.linalg.norm(mechanism.closure_residual(q))),
         "det_passive_jacobian": float(np.linalg.det(jp)) if jp.size else 1.0,
         "input_singular": bool(singular),
-        "input_mode": None if singular else int(np.sign(np.linalg.det(jp))) if jp.size else 1,
+        # the assembly mode as switch's --assembly-mode reads it (for the paper's five-bar
+        # the paper's input mode, which is -sign det J_p with the loop cut at F)
+        "input_mode": None if singular else mode_kinematics(mechanism, end_effector
+                                                            ).assembly_mode(q),
     }
     if singular:
         report["tau"] = None

@@ -291,3 +291,42 @@ def test_generic_pipeline_files_never_name_the_fivebar():
                  enumerate((package / name).read_text().splitlines(), start=1)
                  if "fivebar" in line]
         assert lines == [], lines
+
+
+def test_a_closed_form_applies_to_its_own_output_frame_only():
+    """FiveBarModes knows P (link_payload) only: asked for another frame it had reported P's
+    modes under that frame's name; mode_kinematics now gives that frame the generic modes."""
+    from fivebar_pin.errors import ModelError
+
+    mech = load_fivebar()
+    assert isinstance(mode_kinematics(mech), FiveBarModes)
+    assert isinstance(mode_kinematics(mech, "link_payload"), FiveBarModes)
+    other = mode_kinematics(mech, "link_B0D")
+    assert isinstance(other, GenericModes) and other.end_effector == "link_B0D"
+    with pytest.raises(ModelError, match="link_payload"):
+        FiveBarModes(mech, "link_B0D")
+
+
+def test_statics_prints_the_assembly_mode_switch_takes(capsys, tmp_path):
+    """The audit: `statics --actuated A0 B0 --actuated-q 0.1 0.2` (the generic statics path)
+    printed the paper's five-bar at assembly mode +1 (the sign of det J_p, the generic
+    convention), and `switch --to-point` of its point with `--assembly-mode +1` was refused
+    ("no assembly ... in input mode +1"). Statics now labels with the mode kinematics switch
+    uses (the paper's input mode, -sign det J_p): -1, and switch takes exactly those modes."""
+    import json
+
+    from fivebar_pin.cli import main
+
+    assert main(["statics", "--actuated", "A0", "B0", "--actuated-q", "0.1", "0.2",
+                 "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["det_passive_jacobian"] > 0 and rep["input_mode"] == rep["assembly_mode"] == -1
+    x, y = rep["task_coordinates"]
+    w1, w2 = rep["working_modes"]
+    code = main(["switch", "--to-point", repr(x), repr(y), "--output-mode", str(w1), str(w2),
+                 "--assembly-mode", str(rep["assembly_mode"]), "--N", "10", "--quiet",
+                 "--json", "--out", str(tmp_path)])
+    out, err = capsys.readouterr()
+    assert code in (0, 1), err
+    goal = json.loads(out)["labels"]["goal_modes"]
+    assert (goal["working"], goal["assembly"]) == ([w1, w2], rep["assembly_mode"])

@@ -32,12 +32,14 @@ def mode_kinematics(mechanism, end_effector: str | None = None,
 
     Args:
         mechanism: the closed chain.
-        end_effector: output frame (default: the implementation's choice).
+        end_effector: output frame (default: the implementation's choice). A closed form
+            applies only to its own output frame (``output_frame``; the five-bar's P,
+            ``link_payload``): another frame gets the generic implementation.
         generic: always the generic implementation (to compare against a closed form).
     """
     if not generic:
         for module, name in CLOSED_FORMS:
             cls = getattr(importlib.import_module(module, __name__), name)
-            if cls.applies(mechanism):
+            if cls.applies(mechanism) and end_effector in (None, cls.output_frame):
                 return cls(mechanism, end_effector)
     return GenericModes(mechanism, end_effector)

@@ -22,7 +22,7 @@ import numpy as np
 
 from .. import examples as ex
 from .. import fivebar as fb
-from ..errors import AssemblyError, ProblemError
+from ..errors import AssemblyError, ModelError, ProblemError
 from ..mechanism import Mechanism
 from .base import Leg, ModeKinematics, sign_of
 
@@ -31,10 +31,15 @@ class FiveBarModes(ModeKinematics):
     """Modes of the paper's five-bar (see the module docstring)."""
 
     default_guess = "paper"  # Case I arcs or the Case II line (Sec. III-B)
+    output_frame = "link_payload"  # the paper's P, the only output the closed forms know
 
     def __init__(self, mechanism: Mechanism, end_effector: str | None = None):
+        if end_effector not in (None, self.output_frame):
+            raise ModelError(f"the paper's five-bar closed forms know the output P "
+                             f"({self.output_frame}) only, not {end_effector!r}: use "
+                             "GenericModes (mode_kinematics does)")
         self.mechanism = mechanism
-        self.end_effector = end_effector or "link_payload"
+        self.end_effector = self.output_frame
         names = list(mechanism.joint_names)
         self._names = names
         self._legs = (Leg("A0CP", (names.index("A0"), names.index("C")), "platform"),
