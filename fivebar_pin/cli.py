@@ -315,6 +315,23 @@ def _baumgarte_gains(args, methods) -> dict:
     return {"baumgarte_alpha": gains[0], "baumgarte_beta": gains[1]}
 
 
+def _check_multistart_args(args) -> None:
+    """--store, --workers, --scheduler and --retry-failed serve a multi-start only: without
+    --starts K > 1 they would be ignored (one solve, in this process, stored nowhere), so
+    they are refused, naming them; --retry-failed also needs a --store to retry from."""
+    given = [opt for opt, value in (("--store", args.store), ("--workers", args.workers),
+                                    ("--scheduler", args.scheduler),
+                                    ("--retry-failed", args.retry_failed or None))
+             if value is not None]
+    if args.starts == 1 and given:
+        raise ProblemError(f"{', '.join(given)}: only a multi-start uses "
+                           f"{'them' if len(given) > 1 else 'it'} (one solve runs here and is "
+                           "saved in --out); give --starts K (K > 1) or drop "
+                           f"{'them' if len(given) > 1 else 'it'}")
+    if args.retry_failed and not args.store:
+        raise ProblemError("--retry-failed: there is no --store to retry from; give --store DIR")
+
+
 SWITCH_MESH_DEFAULTS = {"N": 100, "Nc": 4, "T": 1.5, "guess": "auto"}
 COMPARE_MESH_DEFAULTS = {"N": 100, "Nc": 4, "T": 1.5}
 
@@ -326,6 +343,7 @@ def cmd_switch(args) -> int:
     from .ocp.transcription import Method, TranscriptionSettings
     from .result import TrajectoryResult, result_path
 
+    _check_multistart_args(args)
     out_dir = writable_directory(Path(args.out))  # before any work: never fail after a solve
     _apply_example(args, SWITCH_MESH_DEFAULTS)
     example_name = args._example.name.replace("-", "_") if args._example else None

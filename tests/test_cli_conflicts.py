@@ -216,3 +216,23 @@ def test_an_unreachable_input_mode_names_the_point_as_numbers(capsys):
                                 "--output-mode", "1", "-1", "--assembly-mode", "1", "--N", "10")
     assert code == 2 and elapsed < 5.0
     assert "no assembly at P = [0.03, -0.12] m in input mode +1" in err and "np." not in err
+
+
+# ------------------------------------------------ multi-start options without a multi-start
+@pytest.mark.parametrize("extra, named", [
+    (["--store", "STORE"], "--store: only a multi-start uses it"),
+    (["--workers", "2"], "--workers: only a multi-start uses it"),
+    (["--scheduler", "tcp://127.0.0.1:9"], "--scheduler: only a multi-start uses it"),
+    (["--retry-failed"], "--retry-failed: only a multi-start uses it"),
+    (["--store", "STORE", "--workers", "2"], "--store, --workers: only a multi-start uses them"),
+    (["--starts", "2", "--retry-failed"], "--retry-failed: there is no --store to retry from"),
+])
+def test_multistart_options_without_a_multistart_are_refused(capsys, tmp_path, extra, named):
+    """The audit: `switch --example 1 --store DIR` (or --workers, --scheduler with no
+    scheduler there, --retry-failed) exited 0 having ignored them: no store was written
+    and a rerun solved again. They are refused before any work, naming them."""
+    extra = [str(tmp_path / "store") if a == "STORE" else a for a in extra]
+    code, out, err, elapsed = run(capsys, "switch", "--example", 1, "--N", 10, *extra,
+                                  "--quiet", "--out", tmp_path)
+    assert_refused(code, err, elapsed, "switch", named)
+    assert not (tmp_path / "store").exists() and not list(tmp_path.glob("*.npz"))
