@@ -959,8 +959,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _traceback_if_debug(args) -> None:
+    """--debug: the traceback of the exception being handled, on stderr, before its one-line
+    message; the exit code stays the one the table gives (2 for bad input, 1 otherwise)."""
+    if getattr(args, "debug", False):
+        import traceback
+
+        traceback.print_exc(file=sys.stderr)
+
+
 def main(argv=None) -> int:
-    """Run one command; returns the exit code of the module table (never raises)."""
+    """Run one command; returns the exit code of the module table (never raises; --debug
+    adds the traceback of an error to its message, with the same exit code)."""
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -987,22 +997,19 @@ def main(argv=None) -> int:
         return 128 + signum
     except SolveError as exc:
         _flush_notes(args)
-        if args.debug:
-            raise
+        _traceback_if_debug(args)
         print(f"fivebar-pin {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_REJECTED
     except FivebarPinError as exc:
         args.__dict__.pop("_notes", None)  # bad input: its line is the only one
-        if args.debug:
-            raise
+        _traceback_if_debug(args)
         print(f"fivebar-pin {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except BrokenPipeError:
         _silence_stdout()
         return EXIT_BROKEN_PIPE
     except OSError as exc:
-        if args.debug:
-            raise
+        _traceback_if_debug(args)
         if exc.errno == errno.EPIPE:
             _silence_stdout()
             return EXIT_BROKEN_PIPE
@@ -1013,8 +1020,7 @@ def main(argv=None) -> int:
         return EXIT_REJECTED
     except Exception as exc:  # a bug: say so, in one line, and how to see the traceback
         _flush_notes(args)
-        if args.debug:
-            raise
+        _traceback_if_debug(args)
         print(f"fivebar-pin {args.command}: internal error (a bug, please report it): "
               f"{type(exc).__name__}: {_one_line(exc)} (--debug shows the traceback)",
               file=sys.stderr)

@@ -59,7 +59,7 @@ def _n(examples: int) -> int:
     return max(1, int(examples * SCALE))
 
 
-# --debug re-raises by design; --help exits 0; --workers/--scheduler would start Dask clusters
+# --debug adds tracebacks (the fuzz asserts there are none); --help exits 0; --workers/--scheduler
 # (up to 512 processes), should a draw ever reach the multi-start path (--starts is forced to 1)
 NOT_FOR_FUZZING = {"-h", "--help", "--debug", "--workers", "--scheduler"}
 FUZZED_COMMANDS = {"statics", "switch", "show", "play", "plot", "robustness"}

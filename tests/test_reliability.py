@@ -409,8 +409,21 @@ def test_internal_errors_are_one_line(capsys, monkeypatch):
     err = capsys.readouterr().err
     assert code == 1
     one_line(err, "internal error", "ZeroDivisionError", "--debug")
-    with pytest.raises(ZeroDivisionError):
-        main(["statics", "--debug"])
+    assert main(["statics", "--debug"]) == 1  # the traceback, then the same line and code
+    err = capsys.readouterr().err
+    assert err.startswith("Traceback") and 'raise ZeroDivisionError("float division' in err
+    assert err.strip().splitlines()[-1].startswith("fivebar-pin statics: internal error")
+
+
+def test_debug_keeps_the_exit_code_of_bad_input(capsys, tmp_path):
+    """The audit: `statics --urdf nothere.urdf --debug` had re-raised (a traceback and exit
+    1): --debug only adds the traceback; bad input is still exit 2."""
+    missing = str(tmp_path / "nothere.urdf")
+    assert main(["statics", "--urdf", missing]) == 2
+    plain = capsys.readouterr().err.strip()
+    assert main(["statics", "--urdf", missing, "--debug"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("Traceback") and err.strip().splitlines()[-1] == plain
 
 
 def _parser_with(func):
