@@ -59,8 +59,9 @@ def _n(examples: int) -> int:
     return max(1, int(examples * SCALE))
 
 
-# --debug adds tracebacks (the fuzz asserts there are none); --help exits 0; --workers/--scheduler
-# (up to 512 processes), should a draw ever reach the multi-start path (--starts is forced to 1)
+# --debug adds tracebacks (the fuzz asserts there are none); --help exits 0; --workers and
+# --scheduler would start Dask clusters (up to 512 processes), should a draw ever reach the
+# multi-start path (--starts is forced to 1)
 NOT_FOR_FUZZING = {"-h", "--help", "--debug", "--workers", "--scheduler"}
 FUZZED_COMMANDS = {"statics", "switch", "show", "play", "plot", "robustness"}
 NOT_FUZZED = {  # command -> why not (a new command fails test_every_command_is_fuzzed_or_excused)
