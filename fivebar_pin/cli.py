@@ -1038,15 +1038,23 @@ def main(argv=None) -> int:
 def _after_interrupt(args, exc: BaseException) -> str:
     """What an interrupted command leaves: the result file if its save had already put it in
     place (``exc.written``, set by :meth:`TrajectoryResult.save`), the store's finished
-    records, else nothing."""
+    records, the figure files that had landed (``exc.files_written``, set by ``atlas``),
+    else nothing."""
     written = getattr(exc, "written", None)
     if written is not None:
         return (f"the result {_one_line(written)} had been written, complete, before the "
                 "interrupt")
     store = getattr(args, "store", None)
-    if store:
-        return (f"the records finished so far are kept in --store {_one_line(store)} (the "
-                "same command resumes from them); nothing else was written")
+    files = getattr(exc, "files_written", None) or []
+    kept = (f"the records finished so far are kept in --store {_one_line(store)} (the same "
+            "command resumes from them)") if store else ""
+    if files:  # an incomplete set of figures (each file whole: written, then renamed)
+        shown = ", ".join(_one_line(f) for f in files[:2]) + (", ..." if len(files) > 2 else "")
+        return ((kept + "; " if kept else "") + f"{len(files)} figure files had been written "
+                f"before the interrupt ({shown}), an incomplete set that the same command "
+                "writes whole; nothing else was written")
+    if kept:
+        return kept + "; nothing else was written"
     return "nothing was written"
 
 

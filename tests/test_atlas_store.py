@@ -245,3 +245,48 @@ def test_ctrl_c_on_the_process_group_prints_no_worker_traceback(tmp_path):
     assert proc.returncode == 130, err
     assert "interrupted (SIGINT)" in err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+
+
+def test_an_interrupt_while_the_figures_are_written_names_those_that_landed(
+        fivebar, tmp_path, monkeypatch, capsys):
+    """The audit: an atlas interrupted while writing its figures said "nothing else was
+    written", with four heat-map files in --out. The files that landed (each whole) are now
+    named, and called an incomplete set."""
+    import argparse
+
+    import fivebar_pin.result as result_module
+    from fivebar_pin import cli
+    from fivebar_pin.batch.atlas import write_figures
+
+    atlas = run_atlas(fivebar, np.zeros(4), 2, None, THREADS, STATICS, quiet=True)
+    real, calls = result_module.atomic_write, []
+
+    def interrupted_third(path, write):
+        calls.append(path)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(path, write)
+
+    monkeypatch.setattr(result_module, "atomic_write", interrupted_third)
+    written: list = []
+    with pytest.raises(KeyboardInterrupt) as exc:
+        write_figures(atlas, tmp_path / "out", written=written)
+    assert written == calls[:2] and sorted(p.name for p in (tmp_path / "out").iterdir()) == \
+        sorted(p.name for p in written)
+    exc.value.files_written = [str(p) for p in written]
+    note = cli._after_interrupt(argparse.Namespace(store="cells"), exc.value)
+    assert note.startswith("the records finished so far are kept in --store cells")
+    assert "2 figure files had been written before the interrupt" in note
+    assert "incomplete set" in note and note.endswith("nothing else was written")
+    assert cli._after_interrupt(argparse.Namespace(), KeyboardInterrupt()) == "nothing was written"
+    # and through the command: `atlas` hands the landed files to the message (the cells
+    # from above, as run_atlas would return them; the third file's write interrupted)
+    import fivebar_pin.batch.atlas as atlas_module
+
+    monkeypatch.setattr(atlas_module, "run_atlas", lambda *a, **k: atlas)
+    calls.clear()
+    code = cli.main(["atlas", "--grid", "2", "--no-switch", "--quiet", "--out",
+                     str(tmp_path / "cli"), "--store", str(tmp_path / "store")])
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert code == 130 and "2 figure files had been written before the interrupt" in err, err
+    assert str(tmp_path / "cli" / "atlas_holding_power_W.png") in err

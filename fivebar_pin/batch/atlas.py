@@ -443,9 +443,11 @@ def _grid_values(atlas, what: str, mode: str | None):
     return out
 
 
-def write_figures(atlas: dict, out_dir: str | Path, stem: str = "atlas") -> list[Path]:
+def write_figures(atlas: dict, out_dir: str | Path, stem: str = "atlas",
+                  written: list[Path] | None = None) -> list[Path]:
     """Heat maps (PNG and SVG) of holding power, switch energy and payback per mode and of
-    the best mode, and ``<stem>.html``, one page embedding the PNGs; returns the paths."""
+    the best mode, and ``<stem>.html``, one page embedding the PNGs; returns the paths, each
+    also appended to ``written`` as it lands (so an interrupted call's caller knows them)."""
     import base64
     from html import escape as html_escape
 
@@ -460,7 +462,8 @@ def write_figures(atlas: dict, out_dir: str | Path, stem: str = "atlas") -> list
     g = atlas["grid"]
     extent = [*g["x_range_m"], *g["y_range_m"]]
     modes = sorted({m for c in atlas["cells"] for m in (c.get("reachable") or {})})
-    written, pngs = [], []
+    written = [] if written is None else written
+    pngs = []
 
     def save(fig, name):
         for ext in ("png", "svg"):
@@ -541,10 +544,16 @@ def cmd_atlas(args) -> int:
                       tuple(args.x_range) if args.x_range else None,
                       tuple(args.y_range) if args.y_range else None, quiet=args.quiet,
                       retry_failed=bool(getattr(args, "retry_failed", False)))
-    figures = write_figures(atlas, out)
-    doc = {**atlas_json(atlas, reasons=True), "grid": atlas["grid"], "stats": atlas["stats"]}
-    atomic_write(out / "atlas.json",
-                 lambda f: f.write(json.dumps(doc, indent=1, default=json_default).encode()))
+    figures: list[Path] = []
+    try:
+        write_figures(atlas, out, written=figures)
+        doc = {**atlas_json(atlas, reasons=True), "grid": atlas["grid"],
+               "stats": atlas["stats"]}
+        atomic_write(out / "atlas.json",
+                     lambda f: f.write(json.dumps(doc, indent=1, default=json_default).encode()))
+    except KeyboardInterrupt as exc:  # the files that landed, for the interrupt's message
+        exc.files_written = [str(p) for p in figures]
+        raise
     stats = atlas["stats"]
     head, *notes = summary_lines(atlas)
     if args.json:
