@@ -640,6 +640,8 @@ def _player_kwargs(mech, result, frame: str | None = None, args=None) -> dict:
 def cmd_plot(args) -> int:
     from .viz.plots import plot_result
 
+    _gains_of(args, args.robustness, "only the PI runs of --robustness use {it}; add "
+              "--robustness or drop {it}")
     mech = _mechanism(args)
     result = _load_result(args, mech)
     out_dir = writable_directory(Path(args.out) if args.out else Path(args.result).parent)
@@ -703,13 +705,32 @@ def _add_model_args(p) -> None:
                         "(default: a warning for spatial mechanisms)")
 
 
-def _add_gain_args(p) -> None:
-    p.add_argument("--kp", type=NONNEGATIVE, default=1.0, help="[N m/rad] (paper: 1)")
-    p.add_argument("--ki", type=NONNEGATIVE, default=0.1,
+#: the PI study's defaults (Eq. 21, the paper's gains; no joint damping)
+GAIN_DEFAULTS = {"kp": 1.0, "ki": 0.1, "kd": 0.0, "joint_damping": 0.0}
+
+
+def _add_gain_args(p, defaults: bool = True) -> None:
+    """--kp --ki --kd --joint-damping; ``defaults`` False (plot): None when not given, so
+    that gains given without the study that uses them are refused (:func:`_gains_of`)."""
+    d = GAIN_DEFAULTS if defaults else dict.fromkeys(GAIN_DEFAULTS)
+    p.add_argument("--kp", type=NONNEGATIVE, default=d["kp"], help="[N m/rad] (paper: 1)")
+    p.add_argument("--ki", type=NONNEGATIVE, default=d["ki"],
                    help="[N m/rad], multiplies the sum of errors over steps (paper: 0.1)")
-    p.add_argument("--kd", type=NONNEGATIVE, default=0.0, help="[N m s/rad] (paper: none)")
-    p.add_argument("--joint-damping", type=NONNEGATIVE, default=0.0,
+    p.add_argument("--kd", type=NONNEGATIVE, default=d["kd"], help="[N m s/rad] (paper: none)")
+    p.add_argument("--joint-damping", type=NONNEGATIVE, default=d["joint_damping"],
                    help="[N m s/rad] on every joint")
+
+
+def _gains_of(args, used: bool, why_not: str) -> None:
+    """Fill the gains not given with :data:`GAIN_DEFAULTS` when the study runs (``used``);
+    when it does not, gains that were given are a ProblemError naming them."""
+    given = [k for k in GAIN_DEFAULTS if getattr(args, k) is not None]
+    if not used and given:
+        names = ", ".join("--" + k.replace("_", "-") for k in given)
+        raise ProblemError(f"{names}: {why_not.format(it='them' if len(given) > 1 else 'it')}")
+    for key, value in GAIN_DEFAULTS.items():
+        if getattr(args, key) is None:
+            setattr(args, key, value)
 
 
 def _add_engine_args(p, store_default: str | None = None) -> None:
@@ -944,7 +965,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="directory (default: beside the result)")
     p.add_argument("--robustness", action="store_true",
                    help="also simulate the disturbed PI runs (Eq. 21) for the thermal figure")
-    _add_gain_args(p)
+    _add_gain_args(p, defaults=False)
     p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("robustness", help="feedforward + PI under torque disturbances (Eq. 21)")

@@ -168,3 +168,21 @@ def test_cli_plot_with_robustness_runs(tmp_path, capsys):
     out = capsys.readouterr().out
     assert code == 0
     assert out.count("wrote") == 8 and (tmp_path / "example1_thermal.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("gains, named", [(["--kd", "0.1"], "--kd: only the PI runs of "
+                                           "--robustness use it"),
+                                          (["--kp", "2", "--joint-damping", "0.01"],
+                                           "--kp, --joint-damping: only the PI runs of "
+                                           "--robustness use them")])
+def test_cli_plot_refuses_gains_without_robustness(tmp_path, capsys, gains, named):
+    """The audit: `plot RESULT --kd 0.1` exited 0 and drew no PI run (the gains ignored)."""
+    from fivebar_pin import cli
+
+    assert cli.main(["switch", "--example", "1", "--N", "10", "--out", str(tmp_path),
+                     "--quiet"]) == 0
+    capsys.readouterr()
+    code = cli.main(["plot", str(tmp_path / "example1.npz"), *gains])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and named in err[0], err
+    assert not list(tmp_path.glob("*.png"))
