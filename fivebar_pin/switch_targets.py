@@ -221,6 +221,9 @@ def resolve_targets(mechanism, args) -> tuple[np.ndarray, np.ndarray, dict]:
         if mk.result_arrays(q_goal[None]).get("q_paper") is not None:
             labels["q_F_paper"] = mk.result_arrays(q_goal[None])["q_paper"][0].tolist()
         return finish(q_start, q_goal)
-    raise ProblemError("say where to go: --example K, --to Q, --to-actuated V.., "
-                       "--to-point X Y [Z] or --to-pose X Y PHI (with --working-mode S.. "
-                       "per leg; the five-bar: --output-mode SA SB)")
+    goals = ["--example K", "--to Q"] + [opt for opt, attr in (
+        ("--to-actuated V..", "to_actuated"), ("--to-point X Y [Z]", "to_point"),
+        ("--to-pose X Y PHI", "to_pose")) if hasattr(args, attr)]  # the command's own options
+    task = (" (with --working-mode S.. per leg; the five-bar: --output-mode SA SB)"
+            if hasattr(args, "to_point") else "")
+    raise ProblemError(f"say where to go: {', '.join(goals[:-1])} or {goals[-1]}{task}")

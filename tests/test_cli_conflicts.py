@@ -236,3 +236,21 @@ def test_multistart_options_without_a_multistart_are_refused(capsys, tmp_path, e
                                   "--quiet", "--out", tmp_path)
     assert_refused(code, err, elapsed, "switch", named)
     assert not (tmp_path / "store").exists() and not list(tmp_path.glob("*.npz"))
+
+
+@pytest.mark.parametrize("command", ["switch", "compare"])
+def test_the_missing_goal_message_names_only_the_commands_options(capsys, command):
+    """The audit: `compare --N 10` answered "say where to go: ... --to-point X Y [Z] or
+    --to-pose X Y PHI", options compare does not have (following it: "unrecognized
+    arguments"). Every option the message names is now one of the command's."""
+    import re
+
+    from fivebar_pin.cli import build_parser
+
+    code, out, err, elapsed = run(capsys, command, "--N", 10, "--quiet")
+    line = assert_refused(code, err, elapsed, command, "say where to go: --example K, --to Q")
+    sub = next(a for a in build_parser()._actions if a.dest == "command").choices[command]
+    own = {s for a in sub._actions for s in a.option_strings}
+    named = set(re.findall(r"--[a-z-]+", line))
+    assert named <= own, named - own
+    assert ("--to-point" in named) == (command == "switch")
