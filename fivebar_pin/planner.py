@@ -111,10 +111,16 @@ def package_result(nlp: CollocationNLP, outcome: SolveOutcome, guess: Guess,
     # every transcription that bounds a jump between elements (projection, local coordinates)
     if nlp.transcription.jump_groups and check.max_projection_jump > 0.99 * s.jump_bound:
         jump_name = "projection jump" if s.method is Method.PROJECTION else "jump"
-        warnings.append(
-            f"the {jump_name} reaches its bound ({check.max_projection_jump:.3g}): the "
-            f"optimiser uses the {jump_name} to leave the dynamics; refine the mesh (N = {s.N}) "
-            f"and compare (re-simulation error {check.resim_max_error_q:.3g} rad)")
+        jump = check.max_projection_jump
+        if jump <= s.jump_bound * (1 + 1e-6):  # at the bound: the mesh is the likely cause
+            warnings.append(
+                f"the {jump_name} reaches its bound {s.jump_bound:g}: the optimiser uses the "
+                f"{jump_name} to leave the dynamics; refine the mesh (N = {s.N}) and compare "
+                f"(re-simulation error {check.resim_max_error_q:.3g} rad)")
+        else:  # beyond it: IPOPT stopped before it met its constraints
+            warnings.append(
+                f"the {jump_name} exceeds its bound {s.jump_bound:g} (largest {jump:.3g}): "
+                f"the solve stopped ({outcome.status}) before it met its constraints")
     if outcome.fast_step_retry is not None:
         warnings.append(f"IPOPT without KKT refinement (fast step) ended in "
                         f"{outcome.fast_step_retry}; solved again with refinement on "

@@ -254,3 +254,25 @@ def test_the_missing_goal_message_names_only_the_commands_options(capsys, comman
     named = set(re.findall(r"--[a-z-]+", line))
     assert named <= own, named - own
     assert ("--to-point" in named) == (command == "switch")
+
+
+def test_the_jump_warning_tells_a_stopped_solve_from_a_coarse_mesh(capsys, tmp_path):
+    """The audit: a solve stopped by its time limit warned that "the projection jump
+    reaches its bound (0.0373)" (the bound is 1e-4; 0.0373 was the jump) and advised refining
+    the mesh. Beyond the bound the warning now says the solve stopped; at the bound (a
+    converged coarse mesh) it keeps the mesh advice and names the bound."""
+    code, out, err, _ = run(capsys, "switch", "--example", 2, "--N", 20, "--max-iter", 3,
+                            "--quiet", "--json", "--out", tmp_path)
+    s = json.loads(out)
+    assert code == 1 and s["status"] == "Maximum_Iterations_Exceeded"
+    jump = [w for w in s["warnings"] if "jump" in w]
+    assert len(jump) == 1 and jump[0].startswith(
+        f"the projection jump exceeds its bound 0.0001 (largest {s['max_projection_jump']:.3g})")
+    assert "stopped (Maximum_Iterations_Exceeded)" in jump[0] and "refine" not in jump[0]
+    code, out, err, _ = run(capsys, "switch", "--example", 1, "--N", 10, "--quiet", "--json",
+                            "--out", tmp_path)
+    s = json.loads(out)
+    assert s["status"] == "Solve_Succeeded" and s["max_projection_jump"] <= 1e-4 * (1 + 1e-6)
+    jump = [w for w in s["warnings"] if "jump" in w]
+    assert len(jump) == 1 and jump[0].startswith("the projection jump reaches its bound 0.0001:")
+    assert "refine the mesh (N = 10)" in jump[0]
