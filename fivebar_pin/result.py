@@ -325,10 +325,23 @@ class TrajectoryResult:
             raise ResultFileError(f"{where}result records no mechanism fingerprint; solve again")
         if saved != mechanism_fingerprint(mechanism):
             src = self.summary.get("urdf")
+            recorded = (self.summary.get("gravity") or {}).get("vector_mps2")
+            if recorded is not None and not np.allclose(recorded, mechanism.gravity,
+                                                        rtol=0, atol=1e-12):
+                given = " ".join(f"{g:g}" for g in recorded)
+                raise ResultFileError(
+                    f"{where}result was computed with gravity {_vector_text(recorded)} m/s^2, "
+                    f"and this {mechanism.name!r} has {_vector_text(mechanism.gravity)} m/s^2 "
+                    f"(on the command line: --gravity {given})")
             raise ResultFileError(
                 f"{where}result is for another mechanism than {mechanism.name!r} (same joint "
-                "names, but its geometry, inertias, closures, actuators or gravity differ"
+                "names, but its geometry, inertias, closures or actuators differ"
                 + (f"; it was computed for {src}" if src else "") + ")")
+
+
+def _vector_text(v) -> str:
+    """(0, -9.81, 0): a short vector as a user would type it."""
+    return "(" + ", ".join(f"{float(x):g}" for x in v) + ")"
 
 
 def starts_like_a_result(path: str | Path) -> bool:

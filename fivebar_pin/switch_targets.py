@@ -126,9 +126,10 @@ def _task_goal(mechanism, mk, args, q_start, labels) -> np.ndarray | None:
         if 0 in working:
             raise ProblemError("the start is at a leg's serial singularity: give "
                                "--working-mode explicitly")
+    option = "--output-mode" if output_mode is not None else "--working-mode"  # as given
     working = tuple(int(np.sign(s)) for s in working)
     if len(working) != len(mk.legs) or 0 in working:
-        raise ProblemError(f"--working-mode needs one +1 or -1 per leg "
+        raise ProblemError(f"{option} needs one +1 or -1 per leg "
                            f"({', '.join(leg.name for leg in mk.legs)}), got {list(working)}")
     assembly = getattr(args, "assembly_mode", None)
     if assembly is not None and mk.assembly_mode(q_start) is None:

@@ -19,6 +19,7 @@ import pytest
 
 from fivebar_pin.cli import main
 from conftest import timed_run
+from test_cli import REPO
 
 REFUSAL_S = 5.0  # [s] a refusal happens before any solve
 
@@ -276,3 +277,20 @@ def test_the_jump_warning_tells_a_stopped_solve_from_a_coarse_mesh(capsys, tmp_p
     jump = [w for w in s["warnings"] if "jump" in w]
     assert len(jump) == 1 and jump[0].startswith("the projection jump reaches its bound 0.0001:")
     assert "refine the mesh (N = 10)" in jump[0]
+
+
+@pytest.mark.parametrize("argv, named", [
+    (["--urdf", "models/delta.urdf", "--to-point", 0, 0.03, -0.15, "--output-mode", 1, 1],
+     "--output-mode needs one +1 or -1 per leg (leg1, leg2, leg3), got [1, 1]"),
+    (["--example", 1, "--objective", "time", "--T-bounds", 1, 2, "--T", 3],
+     "(--T-bounds) must satisfy 0 < T_min <= T <= T_max [s] with the horizon T (--T), got "
+     "(1, 2) with T = 3"),
+])
+def test_refusals_name_the_options_given(capsys, tmp_path, monkeypatch, argv, named):
+    """The audit: --output-mode (the five-bar's name for --working-mode) was refused as
+    "--working-mode needs ...", and --T-bounds against --T named only the library's
+    horizon_bounds."""
+    monkeypatch.chdir(REPO)
+    code, out, err, elapsed = run(capsys, "switch", *argv, "--N", 10, "--quiet", "--out",
+                                  tmp_path)
+    assert_refused(code, err, elapsed, "switch", named)

@@ -238,8 +238,12 @@ def test_a_result_for_another_mechanism_with_the_same_joint_names_is_refused(cap
                        "fivebar_wide.urdf")
     assert code == 2
     one_line(err, "another mechanism")
+    # another gravity: named, with the option that gives the recorded one (the audit: the
+    # message had said only "computed for <the same file>")
     other_gravity = Mechanism.from_urdf(REPO / "models" / "fivebar.urdf", gravity=(0, 0, -9.81))
-    with pytest.raises(ResultFileError, match="another mechanism"):
+    with pytest.raises(ResultFileError, match=r"computed with gravity \(0, -9.81, 0\) m/s\^2, "
+                       r"and this 'fivebar' has \(0, 0, -9.81\) m/s\^2 \(on the command "
+                       r"line: --gravity 0 -9.81 0\)"):
         TrajectoryResult.load(accepted).check_mechanism(other_gravity)
 
 

@@ -106,8 +106,9 @@ class SwitchProblem:
             lo, hi = check_pair("horizon_bounds", self.horizon_bounds,
                                 "a pair (T_min, T_max) of numbers [s] or None")
             if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= self.horizon <= hi):
-                raise ProblemError(f"horizon_bounds must satisfy 0 < T_min <= T <= T_max [s], "
-                                   f"got ({lo}, {hi}) with T = {self.horizon}")
+                raise ProblemError(f"horizon_bounds (--T-bounds) must satisfy 0 < T_min <= T <= "
+                                   f"T_max [s] with the horizon T (--T), got ({lo:g}, {hi:g}) "
+                                   f"with T = {self.horizon:g}")
             object.__setattr__(self, "horizon_bounds", (lo, hi))
         try:
             limits = (JointLimits.from_mechanism(self.mechanism) if self.use_model_limits
