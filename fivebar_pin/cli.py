@@ -994,7 +994,11 @@ def main(argv=None) -> int:
     adds the traceback of an error to its message, with the same exit code)."""
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
+        if extra:  # named by the command's own parser: "fivebar-pin switch: error: ..."
+            commands = next(a for a in parser._actions
+                            if isinstance(a, argparse._SubParsersAction)).choices
+            commands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     except SystemExit as exc:  # --help (0) or a malformed command line (2, one line printed)
         return int(exc.code or 0) if isinstance(exc.code, int) or exc.code is None else 2
     # warnings are held like notes: printed when the command ends without bad input (exit

@@ -294,3 +294,16 @@ def test_refusals_name_the_options_given(capsys, tmp_path, monkeypatch, argv, na
     code, out, err, elapsed = run(capsys, "switch", *argv, "--N", 10, "--quiet", "--out",
                                   tmp_path)
     assert_refused(code, err, elapsed, "switch", named)
+
+
+@pytest.mark.parametrize("argv, named", [
+    (["switch", "--example", "1", "--forse"], "fivebar-pin switch: error: unrecognized "
+                                              "arguments: --forse"),
+    (["statics", "extra"], "fivebar-pin statics: error: unrecognized arguments: extra"),
+])
+def test_an_unknown_argument_is_named_by_its_command(capsys, argv, named):
+    """The audit: a misspelt option was refused as "fivebar-pin: error: ...", not in the
+    `fivebar-pin COMMAND: error:` form docs/reliability.md gives for every exit 2."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(named), err
