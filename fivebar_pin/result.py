@@ -223,9 +223,12 @@ class TrajectoryResult:
         """
         path = Path(path)
         if path.suffix == ".json":
+            beside = path.with_suffix(SUFFIX)
             raise ResultFileError(
                 f"{path}: a result is its .npz file (format {FORMAT_VERSION}: arrays and "
-                f"summary in one file); give {path.with_suffix(SUFFIX)}")
+                "summary in one file); "
+                + (f"give {beside}" if beside.exists() else
+                   f"there is no {beside.name} beside it, and a .json file is not a result"))
         if path.is_dir():
             raise ResultFileError(f"{path}: is a directory, not a result file")
         if not path.exists() and path.suffix != SUFFIX and result_path(path).exists():

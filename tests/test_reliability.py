@@ -447,3 +447,19 @@ def test_help_exits_0(capsys):
 
 def test_sigpipe_constant():
     assert cli.EXIT_BROKEN_PIPE == 128 + signal.SIGPIPE
+
+
+def test_a_json_file_is_pointed_to_its_result_only_when_there_is_one(tmp_path, accepted):
+    """The audit: `show atlas3/atlas.json` answered "give atlas3/atlas.npz", a file that does
+    not exist. The .npz beside a .json is suggested only when it exists."""
+    import shutil
+
+    other = tmp_path / "atlas.json"
+    other.write_text("{}")
+    with pytest.raises(ResultFileError, match="there is no atlas.npz beside it, and a .json "
+                                              "file is not a result"):
+        TrajectoryResult.load(other)
+    shutil.copy(accepted, tmp_path / "run.npz")
+    (tmp_path / "run.json").write_text("{}")
+    with pytest.raises(ResultFileError, match=f"give {tmp_path / 'run.npz'}"):
+        TrajectoryResult.load(tmp_path / "run.json")
