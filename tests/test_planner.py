@@ -168,8 +168,8 @@ def test_truncated_npz_raises_result_file_error(projected, tmp_path):
 def test_missing_result_and_a_summary_file_instead(projected, tmp_path):
     with pytest.raises(ResultFileError, match="no such result file"):
         TrajectoryResult.load(tmp_path / "nothing.npz")
-    with pytest.raises(ResultFileError, match="give .*lonely.npz"):
-        TrajectoryResult.load(tmp_path / "lonely.json")
+    with pytest.raises(ResultFileError, match="there is no lonely.npz beside it"):
+        TrajectoryResult.load(tmp_path / "lonely.json")  # (the .npz is named when it exists)
 
 
 def test_warm_start_from_a_result_converges_at_once(example1, projected, tmp_path):
