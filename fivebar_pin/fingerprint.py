@@ -63,8 +63,10 @@ def _feed(h, value) -> None:
         raise TypeError(f"fingerprint: cannot hash a {type(value).__name__}")
 
 
-def mechanism_fingerprint(mechanism) -> str:
-    """Hex SHA-256 of the mechanism's tree, inertias, closures, actuators and gravity."""
+def mechanism_fingerprint(mechanism, gravity=None) -> str:
+    """Hex SHA-256 of the mechanism's tree, inertias, closures, actuators and gravity
+    (``gravity`` [m/s^2]: hash that vector instead of the mechanism's, to tell whether two
+    mechanisms differ by their gravity alone)."""
     model = mechanism.model
     h = hashlib.sha256(b"fivebar_pin mechanism v1")
     for jid in range(1, model.njoints):
@@ -81,7 +83,7 @@ def mechanism_fingerprint(mechanism) -> str:
     for attr in ("loops", "couplings", "closures"):  # every kind of closure the mechanism has
         _feed(h, [attr, list(getattr(mechanism, attr, ()) or ())])
     _feed(h, ["actuated", list(mechanism.actuated_joints)])
-    _feed(h, ["gravity", np.asarray(mechanism.gravity, float)])
+    _feed(h, ["gravity", np.asarray(mechanism.gravity if gravity is None else gravity, float)])
     extras = getattr(mechanism, "fingerprint_extras", None)
     extras = extras() if callable(extras) else None
     if extras:  # gears, springs, damping, armature: hashed only where present

@@ -329,22 +329,25 @@ class TrajectoryResult:
         if saved != mechanism_fingerprint(mechanism):
             src = self.summary.get("urdf")
             recorded = (self.summary.get("gravity") or {}).get("vector_mps2")
-            if recorded is not None and not np.allclose(recorded, mechanism.gravity,
-                                                        rtol=0, atol=1e-12):
-                given = " ".join(f"{g:g}" for g in recorded)
-                raise ResultFileError(
-                    f"{where}result was computed with gravity {_vector_text(recorded)} m/s^2, "
-                    f"and this {mechanism.name!r} has {_vector_text(mechanism.gravity)} m/s^2 "
-                    f"(on the command line: --gravity {given})")
+            other_gravity = recorded is not None and list(map(float, recorded)) != list(
+                map(float, mechanism.gravity))
+            gravity = (f"gravity {_vector_text(recorded)} m/s^2, and this {mechanism.name!r} "
+                       f"has {_vector_text(mechanism.gravity)} m/s^2 (on the command line: "
+                       f"--gravity {' '.join(repr(float(g)) for g in recorded)})"
+                       if other_gravity else "")
+            if other_gravity and saved == mechanism_fingerprint(mechanism, gravity=recorded):
+                raise ResultFileError(f"{where}result was computed with {gravity}")
+            differ = ("geometry, inertias, closures or actuators differ" if recorded is not None
+                      else "geometry, inertias, closures, actuators or gravity differ")
             raise ResultFileError(
                 f"{where}result is for another mechanism than {mechanism.name!r} (same joint "
-                "names, but its geometry, inertias, closures or actuators differ"
-                + (f"; it was computed for {src}" if src else "") + ")")
+                f"names, but its {differ}" + (f"; it was computed for {src}" if src else "")
+                + (f"; and with {gravity}" if other_gravity else "") + ")")
 
 
 def _vector_text(v) -> str:
-    """(0, -9.81, 0): a short vector as a user would type it."""
-    return "(" + ", ".join(f"{float(x):g}" for x in v) + ")"
+    """(0.0, -9.81, 0.0): a short vector, each number exactly (repr)."""
+    return "(" + ", ".join(repr(float(x)) for x in v) + ")"
 
 
 def starts_like_a_result(path: str | Path) -> bool:

@@ -241,10 +241,40 @@ def test_a_result_for_another_mechanism_with_the_same_joint_names_is_refused(cap
     # another gravity: named, with the option that gives the recorded one (the audit: the
     # message had said only "computed for <the same file>")
     other_gravity = Mechanism.from_urdf(REPO / "models" / "fivebar.urdf", gravity=(0, 0, -9.81))
-    with pytest.raises(ResultFileError, match=r"computed with gravity \(0, -9.81, 0\) m/s\^2, "
-                       r"and this 'fivebar' has \(0, 0, -9.81\) m/s\^2 \(on the command "
-                       r"line: --gravity 0 -9.81 0\)"):
+    with pytest.raises(ResultFileError, match=r"computed with gravity \(0.0, -9.81, 0.0\) "
+                       r"m/s\^2, and this 'fivebar' has \(0.0, 0.0, -9.81\) m/s\^2 \(on the "
+                       r"command line: --gravity 0.0 -9.81 0.0\)$"):
         TrajectoryResult.load(accepted).check_mechanism(other_gravity)
+    # another model AND another gravity: the model is named first, the gravity beside it
+    wide_gravity = Mechanism.from_urdf(REPO / "models" / "fivebar_wide.urdf",
+                                       gravity=(0, 0, -9.81))
+    with pytest.raises(ResultFileError, match=r"another mechanism than 'fivebar_wide' .*; and "
+                                              r"with gravity \(0.0, -9.81, 0.0\)"):
+        TrajectoryResult.load(accepted).check_mechanism(wide_gravity)
+    # no gravity recorded (a migrated format-1 result): gravity stays among the causes
+    old = TrajectoryResult.load(accepted)
+    old.summary = {k: v for k, v in old.summary.items() if k != "gravity"}
+    with pytest.raises(ResultFileError, match="actuators or gravity differ"):
+        old.check_mechanism(other_gravity)
+
+
+def test_the_gravity_a_mismatch_suggests_is_the_recorded_one_exactly(tmp_path):
+    """The audit: a result solved with --gravity 0 -9.8123456789 0 suggested
+    --gravity 0 -9.81235 0 (6 digits), which was refused again. The numbers are exact now."""
+    from conftest import example1_problem
+
+    from fivebar_pin.ocp.transcription import TranscriptionSettings
+    from fivebar_pin.planner import plan_switch
+
+    g = (0.0, -9.8123456789, 0.0)
+    mech = Mechanism.from_urdf(REPO / "models" / "fivebar.urdf", gravity=g)
+    result = plan_switch(example1_problem(mech), TranscriptionSettings(N=5), quiet=True)
+    with pytest.raises(ResultFileError) as exc:
+        result.check_mechanism(load_fivebar())
+    suggested = str(exc.value).split("--gravity ")[1].rstrip(")").split()
+    again = Mechanism.from_urdf(REPO / "models" / "fivebar.urdf",
+                                gravity=tuple(float(x) for x in suggested))
+    result.check_mechanism(again)  # the suggestion is accepted
 
 
 @pytest.mark.parametrize("change, message", [
