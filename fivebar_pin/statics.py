@@ -37,21 +37,21 @@ def examples_statics_report(mechanism: Mechanism) -> dict:
 
 
 def _mode_report(mechanism: Mechanism, q: np.ndarray, end_effector: str | None) -> dict:
-    """Working modes per leg and the scale-invariant measures of the mode kinematics that
-    `switch` uses for the same mechanism and output frame (:func:`.modes.mode_kinematics`:
-    the paper's five-bar gets its closed forms and sign convention, the paper's input mode,
-    so that ``--assembly-mode`` takes what statics prints); empty when there are no legs."""
+    """Working modes per leg and the scale-invariant measures of the mode kinematics of the
+    output frame (:func:`.modes.mode_kinematics`), and the assembly mode as `switch` reads
+    ``--assembly-mode`` (the mechanism's own mode kinematics, whatever the frame: for the
+    paper's five-bar its closed form, the paper's input mode); empty when there are no legs."""
     mk = mode_kinematics(mechanism, end_effector)
     if not mk.legs:
         return {}
-    lab = mk.labels(q)
+    own = mode_kinematics(mechanism)  # the assembly mode does not depend on the output frame
     return {"legs": [{"name": leg.name, "joints": [mechanism.joint_names[i] for i in leg.joints],
                       "end": leg.end} for leg in mk.legs],
             "output_frame": mk.end_effector,
             "task_coordinates": mk.task_coordinates(q).tolist(),
             "task_labels": list(mk.task_labels),
-            "leg_measures": mk.leg_measures(q).tolist(), "working_modes": list(lab.working),
-            "input_measure": mk.input_measure(q), "assembly_mode": lab.assembly}
+            "leg_measures": mk.leg_measures(q).tolist(), "working_modes": list(mk.working_modes(q)),
+            "input_measure": own.input_measure(q), "assembly_mode": own.assembly_mode(q)}
 
 
 def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
@@ -122,8 +122,7 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
         "input_singular": bool(singular),
         # the assembly mode as switch's --assembly-mode reads it (for the paper's five-bar
         # the paper's input mode, which is -sign det J_p with the loop cut at F)
-        "input_mode": None if singular else mode_kinematics(mechanism, end_effector
-                                                            ).assembly_mode(q),
+        "input_mode": None if singular else mode_kinematics(mechanism).assembly_mode(q),
     }
     if singular:
         report["tau"] = None

@@ -126,11 +126,15 @@ def _task_goal(mechanism, mk, args, q_start, labels) -> np.ndarray | None:
         if 0 in working:
             raise ProblemError("the start is at a leg's serial singularity: give "
                                "--working-mode explicitly")
-    option = "--output-mode" if output_mode is not None else "--working-mode"  # as given
     working = tuple(int(np.sign(s)) for s in working)
     if len(working) != len(mk.legs) or 0 in working:
-        raise ProblemError(f"{option} needs one +1 or -1 per leg "
-                           f"({', '.join(leg.name for leg in mk.legs)}), got {list(working)}")
+        legs = ", ".join(leg.name for leg in mk.legs)
+        if output_mode is not None:  # the five-bar's two-dyad form of --working-mode
+            raise ProblemError(f"--output-mode SA SB is the five-bar's form (two dyads); "
+                               f"{mechanism.name} has {len(mk.legs)} legs ({legs}): give "
+                               f"--working-mode with one +1 or -1 per leg")
+        raise ProblemError(f"--working-mode needs one +1 or -1 per leg ({legs}), got "
+                           f"{list(working)}")
     assembly = getattr(args, "assembly_mode", None)
     if assembly is not None and mk.assembly_mode(q_start) is None:
         raise ProblemError(f"--assembly-mode: {mechanism.name} has none to ask for: "

@@ -311,8 +311,10 @@ class Verifier:
         # a NaN or inf anywhere rejects, naming the metric (and is not compared below: a
         # comparison with NaN would only repeat it)
         bad = {k for k, value in metrics.items() if not np.isfinite(value)}
+        finite_input = all(np.all(np.isfinite(np.asarray(a, float))) for a in (q, v, tau_points))
         reasons = [f"{k} is {metrics[k]} (not finite" + (
-            ": the re-simulation from the knots diverged)" if k.startswith("resim_") else ")")
+            ": the re-simulation from the knots diverged)"  # not when the knots themselves are
+            if k.startswith("resim_max_error_") and finite_input else ")")
             for k in metrics if k in bad]
 
         def over(key, limit):

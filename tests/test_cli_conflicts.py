@@ -281,15 +281,17 @@ def test_the_jump_warning_tells_a_stopped_solve_from_a_coarse_mesh(capsys, tmp_p
 
 @pytest.mark.parametrize("argv, named", [
     (["--urdf", "models/delta.urdf", "--to-point", 0, 0.03, -0.15, "--output-mode", 1, 1],
-     "--output-mode needs one +1 or -1 per leg (leg1, leg2, leg3), got [1, 1]"),
+     "--output-mode SA SB is the five-bar's form (two dyads); delta has 3 legs (leg1, leg2, "
+     "leg3): give --working-mode with one +1 or -1 per leg"),
     (["--example", 1, "--objective", "time", "--T-bounds", 1, 2, "--T", 3],
      "(--T-bounds) must satisfy 0 < T_min <= T <= T_max [s] with the horizon T (--T), got "
      "(1, 2) with T = 3"),
 ])
 def test_refusals_name_the_options_given(capsys, tmp_path, monkeypatch, argv, named):
-    """The audit: --output-mode (the five-bar's name for --working-mode) was refused as
-    "--working-mode needs ...", and --T-bounds against --T named only the library's
-    horizon_bounds."""
+    """The audit: --output-mode (the five-bar's two-dyad form of --working-mode) given for the
+    3-leg Delta was refused as "--working-mode needs ..." without saying why (a second pass:
+    nor could "--output-mode" take 3 signs), and --T-bounds against --T named only the
+    library's horizon_bounds."""
     monkeypatch.chdir(REPO)
     code, out, err, elapsed = run(capsys, "switch", *argv, "--N", 10, "--quiet", "--out",
                                   tmp_path)

@@ -330,3 +330,29 @@ def test_statics_prints_the_assembly_mode_switch_takes(capsys, tmp_path):
     assert code in (0, 1), err
     goal = json.loads(out)["labels"]["goal_modes"]
     assert (goal["working"], goal["assembly"]) == ([w1, w2], rep["assembly_mode"])
+
+
+def test_statics_prints_one_assembly_mode_whatever_the_output_frame(capsys):
+    """A second audit: with `--end-effector payload_P` (P's own frame, not link_payload)
+    statics printed assembly mode +1 for the pose it prints as -1 with link_payload: the
+    assembly mode came from the frame's (generic) mode kinematics. It does not depend on the
+    output frame, and is now the mechanism's own (the paper's sign here), as switch reads it."""
+    import json
+
+    from fivebar_pin.cli import main
+
+    seen = []
+    for frame in ("link_payload", "payload_P"):
+        assert main(["statics", "--actuated-q", "0.3", "2.8", "--end-effector", frame,
+                     "--json"]) == 0
+        rep = json.loads(capsys.readouterr().out)
+        seen.append((rep["input_mode"], rep["assembly_mode"], round(rep["input_measure"], 12),
+                     tuple(rep["working_modes"])))
+    assert seen[0] == seen[1] and seen[0][:2] == (-1, -1), seen
+
+
+def test_crossing_values_of_no_configuration_are_empty():
+    """crossing_values(np.zeros((0, nv))) had raised (a reshape of size 0 to (0, -1))."""
+    mech = Mechanism.from_urdf(REPO / "models" / "delta.urdf")
+    values = mode_kinematics(mech).crossing_values(np.zeros((0, mech.nv)))
+    assert values and all(v.shape == (0,) for v in values.values())

@@ -310,3 +310,22 @@ def test_starts_run_on_a_scheduler_given_by_address(fivebar):
     assert remote.accepted and remote.summary["multistart"]["computed"] == 1
     assert remote.summary["joule_energy_J"] == pytest.approx(local.summary["joule_energy_J"],
                                                              rel=1e-12)
+
+
+def _future_cancelled(task):
+    from distributed.client import FutureCancelledError
+
+    if task == 0:  # as future.result() raises it when another client cancelled the key
+        raise FutureCancelledError("start-0", reason="another client")
+    return {"status": "ok", "task": task}
+
+
+def test_a_future_cancelled_elsewhere_is_not_stored(tmp_path):
+    """A second audit: distributed's FutureCancelledError (another client's Ctrl-C on a
+    shared scheduler, a scheduler closing) was stored as a failed record, which every later
+    run reused. Like Cancelled, it is counted in the run and not stored."""
+    store = TaskStore(tmp_path, "t")
+    records, stats = run_tasks(_future_cancelled, {"0": 0, "1": 1}, store,
+                               Engine(workers=1, **THREADS))
+    assert records["0"]["cancelled"] is True and stats["failed"] == 1
+    assert store.keys() == ["1"]

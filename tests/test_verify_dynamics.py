@@ -155,6 +155,20 @@ def test_a_nan_re_simulation_rejects_naming_the_metric(solved, fivebar):
     assert not TrajectoryResult(solved.arrays, summary).accepted
 
 
+def test_non_finite_knots_are_not_called_a_diverged_re_simulation(solved, fivebar):
+    """A second audit: one knot q set to NaN gave "resim_step_q is nan (not finite: the
+    re-simulation from the knots diverged)"; nothing had been re-simulated from finite
+    knots. "diverged" is said only of the re-simulation errors, and only for finite input."""
+    col = collocation(CollocationScheme.RADAU, 4)
+    verifier = Verifier(SymbolicDynamics(fivebar), col.tau, col.w)
+    q = solved.arrays["q"].copy()
+    q[3, 1] = np.nan
+    check = _verify(verifier, solved, q=q)
+    assert not check.accepted
+    assert not any("diverged" in r for r in check.reasons), check.reasons
+    assert "resim_step_q is nan (not finite)" in check.reasons
+
+
 def test_every_non_finite_metric_is_named(solved, fivebar):
     """An infinite torque at one collocation point (handed to the Verifier directly, not
     through a file, which load refuses): each metric it makes non-finite is named once."""

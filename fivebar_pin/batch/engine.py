@@ -29,6 +29,7 @@ that K workers use K cores.
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import gc
 import os
@@ -180,8 +181,10 @@ def failure_record(key: str, exc: BaseException) -> dict:
     reason = f"{type(exc).__name__}: {exc}".strip()
     tb = "".join(traceback.format_exception_only(type(exc), exc)).strip()
     record = {"key": key, "status": "failed", "reason": reason[:2000], "traceback": tb[:4000]}
-    if isinstance(exc, Cancelled):  # stopped by a cancellation: nothing about the task
-        record["cancelled"] = True  # (run_tasks does not store it)
+    # stopped by a cancellation (our solve's, or the future's: another client's Ctrl-C on a
+    # shared scheduler, a scheduler closing): nothing about the task, so not stored
+    if isinstance(exc, (Cancelled, concurrent.futures.CancelledError)):
+        record["cancelled"] = True
     return record
 
 
@@ -246,8 +249,8 @@ def run_tasks(fn: Callable[[object], dict], tasks: dict[str, object], store: Tas
                     stats["failed_computed"] += is_failed(record)
                     if progress is not None:
                         progress(key, record, stats["reused"] + stats["computed"], len(tasks))
-            except KeyboardInterrupt:
-                client.cancel(futures, force=True)
+            except KeyboardInterrupt:  # not force: another client of a shared scheduler
+                client.cancel(futures)   # that wants the same (pure) tasks keeps them
                 raise
     stats["wall_s"] = time.perf_counter() - t0
     return records, stats

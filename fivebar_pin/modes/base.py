@@ -140,8 +140,8 @@ class ModeKinematics(ABC):
         it with array arithmetic (the same numbers)."""
         measures = self.crossing_measures()
         leg_of = {f"output_{leg.name}": i for i, leg in enumerate(self.legs)}
-        legs = (np.array([self.leg_measures(q) for q in Q], dtype=float).reshape(len(Q), -1)
-                if any(name in leg_of for name in measures) else None)
+        legs = (np.array([self.leg_measures(q) for q in Q], dtype=float).reshape(
+            len(Q), len(self.legs)) if any(name in leg_of for name in measures) else None)
         return {name: (legs[:, leg_of[name]] if name in leg_of else
                        np.array([fun(q) for q in Q], dtype=float))
                 for name, fun in measures.items()}
