@@ -4,7 +4,7 @@ Table I of the paper is read in CENTIMETRES (see docs/conventions.md and the pap
 its own statics and work numbers only come out with centimetres. Everything written to the
 URDF is SI (m, kg, kg m^2).
 
-Mass model (paper Sec. IV and NOTES.md):
+Mass model (paper Sec. IV; docs/conventions.md):
 - bars A0C, B0D, DF: solid steel cylinders, diameter 6 mm, density 8000 kg/m^3,
   mass = pi r^2 rho L, centre of mass at the midpoint;
 - plate CFP: 0.2 kg, centre of mass at the centroid (C + F + P) / 3;

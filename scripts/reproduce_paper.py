@@ -242,7 +242,7 @@ def render(st, r1, r1p, r2, r2d, rob, figures, N, out: Path, survey=(), r2w=None
         _row("τ_I [Nm]", P["tau_I_Nm"], qi["tau_Nm"], "≈ 4 % gap on τ_1, not explained by the text"),
         _row("τ_F Ex. 1 [Nm]", P["tau_F_Nm"][1], q1["tau_Nm"]),
         _row("holding Joule power drop, Ex. 1 [%]", 80, st["holding_power_drop_percent"]["example1"]),
-        _row("W_IF Ex. 1 [J]", 0.062, st["W_IF_J"]["example1"], "gap unexplained (see NOTES)"),
+        _row("W_IF Ex. 1 [J]", 0.062, st["W_IF_J"]["example1"], "gap unexplained (see Statics below)"),
         _row("W_IF Ex. 2 [J]", 1.24, st["W_IF_J"]["example2"]),
         _row("q_F Ex. 1 moved onto the manifold [rad]", None, q1["projection_distance_rad"],
              "the printed q_F are rounded; |η| = 0.41 mm before projection"),
@@ -298,7 +298,7 @@ EXPLANATIONS = """## Why ours differ from the paper
 
 - **Lower Joule energy in Example 1.** The least-objective Case I arc goes round the
   unassemblable region on the other side from the paper's guess (the arc family assembles on
-  both sides, NOTES.md); IPOPT then finds a cheaper trajectory than the paper's. It is
+  both sides of it); IPOPT then finds a cheaper trajectory than the paper's. It is
   verified independently (rows 'element energy balance', 're-simulation error', 'max
   projection jump'): each element re-simulated with RK4 under the optimal torque polynomials
   reproduces the next knot, the energy balance of every element closes, and the projection
@@ -316,7 +316,7 @@ EXPLANATIONS = """## Why ours differ from the paper
   (0.386² + 0.354²)·1.5 s = 0.412 J ≈ its Joule energy 0.413 J. We report the conventional
   one as RMS and the formula's value beside it.
 - **Statics.** τ_I differs by ≈ 4 % and W_IF of Example 1 by 0.012 J with Table I read in
-  centimetres and the mass model of NOTES.md; the paper's text does not say why. The
+  centimetres and the mass model of docs/conventions.md; the paper's text does not say why. The
   parameters are not tuned to hide this.
 - **Robustness.** Eq. (21) on a frictionless model has no damping. Around the reference
   each actuated joint is close to an inertia I driven by PI: the closed loop
