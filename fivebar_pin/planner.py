@@ -40,7 +40,7 @@ from .modes import mode_kinematics
 from .ocp.guess import Guess, automatic_guess, case_two_guess, warm_start_guess
 from .ocp.guess_taskspace import taskspace_guess
 from .ocp.problem import SwitchProblem
-from .ocp.solve import SolveOutcome, SolverOptions, objective_scale, solve_nlp
+from .ocp.solve import SolveOutcome, SolverOptions, objective_scale, solve_nlp, uses_fast_step
 from .ocp.transcription import CollocationNLP, Method, TranscriptionSettings
 from .result import TrajectoryResult
 from .verify import Verifier
@@ -395,6 +395,8 @@ def plan_switch(problem: SwitchProblem, settings: TranscriptionSettings | None =
                                         if k not in ("extra", "max_wall_time")}
     result.summary["solver_options"]["obj_scaling_factor"] = objective_scale(
         nlp, options.objective_scaling)
+    # the step IPOPT took: the fast one only where the transcription allows it (solve_nlp)
+    result.summary["solver_options"]["fast_step"] = uses_fast_step(nlp, options)
     result.summary["guess"]["strategy"] = strategy
     result.summary["time_limit_s"] = time_limit_s
     if deadline.spent() and not outcome.success:

@@ -220,3 +220,19 @@ def test_drifting_methods_hold_the_goal_along_its_tangent_space(fivebar_example1
     gap = result.x[-1] - fivebar_example1.x_goal
     np.testing.assert_allclose(nlp._goal_basis.T @ gap, 0.0, atol=1e-10)
     assert 1e-7 < np.max(np.abs(gap)) < 1e-4
+
+
+@pytest.mark.parametrize("method, fast, most", [(Method.PLAIN, False, 60),
+                                                (Method.BAUMGARTE, False, 60),
+                                                (Method.PROJECTION, True, 12)])
+def test_the_drifting_methods_keep_the_kkt_refinement(fivebar_example1, method, fast, most):
+    """IPOPT's fast step (the default since stop 10, validated on the projection method)
+    had made basic and Baumgarte take 169 and 293 iterations for Example 1 at N = 100,
+    against 35 and 30 with the refinement (docs/performance.md, stop 15). They keep the
+    refinement now, and their summaries say which step was taken."""
+    result = plan_switch(fivebar_example1, TranscriptionSettings(method=method, N=100),
+                         quiet=True)
+    s = result.summary
+    assert s["accepted"] and s["solver_options"]["fast_step"] is fast
+    assert s["iterations"] <= most  # measured 35 / 30 / 10
+    assert s["joule_energy_J"] == pytest.approx(0.160132, abs=1e-6)

@@ -287,6 +287,14 @@ def keep_freed_memory() -> bool:
     return bool(mallopt(m_trim_threshold, 1 << 31) and mallopt(m_mmap_threshold, 1 << 30))
 
 
+def uses_fast_step(nlp: CollocationNLP, options: SolverOptions) -> bool:
+    """Whether :func:`solve_nlp` starts with IPOPT's fast step: ``options.fast_step``, unless
+    the transcription keeps the refinement (``Transcription.fast_step``) or ``extra`` sets
+    ``fast_step_computation`` itself."""
+    return bool(options.fast_step and nlp.transcription.fast_step
+                and "fast_step_computation" not in options.extra)
+
+
 def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = SolverOptions(),
               label: str = "", lam_g0: np.ndarray | None = None,
               lam_x0: np.ndarray | None = None) -> SolveOutcome:
@@ -294,13 +302,14 @@ def solve_nlp(nlp: CollocationNLP, w0: np.ndarray, options: SolverOptions = Solv
 
     ``lam_g0`` (ng,) and ``lam_x0`` (nw,): initial constraint and bound multipliers (a warm
     start, used by IPOPT with ``warm_start_init_point yes`` in ``options.extra``).
-    With ``options.fast_step`` (the default), a solve that ends in one of
+    With ``options.fast_step`` (the default; only for a transcription whose ``fast_step`` is
+    True: basic and Baumgarte keep the refinement), a solve that ends in one of
     :data:`NUMERICAL_FAILURES` is run once more from ``w0`` with IPOPT's residual check and
     iterative refinement on (within what is left of ``max_wall_time``); the outcome is the
     second run's, with both runs' time and iterations, and ``fast_step_retry`` naming the
     first run's status.
     """
-    fast = options.fast_step and "fast_step_computation" not in options.extra
+    fast = uses_fast_step(nlp, options)
     first = _solve_once(nlp, w0, options, fast, label, lam_g0, lam_x0)
     if not fast or first.status not in NUMERICAL_FAILURES:
         return first

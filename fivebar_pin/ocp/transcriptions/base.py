@@ -120,6 +120,9 @@ class Transcription(ABC):
     last_element_drops: ClassVar[tuple[str, ...]] = ()
     checks_jump: ClassVar[bool] = True  # verify |x_{k+1} - x~_{k+1}| (every method but basic)
     tangent_goal: ClassVar[bool] = False  # x_N fixed along the goal's tangent space only
+    #: IPOPT's fast step (SolverOptions.fast_step) suits this method; False: its solves keep
+    #: the KKT refinement whatever the options say (the summary's solver_options.fast_step)
+    fast_step: ClassVar[bool] = True
 
     def __init__(self, settings):
         self.settings = settings

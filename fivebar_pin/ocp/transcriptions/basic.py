@@ -16,6 +16,9 @@ class Basic(Transcription):
     method = Method.PLAIN
     summary = "index-1 DAE, Eq. (17) continuity (Bordalba's basic): drifts"
     tangent_goal = True  # Bordalba's nullspace goal (CollocationNLP)
+    # without the KKT refinement IPOPT needs 5-10 times the iterations here (Example 1, N = 100:
+    # basic 169 instead of 35, Baumgarte 293 instead of 30; docs/performance.md, stop 15)
+    fast_step = False
     checks_jump = False  # x_{k+1} = x~_{k+1} is a constraint: there is no jump to check
 
     def groups(self, ctx: ElementContext) -> dict:

@@ -21,6 +21,9 @@ class Baumgarte(Transcription):
     method = Method.BAUMGARTE
     summary = "index-1 DAE with Baumgarte's stabilised closure (alpha, beta)"
     tangent_goal = True  # Bordalba's nullspace goal (CollocationNLP)
+    # without the KKT refinement IPOPT needs 5-10 times the iterations here (Example 1, N = 100:
+    # basic 169 instead of 35, Baumgarte 293 instead of 30; docs/performance.md, stop 15)
+    fast_step = False
 
     def groups(self, ctx: ElementContext) -> dict:
         fc_fun = ctx.dynamics.constraint_expr_fun()
