@@ -12,9 +12,10 @@ input is one task), and collected with ``as_completed``. The engine:
 - records a task that raised, or whose worker died (``KilledWorker`` after
   ``allowed_failures`` reschedulings), as ``{"status": "failed", "reason": ...}``: it is
   never lost and never retried forever (a later run reuses its record and counts it as
-  failed, unless ``retry_failed`` asks to compute it again); a task whose solve stopped
-  because it was cancelled (``Cancelled``) is counted as failed but not stored, since it says
-  nothing about the task;
+  failed, unless ``retry_failed`` asks to compute it again); a task stopped by a
+  cancellation (its solve's ``Cancelled``, or distributed's ``FutureCancelledError`` when
+  another client or a closing scheduler cancelled it) is counted as failed but not stored,
+  since it says nothing about the task;
 - prints a progress line per finished task (``progress``);
 - on KeyboardInterrupt (Ctrl-C; SIGTERM in the CLI) cancels every pending future, closes a
   cluster it started (which ends its worker processes) and re-raises. The worker processes
