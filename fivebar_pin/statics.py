@@ -36,15 +36,17 @@ def examples_statics_report(mechanism: Mechanism) -> dict:
     return report()
 
 
-def _mode_report(mechanism: Mechanism, q: np.ndarray, end_effector: str | None) -> dict:
+def _mode_report(mechanism: Mechanism, q: np.ndarray, end_effector: str | None,
+                 own) -> dict:
     """Working modes per leg and the scale-invariant measures of the mode kinematics of the
     output frame (:func:`.modes.mode_kinematics`), and the assembly mode as `switch` reads
-    ``--assembly-mode`` (the mechanism's own mode kinematics, whatever the frame: for the
-    paper's five-bar its closed form, the paper's input mode); empty when there are no legs."""
-    mk = mode_kinematics(mechanism, end_effector)
+    ``--assembly-mode``: ``own``'s, the mechanism's own mode kinematics, whatever the frame
+    (for the paper's five-bar its closed form, the paper's input mode); empty when there are
+    no legs."""
+    mk = own if end_effector in (None, own.end_effector) else mode_kinematics(mechanism,
+                                                                              end_effector)
     if not mk.legs:
         return {}
-    own = mode_kinematics(mechanism)  # the assembly mode does not depend on the output frame
     return {"legs": [{"name": leg.name, "joints": [mechanism.joint_names[i] for i in leg.joints],
                       "end": leg.end} for leg in mk.legs],
             "output_frame": mk.end_effector,
@@ -114,6 +116,7 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
     q = q0 if rep is None else rep.q
     jp = mechanism.closure_jacobian(q)[:, asm.passive]
     singular = is_singular(jp, SINGULAR_RCOND, row_scale, col_scale[asm.passive])
+    own = mode_kinematics(mechanism)  # the assembly mode does not depend on the output frame
     report = {
         "mechanism": mechanism.name, "joint_names": list(mechanism.joint_names),
         "actuated_joints": list(mechanism.actuated_joints), "q": q.tolist(),
@@ -122,7 +125,7 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
         "input_singular": bool(singular),
         # the assembly mode as switch's --assembly-mode reads it (for the paper's five-bar
         # the paper's input mode, which is -sign det J_p with the loop cut at F)
-        "input_mode": None if singular else mode_kinematics(mechanism).assembly_mode(q),
+        "input_mode": None if singular else own.assembly_mode(q),
     }
     if singular:
         report["tau"] = None
@@ -135,7 +138,7 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
         report["joule_power_W"] = float(tau @ tau)
     if end_effector is not None:
         report.update(_output_singularity(mechanism, q, asm, end_effector))
-    report.update(_mode_report(mechanism, q, end_effector))
+    report.update(_mode_report(mechanism, q, end_effector, own))
     return report
 
 
