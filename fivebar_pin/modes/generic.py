@@ -46,6 +46,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import AssemblyError, ModelError
+from ..fivebar import wrap_to_reference
 from ..mechanism import Mechanism, in_plane_basis, joint_axis, other_indices
 from .base import Leg, ModeKinematics, sign_of
 
@@ -225,7 +226,7 @@ class GenericModes(ModeKinematics):
             return ()
         self._kinematics(pin.neutral(model))  # the file's q = 0 (closed or not) sets the signs
         return tuple(UniversalPair(p.leg, p.joints, p.second_v, p.axes, p.centre,
-                                   -1.0 if self._gimbal(p) < 0 else 1.0) for p in pairs)
+                                   self._gimbal_sign(p)) for p in pairs)
 
     def _leg_end_point(self, k: int) -> np.ndarray:
         """World position [m] of leg k's end (the output frame's origin for the first leg,
@@ -245,12 +246,16 @@ class GenericModes(ModeKinematics):
         return float(w1[0] * (w2[1] * r[2] - w2[2] * r[1]) + w1[1] * (w2[2] * r[0] - w2[0] * r[2])
                      + w1[2] * (w2[0] * r[1] - w2[1] * r[0]))
 
+    def _gimbal_sign(self, pair: UniversalPair) -> float:
+        """sign(w1 . (w2 x (P - C))), +1 where it is 0, after :meth:`_kinematics`."""
+        return -1.0 if self._gimbal(pair) < 0 else 1.0
+
     def _representation_sign(self, pairs) -> float:
         """The product of the representation signs of ``pairs`` (module docstring), relative
         to their signs at q = 0, after :meth:`_kinematics`."""
         out = 1.0
         for p in pairs:
-            out *= p.reference * (-1.0 if self._gimbal(p) < 0 else 1.0)
+            out *= p.reference * self._gimbal_sign(p)
         return out
 
     @property
@@ -465,12 +470,12 @@ class GenericModes(ModeKinematics):
         of ``q_ref``'s (the last revolute joint on the platform's path takes the turns)."""
         q, q_ref = np.array(q, float), np.asarray(q_ref, float)
         rev = self._revolute
-        q[rev] = q_ref[rev] + np.mod(q[rev] - q_ref[rev] + np.pi, _TWO_PI) - np.pi
+        q[rev] = wrap_to_reference(q[rev], q_ref[rev])
         if self._task_kind == "pose":
             row = self._phi_row
             last = [i for i in self._legs[0].joints if rev[i]][-1]
             phi, phi_ref = row @ q, row @ q_ref
-            want = phi_ref + np.mod(phi - phi_ref + np.pi, _TWO_PI) - np.pi
+            want = wrap_to_reference(phi, phi_ref)
             q[last] += (want - phi) / row[last]
         return q
 
@@ -503,7 +508,7 @@ class GenericModes(ModeKinematics):
         2 pi (a solution pi from the reference wraps either way, and had been kept twice)."""
         d = q[cols] - other[cols]
         rev = self._revolute[cols]
-        d[rev] = np.mod(d[rev] + np.pi, _TWO_PI) - np.pi
+        d[rev] = wrap_to_reference(d[rev])
         return bool(np.all(np.abs(d) <= 1e-7))
 
     def inverse_kinematics(self, x, working=None, assembly=None, q_ref=None) -> np.ndarray:
