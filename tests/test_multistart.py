@@ -329,3 +329,37 @@ def test_a_future_cancelled_elsewhere_is_not_stored(tmp_path):
                                Engine(workers=1, **THREADS))
     assert records["0"]["cancelled"] is True and stats["failed"] == 1
     assert store.keys() == ["1"]
+
+
+def _raised_in(filename: str, message: str) -> BaseException:
+    """A NameError raised by a function named ``cancel`` compiled as ``filename``."""
+    scope: dict = {}
+    exec(compile(f"def cancel():\n    raise NameError({message!r})\n", filename, "exec"), scope)
+    try:
+        scope["cancel"]()
+    except NameError as exc:
+        return exc
+    raise AssertionError("cancel() did not raise")
+
+
+def test_the_sync_cancel_traceback_of_distributed_is_dropped_and_nothing_else():
+    """1 in about 10 interrupted atlas runs printed a tornado "Exception in callback"
+    traceback: Ctrl-C inside distributed.utils.sync before its future existed made its cancel
+    callback raise NameError. The client's filter drops exactly that record."""
+    import logging
+
+    from fivebar_pin.batch.engine import _not_sync_cancel_bug
+
+    bug = "cannot access free variable 'future' where it is not associated with a value"
+
+    def record(exc):
+        return logging.LogRecord("tornado.application", logging.ERROR, __file__, 1,
+                                 "Exception in callback", (), (type(exc), exc,
+                                                               exc.__traceback__))
+
+    assert not _not_sync_cancel_bug(record(_raised_in("/x/distributed/utils.py", bug)))
+    assert _not_sync_cancel_bug(record(_raised_in("/x/fivebar_pin/utils.py", bug)))
+    assert _not_sync_cancel_bug(record(_raised_in("/x/distributed/utils.py", "name 'x'")))
+    plain = logging.LogRecord("tornado.application", logging.ERROR, __file__, 1, "other", (),
+                              None)
+    assert _not_sync_cancel_bug(plain)

@@ -74,8 +74,14 @@ class Engine:
     @contextlib.contextmanager
     def connect(self):
         """A ``distributed.Client`` for the run; a LocalCluster started here is closed."""
+        import logging
+
         import dask
         from distributed import Client, LocalCluster
+
+        tornado_log = logging.getLogger("tornado.application")
+        if _not_sync_cancel_bug not in tornado_log.filters:
+            tornado_log.addFilter(_not_sync_cancel_bug)
 
         if self.client is not None:
             yield self.client
@@ -133,6 +139,23 @@ def dask_setup(worker) -> None:
             and threading.current_thread() is threading.main_thread()):
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         logging.getLogger("distributed.worker.state_machine").addFilter(_not_a_cancellation)
+
+
+def _not_sync_cancel_bug(record) -> bool:
+    """logging filter (client side): False for the traceback tornado logs when Ctrl-C lands in
+    ``distributed.utils.sync`` before its future exists: its ``cancel`` callback then raises
+    NameError ("cannot access free variable 'future'"), harmlessly, since there is nothing to
+    cancel. Seen in 1 of about 10 interrupted atlas runs of the test suite; any other record
+    passes."""
+    exc = record.exc_info[1] if record.exc_info else None
+    if not isinstance(exc, NameError) or "'future'" not in str(exc):
+        return True
+    tb = exc.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    code = tb.tb_frame.f_code if tb is not None else None
+    return not (code is not None and code.co_name == "cancel"
+                and code.co_filename.replace("\\", "/").endswith("distributed/utils.py"))
 
 
 def _not_a_cancellation(record) -> bool:
