@@ -34,8 +34,14 @@ those of the points (the same for both representations, unchanged in the branch 
 the measures change sign only where the points' factor does (the legs' serial singularities).
 The axes count as meeting when they pass within 1e-6 m of each other (the loops' own
 tolerance; a file written with 6 significant digits misses exact intersection by 1e-8 m).
-Only a universal joint that is the leg's last two joints is seen: one at the base followed by
-a prismatic joint along the leg (a UPS leg) is not, and its flip still changes the label.
+The pair need not end the leg: the joints after it may be prismatic joints along the line C-P
+(a UPS leg: the universal joint at the base, the actuated prismatic along the leg), which the
+half turn maps onto themselves. For such a leg (columns w1 x r, w2 x r, e with r = P - C and
+the prismatic axis e = +-r / |r|) det(J) = (e . r) w1 . (w2 x r), so its corrected measure
+changes sign only where the leg's signed length e . r passes through 0 (P through C): its two
+working modes are P beyond C or behind it, and a flip of its universal joint is no mode change.
+A pair followed by any other joint (a revolute, or a prismatic off the line) is not a universal
+joint in this sense and gets no correction.
 """
 
 from __future__ import annotations
@@ -60,8 +66,9 @@ UNIVERSAL_AXES_TOL_M = 1e-6
 
 @dataclass(frozen=True)
 class UniversalPair:
-    """The last two joints of a leg, when they form a universal joint (see the module
-    docstring): Pinocchio joint ids ``joints`` (parent, child), the child's velocity index
+    """Two adjacent revolute joints of a leg that form a universal joint, with nothing after
+    them but prismatic joints along the line C-P (see the module docstring): Pinocchio joint
+    ids ``joints`` (parent, child), the child's velocity index
     ``second_v``, the local axes, the axes' intersection ``centre`` in the child joint's frame
     [m], and ``reference`` = sign(w1 . (w2 x (P - C))) at q = 0 (+1 where it is 0)."""
 
@@ -194,39 +201,67 @@ class GenericModes(ModeKinematics):
         return tuple(legs), tuple(ends)
 
     def _universal_pairs(self) -> tuple[UniversalPair, ...]:
-        """The legs' final universal joints (module docstring), with their reference signs."""
+        """The legs' universal joints (module docstring), with their reference signs."""
         model, pairs = self._model, []
-        data = model.createData()
-        pin.forwardKinematics(model, data, pin.neutral(model))
+        if not self._legs:
+            return ()
+        self._kinematics(pin.neutral(model))  # the file's q = 0 (closed or not)
+        data = self._data
         jid_of = {model.joints[j].idx_v: j for j in range(1, model.njoints)
                   if model.joints[j].nv == 1}
         for k, leg in enumerate(self._legs):
-            if len(leg.joints) < 2 or any(v not in jid_of for v in leg.joints[-2:]):
+            if any(v not in jid_of for v in leg.joints):
                 continue
-            j1, j2 = (jid_of[v] for v in leg.joints[-2:])
-            if model.parents[j2] != j1:
-                continue
-            ax = [joint_axis(model.joints[j]) for j in (j1, j2)]
-            if not (ax[0].revolute and ax[1].revolute):
-                continue
-            w1, w2 = (data.oMi[j].rotation @ np.asarray(a.axis) for j, a in zip((j1, j2), ax,
-                                                                                 strict=True))
-            o1, o2 = data.oMi[j1].translation, data.oMi[j2].translation
-            n = np.cross(w1, w2)
-            if np.linalg.norm(n) < 1e-3:  # parallel axes (a planar pair): no flip
-                continue
-            if abs((o2 - o1) @ n) / np.linalg.norm(n) > UNIVERSAL_AXES_TOL_M:  # skew axes
-                continue
-            # C = o2 + t w2 on axis 1: (o2 + t w2 - o1) x w1 = 0
-            t = float(np.cross(o1 - o2, w1) @ np.cross(w2, w1)) / float(n @ n)
-            centre = data.oMi[j2].actInv(o2 + t * w2)
-            pairs.append(UniversalPair(k, (j1, j2), leg.joints[-1],
-                                       tuple(np.asarray(a.axis, float) for a in ax), centre))
-        if not pairs:
-            return ()
-        self._kinematics(pin.neutral(model))  # the file's q = 0 (closed or not) sets the signs
+            jids = [jid_of[v] for v in leg.joints]
+            end = self._leg_end_point(k)
+            # the last adjacent revolute pair; the joints after it must be prismatic on C-P
+            for i in range(len(jids) - 2, -1, -1):
+                j1, j2 = jids[i], jids[i + 1]
+                ax = [joint_axis(model.joints[j]) for j in (j1, j2)]
+                if not (ax[0].revolute and ax[1].revolute):
+                    continue
+                centre = self._axes_meeting_point(j1, j2, ax)
+                if centre is not None and self._prismatic_along(jids[i + 2:], centre, end):
+                    pairs.append(UniversalPair(
+                        k, (j1, j2), leg.joints[i + 1],
+                        tuple(np.asarray(a.axis, float) for a in ax),
+                        data.oMi[j2].actInv(centre)))
+                break  # the last revolute pair decides: one before it would not flip alone
         return tuple(UniversalPair(p.leg, p.joints, p.second_v, p.axes, p.centre,
                                    self._gimbal_sign(p)) for p in pairs)
+
+    def _axes_meeting_point(self, j1: int, j2: int, ax) -> np.ndarray | None:
+        """Where the (non-parallel) axes of joints ``j1`` -> ``j2`` (parent, child) meet, world
+        frame [m], after :meth:`_kinematics`; None when they are parallel or skew (farther
+        apart than :data:`UNIVERSAL_AXES_TOL_M`) or not parent and child."""
+        model, data = self._model, self._data
+        if model.parents[j2] != j1:
+            return None
+        w1, w2 = (data.oMi[j].rotation @ np.asarray(a.axis) for j, a in zip((j1, j2), ax,
+                                                                             strict=True))
+        o1, o2 = data.oMi[j1].translation, data.oMi[j2].translation
+        n = np.cross(w1, w2)
+        if np.linalg.norm(n) < 1e-3:  # parallel axes (a planar pair): no flip
+            return None
+        if abs((o2 - o1) @ n) / np.linalg.norm(n) > UNIVERSAL_AXES_TOL_M:  # skew axes
+            return None
+        # C = o2 + t w2 on axis 1: (o2 + t w2 - o1) x w1 = 0
+        t = float(np.cross(o1 - o2, w1) @ np.cross(w2, w1)) / float(n @ n)
+        return o2 + t * w2
+
+    def _prismatic_along(self, jids, centre: np.ndarray, end: np.ndarray) -> bool:
+        """Whether every joint of ``jids`` is prismatic along the line from ``centre`` to the
+        leg's end ``end`` (world frame, after :meth:`_kinematics`): within
+        :data:`UNIVERSAL_AXES_TOL_M` of it over the length |end - centre| [m]."""
+        r = end - centre
+        for j in jids:
+            ax = joint_axis(self._model.joints[j])
+            if ax.revolute:
+                return False
+            w = self._data.oMi[j].rotation @ np.asarray(ax.axis, float)
+            if np.linalg.norm(np.cross(w / np.linalg.norm(w), r)) > UNIVERSAL_AXES_TOL_M:
+                return False
+        return True
 
     def _leg_end_point(self, k: int) -> np.ndarray:
         """World position [m] of leg k's end (the output frame's origin for the first leg,
@@ -260,7 +295,7 @@ class GenericModes(ModeKinematics):
 
     @property
     def universal_pairs(self) -> tuple[UniversalPair, ...]:
-        """The legs' final universal joints whose flips the measures ignore."""
+        """The legs' universal joints whose flips the measures ignore (module docstring)."""
         return self._pairs
 
     @property
