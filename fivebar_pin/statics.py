@@ -14,6 +14,7 @@ import numpy as np
 from .assembly import Assembler, format_given, is_singular
 from .dynamics import SymbolicDynamics
 from .errors import AssemblyError, ModelError, ProblemError
+from .checks import real_vector
 from .mechanism import Mechanism, joint_vector
 from .modes import mode_kinematics
 
@@ -83,22 +84,8 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
             f"{mechanism.nv - mechanism.n_constraints} degrees of freedom")
     dyn = SymbolicDynamics(mechanism)
     asm = Assembler(dyn)
-    q0 = mechanism.neutral() if q_start is None else joint_vector(q_start, mechanism.nv,
-                                                                  "q_start (--branch)")
-    if q_actuated is None:
-        q_actuated = q0[asm.independent]
-    try:
-        q_actuated = np.asarray(q_actuated, float)
-    except (TypeError, ValueError):
-        raise ProblemError(f"q_actuated (--actuated-q) must be numbers, got "
-                           f"{q_actuated!r:.60}") from None
-    if q_actuated.shape != (len(asm.independent),):
-        raise AssemblyError(f"--actuated-q needs {len(asm.independent)} values (joints "
-                            f"{', '.join(mechanism.actuated_joints)}), got an array of shape "
-                            f"{q_actuated.shape}")
-    for name, values in (("q_start (--branch)", q0), ("q_actuated (--actuated-q)", q_actuated)):
-        if not np.all(np.isfinite(values)):
-            raise ProblemError(f"{name} must be finite, got {np.asarray(values).tolist()}")
+    q0 = _start_configuration(mechanism, q_start, mechanism.neutral())
+    q_actuated = _actuated_values(mechanism, q_actuated, q0[asm.independent])
     jac = mechanism.closure_jacobian(q0)
     jp = jac[:, asm.passive]
     row_scale, col_scale = mechanism.closure_scales()
@@ -142,6 +129,33 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
     return report
 
 
+def _start_configuration(mechanism: Mechanism, q_start, default: np.ndarray) -> np.ndarray:
+    """``q_start`` (--branch) as a finite (nv,) array [rad or m], or ``default``;
+    ProblemError naming it otherwise (a wrong length or NaN had reached numpy and LAPACK on
+    the spring and redundant paths)."""
+    if q_start is None:
+        return default
+    q0 = joint_vector(q_start, mechanism.nv, "q_start (--branch)")
+    if not np.all(np.isfinite(q0)):
+        raise ProblemError(f"q_start (--branch) must be finite, got {q0.tolist()}")
+    return q0
+
+
+def _actuated_values(mechanism: Mechanism, q_actuated, default: np.ndarray) -> np.ndarray:
+    """``q_actuated`` (--actuated-q) as a finite array of ``default``'s length, or
+    ``default``; ProblemError naming it and the actuated joints otherwise."""
+    if q_actuated is None:
+        return default
+    n, joints = len(default), ", ".join(mechanism.actuated_joints)
+    values = real_vector(q_actuated, n, f"q_actuated (--actuated-q) must be numbers, one per "
+                         f"actuated joint ({joints})",
+                         wrong_size=lambda k: f"--actuated-q needs {n} values (joints "
+                                              f"{joints}), got {k}")
+    if not np.all(np.isfinite(values)):
+        raise ProblemError(f"q_actuated (--actuated-q) must be finite, got {values.tolist()}")
+    return values
+
+
 def redundant_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None) -> dict:
     """Statics under redundant actuation (m actuators > nv - nc degrees of freedom, e.g. the
     dual-Panda: 14 for 8): the configuration ``q_start`` (default the reference one) put on
@@ -162,8 +176,7 @@ def redundant_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None
         raise ProblemError(f"{mechanism.name}: {m} actuated coordinates for {dof} degrees of "
                            f"freedom over-determine the configuration; give it with --branch Q "
                            f"({nv} values, Pinocchio order) instead of --actuated-q")
-    q0 = (mechanism.reference_configuration() if q_start is None
-          else np.asarray(q_start, float))
+    q0 = _start_configuration(mechanism, q_start, mechanism.reference_configuration())
     q, converged = mechanism.project_to_closure(q0)
     if not converged:
         raise AssemblyError(f"{mechanism.name}: the configuration {np.round(q0, 6).tolist()} "
@@ -199,13 +212,8 @@ def spring_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None) -
     from .assembly import static_equilibrium
 
     dyn = SymbolicDynamics(mechanism)
-    q0 = (mechanism.reference_configuration() if q_start is None
-          else np.asarray(q_start, float))
-    act = mechanism.actuated_indices()
-    q_act = q0[act] if q_actuated is None else np.asarray(q_actuated, float)
-    if q_act.shape != (len(act),):
-        raise AssemblyError(f"--actuated-q needs {len(act)} values (joints "
-                            f"{', '.join(mechanism.actuated_joints)}), got {q_act.size}")
+    q0 = _start_configuration(mechanism, q_start, mechanism.reference_configuration())
+    q_act = _actuated_values(mechanism, q_actuated, q0[mechanism.actuated_indices()])
     rep = static_equilibrium(dyn, q_act, q0)
     jac = mechanism.closure_jacobian(rep.q)
     rank = int(np.linalg.matrix_rank(jac, tol=1e-9 * max(np.abs(jac).max(), 1e-300))) \

@@ -9,13 +9,14 @@ import math
 import numpy as np
 import pytest
 
-from fivebar_pin.errors import AssemblyError, ModelError, ProblemError, ResultFileError
+from fivebar_pin.errors import ModelError, ProblemError, ResultFileError
 from fivebar_pin.examples import load_fivebar
 from fivebar_pin.mechanism import Mechanism
 from fivebar_pin.ocp.transcription import TranscriptionSettings
 from fivebar_pin.planner import plan_switch
 from fivebar_pin.result import TrajectoryResult
 from fivebar_pin.statics import generic_statics_report
+import mjcf_models as mm
 from test_cli import REPO
 from conftest import example1_problem
 
@@ -65,13 +66,30 @@ def test_a_model_path_must_be_a_path():
     (dict(q_actuated=[math.nan]), ProblemError, "must be finite"),
     (dict(q_actuated=[math.inf]), ProblemError, "must be finite"),
     (dict(q_actuated=["a"]), ProblemError, "must be numbers"),
-    (dict(q_actuated=[[1.0, 2.0]]), AssemblyError, "shape (1, 2)"),
+    (dict(q_actuated=[[1.0, 2.0]]), ProblemError, "shape (1, 2)"),
     (dict(q_start=[0.0]), ProblemError, "q_start (--branch) must be 3 numbers"),
     (dict(end_effector=3), ProblemError, "end_effector (--end-effector) must be a frame name"),
 ])
 def test_statics_inputs_are_checked(kwargs, error, says):
     mech = Mechanism.from_file(FOURBAR)
     with pytest.raises(error) as exc:
+        generic_statics_report(mech, **kwargs)
+    assert says in str(exc.value)
+
+
+@pytest.mark.parametrize("kwargs,says", [
+    (dict(q_actuated=["a"]), "q_actuated (--actuated-q) must be numbers"),
+    (dict(q_actuated=[math.nan]), "q_actuated (--actuated-q) must be finite"),
+    (dict(q_actuated=[0.1, 0.2]), "--actuated-q needs 1 values (joints crank), got 2"),
+    (dict(q_start=[0.0]), "q_start (--branch) must be 5 numbers"),
+    (dict(q_start=[math.nan] * 5), "q_start (--branch) must be finite"),
+])
+def test_spring_statics_inputs_are_checked(tmp_path, kwargs, says):
+    """The spring path had passed these to numpy and LAPACK: ValueError, IndexError, or
+    LinAlgError ("SVD did not converge") after LAPACK's DLASCL messages on stderr."""
+    mech = Mechanism.from_file(mm.rod(tmp_path))
+    assert mech.passive.has_springs
+    with pytest.raises(ProblemError) as exc:
         generic_statics_report(mech, **kwargs)
     assert says in str(exc.value)
 
