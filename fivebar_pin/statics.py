@@ -73,15 +73,16 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
     if end_effector is not None:  # every path checks the frame before it reports
         _check_frame(mechanism, end_effector)
     if getattr(mechanism, "passive", None) is not None and mechanism.passive.has_springs:
-        return _without_output_test(spring_statics_report(mechanism, q_actuated, q_start),
-                                    end_effector, "for a mechanism with springs")
+        return _with_limits(mechanism, _without_output_test(
+            spring_statics_report(mechanism, q_actuated, q_start), end_effector,
+            "for a mechanism with springs"))
     from .ocp.redundancy import is_redundant
 
     if is_redundant(mechanism):
-        return _without_output_test(
+        return _with_limits(mechanism, _without_output_test(
             redundant_statics_report(mechanism, q_actuated, q_start), end_effector,
             f"under redundant actuation, {mechanism.n_actuated} actuators for "
-            f"{mechanism.nv - mechanism.n_constraints} degrees of freedom")
+            f"{mechanism.nv - mechanism.n_constraints} degrees of freedom"))
     dyn = SymbolicDynamics(mechanism)
     asm = Assembler(dyn)
     q0 = _start_configuration(mechanism, q_start, mechanism.neutral())
@@ -126,6 +127,28 @@ def generic_statics_report(mechanism: Mechanism, q_actuated=None, q_start=None,
     if end_effector is not None:
         report.update(_output_singularity(mechanism, q, asm, end_effector))
     report.update(_mode_report(mechanism, q, end_effector, own))
+    return _with_limits(mechanism, report)
+
+
+def _with_limits(mechanism: Mechanism, report: dict) -> dict:
+    """``report`` with ``limit_violations``: the model file's position limits that its
+    configuration ``q`` breaks and the effort limits that its holding torques ``tau`` exceed
+    (:mod:`.ocp.limits`, the tolerance :func:`~.ocp.limits.outside_limits` of a planned
+    trajectory), one sentence each; empty when none is broken. A report, not a refusal: the
+    torques a pose needs are what sizes a motor."""
+    from .ocp.limits import JointLimits, outside_limits
+
+    limits = JointLimits.from_mechanism(mechanism)
+    q = np.asarray(report["q"], float)
+    out = [f"{m} (the model file's <limit> or range)" for m in
+           limits.state_violations(np.r_[q, np.zeros_like(q)], "the configuration")]
+    if report.get("tau") is not None:
+        tau = np.asarray(report["tau"], float)
+        for i in np.flatnonzero(outside_limits(tau, -limits.tau_max, limits.tau_max)):
+            out.append(f"the holding torque of {limits.actuated_joints[i]}, {tau[i]:.6g}, is "
+                       f"{abs(tau[i]) / limits.tau_max[i]:.3g} times its effort limit "
+                       f"{limits.tau_max[i]:.6g} (the model file's)")
+    report["limit_violations"] = out
     return report
 
 
@@ -320,6 +343,7 @@ def format_statics(report: dict) -> str:
                 + f"; assembly mode {report['assembly_mode']:+d} "
                   f"({report['input_measure']:+.3f}); {report['output_frame']} at "
                   f"{np.round(report['task_coordinates'], 5).tolist()}")
+        lines += [f"LIMIT: {v}" for v in report.get("limit_violations", ())]
         return "\n".join(lines)
     lines = [f"{'configuration':14s} {'q_paper [rad]':34s} {'moved [rad]':>11s} "
              f"{'tau [Nm]':>18s} {'P_J [W]':>8s} {'E [J]':>8s}  modes (input, output)"]

@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -123,3 +124,40 @@ def test_paper_table_says_when_the_dynamics_are_not_the_papers(capsys):
     assert "not the paper's dynamics, so its figures are not comparable: gravity" in out
     code, out, _ = run(capsys, "statics")
     assert code == 0 and "W_IF: example 1 0.0499 J" in out and "not the paper's" not in out
+
+
+FOURBAR = Path(__file__).resolve().parents[1] / "models" / "fourbar.urdf"
+
+
+def _fourbar_with_limits(tmp_path, crank: str) -> Path:
+    """models/fourbar.urdf with the crank's <limit> replaced by ``crank``."""
+    text = FOURBAR.read_text()
+    old = '<limit lower="-1e3" upper="1e3" effort="10" velocity="100"/>'
+    assert text.count(old) == 3
+    path = tmp_path / "fourbar_limits.urdf"
+    path.write_text(text.replace(old, crank, 1))  # the first one is the crank's
+    return path
+
+
+def test_statics_names_the_limits_its_pose_and_torques_break(tmp_path, capsys):
+    """The audit: a crank whose effort limit is 0.001 N m printed a holding torque of
+    -0.01312 N m, and a <limit> without lower/upper (URDF's range [0, 0]) a configuration
+    outside it, both without a word. Statics still reports the numbers (they size a motor),
+    and names each limit it breaks; the ratio is computed from the printed torque."""
+    weak = _fourbar_with_limits(tmp_path, '<limit lower="-1e3" upper="1e3" effort="0.001" '
+                                          'velocity="100"/>')
+    code, out, err = run(capsys, "statics", "--urdf", weak, "--actuated-q", "1.0", "--json")
+    report = json.loads(out)
+    assert code == 0
+    tau = report["tau"][0]
+    assert report["limit_violations"] == [
+        f"the holding torque of crank, {tau:.6g}, is {abs(tau) / 0.001:.3g} times its effort "
+        "limit 0.001 (the model file's)"]
+    assert abs(tau) > 0.01  # measured -0.01312 N m
+    locked = _fourbar_with_limits(tmp_path, '<limit effort="10" velocity="100"/>')
+    code, out, err = run(capsys, "statics", "--urdf", locked, "--actuated-q", "1.0")
+    assert code == 0
+    assert ("LIMIT: the configuration: joint crank at 1 is outside its position limits [0, 0] "
+            "(the model file's <limit> or range)") in out
+    code, out, err = run(capsys, "statics", "--urdf", FOURBAR, "--actuated-q", "1.0", "--json")
+    assert code == 0 and json.loads(out)["limit_violations"] == []
