@@ -356,3 +356,41 @@ def test_crossing_values_of_no_configuration_are_empty():
     mech = Mechanism.from_urdf(REPO / "models" / "delta.urdf")
     values = mode_kinematics(mech).crossing_values(np.zeros((0, mech.nv)))
     assert values and all(v.shape == (0,) for v in values.values())
+
+
+def test_the_closed_forms_move_legs_and_find_singular_poses_like_the_generic_ones(five):
+    """The task-space guess and the mode-region figure call ``newton_leg`` and
+    ``leg_singular_configuration`` of whatever mode kinematics the mechanism has; the paper's
+    five-bar's (closed forms) had neither (the audit: every multi-start of 10 or more starts
+    lost its "taskspace" start to "AttributeError: 'FiveBarModes' object has no attribute
+    '_newton_leg'"). They now come from the generic modes on the same legs. Tolerances: the
+    task point and the closure 1e-12 (measured ~1e-15), the leg measure at the singular pose
+    1e-9 (measured ~2e-16)."""
+    five, _, mk = five
+    assert isinstance(mk, FiveBarModes)
+    q = mk.default_start()
+    x = mk.task_coordinates(q)
+    target = x + np.array([1e-3, -5e-4])  # [m]
+    q1 = mk.newton_leg(1, mk.newton_leg(0, q, target), target)
+    np.testing.assert_allclose(mk.task_coordinates(q1), target, atol=1e-12)
+    assert np.max(np.abs(five.closure_residual(q1))) < 1e-12
+    assert mk.labels(q1) == mk.labels(q)  # Newton from q keeps every branch
+    for leg in (0, 1):
+        qs = mk.leg_singular_configuration(x, leg, q)
+        assert qs is not None and abs(mk.leg_measures(qs)[leg]) < 1e-9
+        assert np.max(np.abs(five.closure_residual(qs))) < 1e-12
+
+
+def test_the_taskspace_guess_of_the_paper_fivebar_fails_with_its_reasons(five):
+    """Example 1 changes both legs' working modes, (+1, -1) -> (-1, +1). None of the
+    task-space family's paths assembles there (measured: B0DF cannot follow the path after
+    the first via point, or A0CP's singular pose near the line is in other modes): an
+    AssemblyError listing each path's reason. It had been an AttributeError, a bug that the
+    multi-start recorded as a failed start."""
+    from conftest import example1_problem
+    from fivebar_pin.ocp.transcription import TranscriptionSettings
+    from fivebar_pin.planner import plan_switch
+
+    with pytest.raises(AssemblyError, match="no task-space path assembles") as exc:
+        plan_switch(example1_problem(five[0]), TranscriptionSettings(N=20), "taskspace", quiet=True)
+    assert "B0DF" in str(exc.value) and "A0CP" in str(exc.value)

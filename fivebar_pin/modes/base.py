@@ -161,10 +161,40 @@ class ModeKinematics(ABC):
             AssemblyError: no such configuration (the reason says which leg fails).
         """
 
+    def newton_leg(self, k: int, q: np.ndarray, x, tol: float = 1e-13,
+                   max_iter: int = 60) -> np.ndarray | None:
+        """``q`` with leg k's joints moved by Newton from ``q`` (every other joint held, so
+        the leg keeps its branch) until the leg's end reaches its target: the task
+        coordinates ``x`` for the first leg, the platform's loop point for the others; None
+        if Newton does not converge to ``tol`` [m, rad] in ``max_iter`` steps. Default: the
+        generic modes' (from Pinocchio's Jacobians) on the same leg (:meth:`_generic_leg`)."""
+        generic, j = self._generic_leg(k)
+        return generic.newton_leg(j, q, x, tol, max_iter)
+
     def leg_singular_configuration(self, x, leg: int, q_ref: np.ndarray) -> np.ndarray | None:
         """A configuration with task coordinates x where ``leg`` is at its serial singularity
-        (stretched or folded), None if there is none near. Default: None."""
-        return None
+        (stretched or folded), None if there is none near. Default: the generic modes' on the
+        same leg (:meth:`_generic_leg`; a leg's serial singularity does not depend on how its
+        measure is written)."""
+        generic, j = self._generic_leg(leg)
+        return generic.leg_singular_configuration(x, j, q_ref)
+
+    def _generic_leg(self, k: int):
+        """(the generic mode kinematics of this mechanism and output frame, the index of leg
+        k's joints among its legs), built once; AssemblyError if it has no such leg."""
+        from ..errors import AssemblyError
+        from .generic import GenericModes
+
+        generic = self.__dict__.get("_generic_modes")
+        if generic is None:
+            generic = GenericModes(self.mechanism, getattr(self, "end_effector", None))
+            self.__dict__["_generic_modes"] = generic
+        want = set(self.legs[k].joints)
+        for j, leg in enumerate(generic.legs):
+            if set(leg.joints) == want:
+                return generic, j
+        raise AssemblyError(f"{self.legs[k].name}: no leg of the generic mode kinematics has "
+                            f"its joints ({generic.no_legs_reason or 'the legs differ'})")
 
     # ------------------------------------------------------------------ coordinates
     def user_configuration(self, values) -> tuple[np.ndarray, dict]:

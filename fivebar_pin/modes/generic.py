@@ -466,8 +466,10 @@ class GenericModes(ModeKinematics):
         d = end[2]
         return d.T @ (p_leg - p_pf), (d.T @ j_leg)[:, list(leg.joints)]
 
-    def _newton_leg(self, k, q0, x, tol, max_iter=60, max_step=0.5):
-        q = np.array(q0, float)
+    def newton_leg(self, k: int, q: np.ndarray, x, tol: float = 1e-13, max_iter: int = 60,
+                   max_step: float = 0.5) -> np.ndarray | None:
+        """As :meth:`ModeKinematics.newton_leg`; steps capped at ``max_step`` [rad or m]."""
+        q = np.array(q, float)
         cols = list(self._legs[k].joints)
         for _ in range(max_iter):
             r, jac = self._leg_residual(k, q, x)
@@ -529,7 +531,7 @@ class GenericModes(ModeKinematics):
             seeds.append(s)
         sols: list[np.ndarray] = []
         for s in seeds:
-            q = self._newton_leg(k, s, x, tol)
+            q = self.newton_leg(k, s, x, tol)
             if q is None:
                 continue
             q = self._wrap_leg(k, q, q_ref)

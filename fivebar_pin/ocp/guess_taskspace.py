@@ -123,7 +123,7 @@ class _PathBuilder:
                 q_seed[cols] = 2 * q[cols] - self._prev[cols]  # through the singular pose
             q_new = q_seed.copy()
             for k in range(len(mk.legs)):
-                sol = mk._newton_leg(k, q_new, x, 1e-13)
+                sol = mk.newton_leg(k, q_new, x, 1e-13)
                 if sol is None:
                     raise AssemblyError(f"{mk.legs[k].name} cannot follow the path at "
                                         f"{np.round(x, 4).tolist()}")
@@ -165,7 +165,7 @@ class _PathBuilder:
         seed), else the multi-seed inverse kinematics, else q_ref itself."""
         q = q_ref.copy()
         for k in range(len(self.mk.legs)):
-            q = self.mk._newton_leg(k, q, target, 1e-13)
+            q = self.mk.newton_leg(k, q, target, 1e-13)
             if q is None:
                 break
         if q is not None and self.mk.working_modes(q) == tuple(modes):

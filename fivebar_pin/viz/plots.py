@@ -202,7 +202,7 @@ def mode_region_masks(mk, q_ref: np.ndarray, axes: tuple[int, int], grid_a: np.n
         x[axes[0]], x[axes[1]] = grid_a[i], grid_b[j]
         q = seed
         for k in range(len(mk.legs)):
-            q = mk._newton_leg(k, q, x, 1e-12, max_iter=25)
+            q = mk.newton_leg(k, q, x, 1e-12, max_iter=25)
             if q is None:
                 return None
         if mk.working_modes(q) != modes:
