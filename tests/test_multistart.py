@@ -242,8 +242,34 @@ def test_cli_switch_with_two_starts(tmp_path, winding):
     s = json.loads(proc.stdout)
     assert [st["label"] for st in s["multistart"]["starts"]] == ["auto", "auto@A0-2pi"]
     assert s["winding"]["choice"] == winding
-    assert s["winding"]["goal_shift_rad"][0] == pytest.approx(2 * np.pi)
+    assert s["winding"]["choice_shift_rad"][0] == pytest.approx(2 * np.pi)
+    # the goal planned against the goal given: the choice's turn plus the kept start's own
+    # (the audit: a kept "auto@A0+2pi" had been reported with a zero shift)
+    own = -2 * np.pi if s["multistart"]["best"] == "auto@A0-2pi" else 0.0
+    assert s["winding"]["goal_shift_rad"][0] == pytest.approx(2 * np.pi + own, abs=1e-12)
+    assert s["winding"]["start_winding"] == s["multistart"]["winding"]
     assert (proc.returncode == 0) == s["accepted"]
+
+
+def test_when_no_start_is_accepted_the_least_infeasible_is_kept(fivebar, capsys):
+    """max_iter = 0: every start stops at its guess. The least Joule energy had picked the
+    most infeasible one (the audit: Case II's zero-torque line, 0.0000 J, dynamics residual
+    0.6 N m); the key is now converged first, then fewer rejection reasons, then the energy,
+    and a line says that none was accepted."""
+    from fivebar_pin.batch.multistart import _least_rejected
+
+    result = multistart(_example(fivebar, 1), TranscriptionSettings(N=10), 2,
+                        Engine(workers=1, **THREADS), max_iter=0)
+    ms = result.summary["multistart"]
+    assert ms["none_accepted"] and not result.accepted
+    assert ms["best"] == min(ms["starts"], key=_least_rejected)["label"]
+    assert all(st["solved"] is False and st["rejections"] >= 1 for st in ms["starts"])
+    assert "none of the 2 starts was accepted; kept " + ms["best"] in capsys.readouterr().err
+    ranked = sorted([{"solved": False, "rejections": 1, "joule_energy_J": 0.0},
+                     {"solved": True, "rejections": 2, "joule_energy_J": 5.0},
+                     {"solved": True, "rejections": 1, "joule_energy_J": 9.0},
+                     {"joule_energy_J": 0.1}], key=_least_rejected)
+    assert [r["joule_energy_J"] for r in ranked] == [9.0, 5.0, 0.0, 0.1]
 
 
 def test_refinement_reaches_every_start_and_keys_the_store(fivebar, tmp_path):

@@ -334,9 +334,21 @@ def solve_start(task: StartTask) -> dict:
     s = result.summary
     s["start"] = {k: v for k, v in record.items()}
     return {**record, "status": s["status"], "accepted": bool(result.accepted),
+            "solved": bool(s["solved"]), "rejections": len(result.rejection_reasons),
             "joule_energy_J": finite_or_none(s["joule_energy_J"]),
             "iterations": int(s["iterations"]), "time_s": time.perf_counter() - t0,
             "reason": "; ".join(result.rejection_reasons), "result_npz": result.to_bytes()}
+
+
+def _least_rejected(record: dict) -> tuple:
+    """Sort key of a rejected start's record, the best first: converged (IPOPT's own
+    success) before stopped, then fewer rejection reasons, then less Joule energy. (The
+    least Joule energy alone favoured the most infeasible iterate: a solve stopped at its
+    guess, e.g. Case II's zero-torque line.) Records stored before these fields existed
+    count as stopped, with one reason."""
+    j = record.get("joule_energy_J")
+    return (not record.get("solved", False), record.get("rejections", 1), j is None,
+            j if j is not None else 0.0)
 
 
 # ---------------------------------------------------------------------- the client side
@@ -365,8 +377,10 @@ def multistart(problem, settings, k: int, engine: Engine | None = None,
                time_limit_s: float = DEFAULT_TIME_LIMIT_S, quiet: bool = False,
                fast_step: bool | None = None, options=None, retry_failed: bool = False):
     """Solve the first ``k`` starts of :func:`portfolio` in parallel; the least accepted
-    Joule energy wins (if none is accepted: the least objective among the solved, else the
-    first start), returned as a TrajectoryResult whose summary's ``multistart`` entry lists
+    Joule energy wins (if none is accepted: the least infeasible of those with a result,
+    :func:`_least_rejected`, and the summary's ``multistart.none_accepted`` says so; if no
+    start has a result, ProblemError), returned as a TrajectoryResult whose summary's
+    ``multistart`` entry lists
     every start (label, status, accepted, Joule energy, iterations, time, reason) and the
     store's counts (reused, computed, failed, failed_reused, failed_computed, retried).
 
@@ -419,8 +433,7 @@ def multistart(problem, settings, k: int, engine: Engine | None = None,
     if accepted:
         best = min(accepted, key=lambda r: r["joule_energy_J"])
     elif solved:
-        best = min(solved, key=lambda r: (r.get("joule_energy_J") is None,
-                                          r.get("joule_energy_J") or 0.0))
+        best = min(solved, key=_least_rejected)
     else:
         raise ProblemError("multi-start: no start produced a result: " + "; ".join(
             f"{r.get('label')}: {r.get('reason')}" for r in ordered))
@@ -429,8 +442,15 @@ def multistart(problem, settings, k: int, engine: Engine | None = None,
         "starts": [{k2: v for k2, v in r.items() if k2 not in ("result_npz", "traceback")}
                    for r in ordered],
         "best": best["label"], "winding": best.get("winding") or "as given",
+        "none_accepted": not accepted,
         "K": k, "engine": {"address": engine.address, "workers": engine.workers},
         **stats}
+    if not accepted and not quiet:
+        print(f"multi-start: none of the {len(ordered)} starts was accepted; kept "
+              f"{best['label']}, the least infeasible ("
+              + ("IPOPT converged" if best.get("solved") else f"IPOPT: {best.get('status')}")
+              + f", {best.get('rejections', '?')} rejection reason(s))", file=sys.stderr,
+              flush=True)
     return result
 
 
@@ -462,6 +482,7 @@ def plan_with_starts(problem, settings, guess="auto", options=None, quiet: bool 
         check_instance("engine", engine, Engine, optional=True,
                        what="a fivebar_pin.batch.engine.Engine (or None for local workers)")
     n = problem.mechanism.nv
+    given = np.array(problem.x_goal[:n], float)
     end = None
     if isinstance(guess, TrajectoryResult):
         end = guess.arrays["q"][-1]
@@ -485,7 +506,11 @@ def plan_with_starts(problem, settings, guess="auto", options=None, quiet: bool 
     else:
         result = plan_switch(problem, settings, guess=guess, options=options, quiet=quiet,
                              time_limit_s=time_limit_s)
-    result.summary["winding"] = {"choice": winding, "goal_shift_rad": shift.tolist(),
+    # the goal planned, against the goal given: the --winding choice's turns plus, in a
+    # multi-start, those of the kept start's own winding (e.g. "A0+2pi")
+    planned = np.asarray(result.summary["x_goal"][:n], float)
+    result.summary["winding"] = {"choice": winding, "goal_shift_rad": (planned - given).tolist(),
+                                 "choice_shift_rad": shift.tolist(),
                                  "start_winding": result.summary.get("multistart", {}).get(
                                      "winding", "as given")}
     return result
