@@ -428,11 +428,34 @@ def _format_switch(s: dict, path: Path) -> str:
         "crossings   " + ", ".join(f"{k}: {[round(t, 3) for t in v]} s"
                                    for k, v in s["crossings_s"].items()),
         *_format_limits(s.get("limits")),
+        *_format_starts(s),
         *[f"warning     {w}" for w in s.get("warnings", [])],
         f"result      {path}" + ("" if s["accepted"] else "  (REJECTED: marked so in the file)"),
         f"watch it    fivebar-pin play {path}   (or --html FILE for a page to share)",
     ]
     return "\n".join(lines)
+
+
+def _format_starts(s: dict) -> list[str]:
+    """The goal's winding when it moved, and a multi-start's kept start and counts."""
+    out = []
+    w = s.get("winding") or {}
+    turns = np.round(np.asarray(w.get("goal_shift_rad") or [], float) / (2 * np.pi))
+    if np.any(turns):
+        names = s.get("joint_names") or [str(i) for i in range(len(turns))]
+        out.append("winding     goal " + ", ".join(f"{names[i]} {int(t):+d} turn(s)"
+                                                  for i, t in enumerate(turns) if t)
+                   + f" from the goal given (--winding {w.get('choice')}"
+                   + (f", start {w['start_winding']}" if w.get("start_winding") not in
+                      (None, "as given") else "") + ")")
+    ms = s.get("multistart")
+    if ms:
+        starts = ms.get("starts", [])
+        n_ok = sum(1 for st in starts if st.get("accepted"))
+        out.append(f"starts      kept {ms.get('best')} of {len(starts)} ({n_ok} accepted, "
+                   f"{ms.get('failed', 0)} failed; {ms.get('computed', 0)} computed, "
+                   f"{ms.get('reused', 0)} from the store)")
+    return out
 
 
 def _format_limits(limits: dict | None) -> list[str]:

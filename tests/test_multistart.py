@@ -389,3 +389,21 @@ def test_the_sync_cancel_traceback_of_distributed_is_dropped_and_nothing_else():
     plain = logging.LogRecord("tornado.application", logging.ERROR, __file__, 1, "other", (),
                               None)
     assert _not_sync_cancel_bug(plain)
+
+
+def test_the_text_output_names_the_kept_start_and_the_goals_turns():
+    """The audit: the text output of `switch --starts` never said which start was kept, nor
+    that the goal planned was a turn away from the goal given."""
+    from fivebar_pin.cli import _format_starts
+
+    s = {"joint_names": ["A0", "B0", "C", "D"],
+         "winding": {"choice": "as-given", "goal_shift_rad": [2 * np.pi, 0.0, 0.0, -2 * np.pi],
+                     "start_winding": "A0+2pi"},
+         "multistart": {"best": "auto@A0+2pi", "failed": 1, "computed": 3, "reused": 1,
+                        "starts": [{"accepted": True}, {"accepted": True},
+                                   {"accepted": False}, {"accepted": False}]}}
+    assert _format_starts(s) == [
+        "winding     goal A0 +1 turn(s), D -1 turn(s) from the goal given (--winding as-given, "
+        "start A0+2pi)",
+        "starts      kept auto@A0+2pi of 4 (2 accepted, 1 failed; 3 computed, 1 from the store)"]
+    assert _format_starts({"winding": {"goal_shift_rad": [0.0] * 4}}) == []
