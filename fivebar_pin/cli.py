@@ -330,6 +330,11 @@ def _check_multistart_args(args) -> None:
                            f"{'them' if len(given) > 1 else 'it'}")
     if args.retry_failed and not args.store:
         raise ProblemError("--retry-failed: there is no --store to retry from; give --store DIR")
+    if args.starts > 1 and args.winding == "nearest-guess":
+        raise ProblemError("--winding nearest-guess: the goal's winding nearest a --guess FILE, "
+                           "which --starts does not take (it builds its own guesses, the "
+                           "goal's windings among them); give --winding as-given or "
+                           "nearest-start, or drop --starts")
 
 
 SWITCH_MESH_DEFAULTS = {"N": 100, "Nc": 4, "T": 1.5, "guess": "auto"}

@@ -227,6 +227,10 @@ def test_an_unreachable_input_mode_names_the_point_as_numbers(capsys):
     (["--retry-failed"], "--retry-failed: only a multi-start uses it"),
     (["--store", "STORE", "--workers", "2"], "--store, --workers: only a multi-start uses them"),
     (["--starts", "2", "--retry-failed"], "--retry-failed: there is no --store to retry from"),
+    # the audit: it asked for --guess FILE, which --starts then refused ("drop --guess")
+    (["--starts", "2", "--winding", "nearest-guess"],
+     "--winding nearest-guess: the goal's winding nearest a --guess FILE, which --starts does "
+     "not take"),
 ])
 def test_multistart_options_without_a_multistart_are_refused(capsys, tmp_path, extra, named):
     """The audit: `switch --example 1 --store DIR` (or --workers, --scheduler with no
