@@ -31,8 +31,11 @@ What a replan does (docs/performance.md has the numbers):
    :data:`WARM_START_OPTIONS`). The NLP (element functions, sparsity, IPOPT's functions) is
    built once and reused while the mechanism, horizon, mesh and bounds stay the same: only
    the bounds that fix x_0 and x_N change.
-5. **Fallback.** A warm start that fails is followed by a cold :func:`plan_switch`; the
-   summary's ``replan`` entry says which one the result is.
+5. **Fallback.** A warm start that fails is followed by a cold :func:`plan_switch` of the
+   same goal, in step 1's winding (so a goal far from the previous one is still planned in
+   the previous goal's winding, which can be another, costlier local optimum than the goal
+   as given; ``winding="as-given"`` plans the goal's own angles); the summary's
+   ``replan`` entry says which one the result is and the winding shift.
 
 ``accepted`` is decided by :func:`fivebar_pin.result.acceptance`, as for every result.
 """
