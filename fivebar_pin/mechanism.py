@@ -16,7 +16,9 @@ Conventions (SI throughout):
   revolute 2, prismatic 2 (one translation normal to the axis, one rotation about n), weld 3.
 - A coupling (:class:`CouplingConstraint`, a gear) is a linear row ``c . q`` [rad]:
   q_successor - ratio q_predecessor = 0, holding at q = 0.
-- The closure residual eta stacks the loops (file order), then the couplings.
+- The closure residual eta stacks the loops (file order), then the couplings. Its rows must
+  be independent as functions of q and leave at least one degree of freedom
+  (:meth:`Mechanism._check_closure_structure`, at construction).
 - Gravity [m/s^2] is a world-frame vector. Without an explicit one, the loaders take the
   file's (:func:`fivebar_pin.gravity.default_gravity`, issue 13 item 4): URDF z up (ROS REP
   103), so a spatial mechanism and one planar in a vertical plane get ``(0, 0, -9.81)``; a
@@ -55,6 +57,12 @@ DEFAULT_COINCIDENCE_TOL = 1e-6  # [m], the <loop_constraint> check at q = 0
 _REVOLUTE_AXES = {"JointModelRX": (1, 0, 0), "JointModelRY": (0, 1, 0), "JointModelRZ": (0, 0, 1)}
 _PRISMATIC_AXES = {"JointModelPX": (1, 0, 0), "JointModelPY": (0, 1, 0), "JointModelPZ": (0, 0, 1)}
 _PARALLEL_TOL = 1e-9
+# Mechanism._check_closure_structure: the closure Jacobian's rank, the largest over the home
+# configuration and STRUCTURE_SAMPLES random ones of the open tree (seed STRUCTURE_SEED), with
+# singular values below STRUCTURE_RTOL times max(1, |J|) (J made dimensionless) counted as 0
+STRUCTURE_SAMPLES = 3
+STRUCTURE_SEED = 0
+STRUCTURE_RTOL = 1e-8
 
 
 class InertiaWarning(UserWarning):
@@ -529,6 +537,36 @@ def _build_model(spec: UrdfPlus, path, gravity) -> pin.Model:
     return model
 
 
+def _option_names(reader) -> list[str]:
+    """The keyword options a loader (``Mechanism.from_urdf``, ``from_mjcf``) declares."""
+    import inspect
+
+    return [n for n, p in inspect.signature(reader).parameters.items()
+            if n != "path" and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+
+
+def _refuse_options(path, given: dict, valid: Sequence[str], mjcf: Sequence[str]) -> None:
+    """ModelError for keyword options :meth:`Mechanism.from_urdf` does not take for a URDF
+    file: an option of MJCF files only (``keyframe``), or no option at all (a misspelt
+    keyword such as ``fixd_base``, named with the nearest option), rather than dropping
+    them."""
+    bad = [k for k in given if k not in valid]
+    if not bad:
+        return
+    import difflib
+
+    parts = []
+    for k in bad:
+        if k in mjcf:
+            parts.append(f"{k}: an option of MJCF files only")
+            continue
+        close = difflib.get_close_matches(k, list(valid) + list(mjcf), n=1, cutoff=0.6)
+        parts.append(f"{k}={given[k]!r:.40} is not an option"
+                     + (f" (did you mean {close[0]!r}?)" if close else ""))
+    raise ModelError(f"{path}: {'; '.join(parts)}; the options for a URDF file: "
+                     f"{', '.join(valid)}")
+
+
 def _default_actuated(spec: UrdfPlus, actuated, path) -> list[str]:
     """Named joints, else <transmission> joints, else the joints flagged independent."""
     if actuated:
@@ -610,6 +648,135 @@ class Mechanism:
             b[self._model.joints[self._model.getJointId(j)].idx_v, col] = gears[col]
         self._actuation = b
         self._actuation.setflags(write=False)
+        self._check_closure_structure()
+
+    # ------------------------------------------------------------------ closure structure
+    def _closure_label(self, name: str, kind: str) -> str:
+        """``<loop name="b"> (line 12)`` of a closure as its file declares it, else
+        ``loop "b"``."""
+        records = getattr(self.source, "loops", ()) + getattr(self.source, "couplings", ())
+        for rec in records:
+            if rec.name == name:
+                tag = getattr(rec, "element", "coupling")
+                line = getattr(rec, "line", 0)
+                return f"<{tag} name=\"{name}\">" + (f" (line {line})" if line else "")
+        return f"{kind} \"{name}\""
+
+    def _closure_blocks(self) -> list[tuple[str, slice]]:
+        """(label, rows of eta) per closure, in eta's order: the loops, then the couplings."""
+        blocks, start = [], 0
+        for kind, closures in (("loop", self.loops), ("coupling", self.couplings)):
+            for c in closures:
+                blocks.append((self._closure_label(c.name, kind), slice(start, start + c.dim)))
+                start += c.dim
+        return blocks
+
+    def _structure_jacobians(self) -> list[np.ndarray]:
+        """The dimensionless closure Jacobian (:meth:`closure_scales`) at the home configuration
+        and at ``STRUCTURE_SAMPLES`` seeded random configurations of the open tree (angles
+        uniform in +-pi, prismatic coordinates in +- the mean loop length): where the rows'
+        structure shows, not a singular pose of the closed mechanism."""
+        rows, cols = self.closure_scales()
+        rng = np.random.default_rng(STRUCTURE_SEED)
+        span = cols.copy()  # prismatic: the mean loop length [m]
+        for jid in range(1, self._model.njoints):
+            if joint_axis(self._model.joints[jid]).revolute:
+                span[self._model.joints[jid].idx_v] = np.pi
+        home = self.home_configuration()
+        configurations = [home] + [home + span * rng.uniform(-1.0, 1.0, self.nv)
+                                   for _ in range(STRUCTURE_SAMPLES)]
+        return [rows[:, None] * self.closure_jacobian(q) * cols[None, :] for q in configurations]
+
+    @staticmethod
+    def _structural_rank(jacobians: list[np.ndarray], index: np.ndarray) -> int:
+        """The largest numerical rank of the rows ``index`` over the sampled Jacobians
+        (singular values above ``STRUCTURE_RTOL`` times max(1, the largest of the whole J))."""
+        best = 0
+        for jac in jacobians:
+            if index.size == 0:
+                continue
+            scale = max(1.0, float(np.linalg.norm(jac, 2)))
+            sv = np.linalg.svd(jac[index], compute_uv=False)
+            best = max(best, int(np.sum(sv > STRUCTURE_RTOL * scale)))
+        return best
+
+    def _loop_path_joints(self, lc: LoopConstraint) -> list[str]:
+        """The tree joints between a loop's two links (the joints its rows can depend on)."""
+        s1, s2 = set(self._model.supports[lc.joint1]), set(self._model.supports[lc.joint2])
+        return [self._model.names[j] for j in sorted((s1 ^ s2) - {0})]
+
+    def _check_closure_structure(self) -> None:
+        """Refuse closure rows that are dependent for every configuration of the open tree
+        (a loop declared twice, a loop joint on a tree joint's own axis, rows the others
+        imply), and closures that leave no degree of freedom.
+
+        The rank is the largest over :meth:`_structure_jacobians` (the home configuration and
+        seeded random ones of the open tree), relative tolerance ``STRUCTURE_RTOL``: rows
+        dependent there are dependent as functions of q. A mechanism singular at its reference
+        configuration, or at every assembled one (four_bar.urdf of URDF+, always collinear),
+        keeps loading. Redundant actuation (more actuators than degrees of freedom) is not a
+        closure question and is not checked here.
+        """
+        if not self.loops and not self.couplings:
+            return
+        jacobians = self._structure_jacobians()
+        blocks = self._closure_blocks()
+        closures = list(self.loops) + list(self.couplings)
+
+        def rows(members) -> np.ndarray:
+            return np.concatenate([np.arange(self.n_constraints)[blocks[i][1]] for i in members]
+                                  or [np.zeros(0, int)])
+
+        def dependent(members, k) -> bool:
+            with_k = self._structural_rank(jacobians, rows(list(members) + [k]))
+            return with_k < self._structural_rank(jacobians, rows(members)) + closures[k].dim
+
+        kept: list[int] = []
+        for k, (label, _rows) in enumerate(blocks):
+            if not dependent(kept, k):
+                kept.append(k)
+                continue
+            involved = list(kept)
+            for i in list(involved):  # a minimal set of earlier closures that implies k's rows
+                if dependent([j for j in involved if j != i], k):
+                    involved.remove(i)
+            dim = closures[k].dim
+            alone = self._structural_rank(jacobians, rows([k]))
+            rtol = np.format_float_scientific(STRUCTURE_RTOL, trim="-", exp_digits=1)
+            tested = (f"(the closure Jacobian's rank at the file's configuration and "
+                      f"{STRUCTURE_SAMPLES} random configurations of the open tree, relative "
+                      f"tolerance {rtol})")
+            if involved:
+                others = ", ".join(blocks[i][0] for i in involved)
+                total = dim + sum(closures[i].dim for i in involved)
+                rank = self._structural_rank(jacobians, rows(involved + [k]))
+                raise ModelError(
+                    f"{self.name}: {label}: its {dim} closure row{'s are' if dim > 1 else ' is'} "
+                    f"not independent of those of {others}: together they remove {rank} "
+                    f"motions, not {total} {tested}; the closure is declared twice or implied "
+                    f"by the others: remove it (dependent rows leave the constraint forces "
+                    f"undetermined and the degrees of freedom miscounted)")
+            path = self._loop_path_joints(closures[k]) if k < len(self.loops) else []
+            joints = ", ".join(f"\"{j}\"" for j in path) or "none"
+            if alone == 0:
+                why = (f"its rows stay 0 under every motion of the tree joints between its "
+                       f"links ({joints}): the loop joint repeats a tree joint (same point and "
+                       f"axis) and removes no motion")
+            else:
+                why = (f"they remove only {alone} motion{'s' if alone > 1 else ''} of the tree "
+                       f"joints between its links ({joints})")
+            raise ModelError(f"{self.name}: {label}: its {dim} closure rows are not "
+                             f"independent {tested}: {why}; remove the loop or correct its "
+                             f"frames")
+        dof = self.nv - self.n_constraints
+        if dof <= 0:
+            listed = ", ".join(f"{label}: {closures[i].dim}" for i, (label, _) in
+                               enumerate(blocks))
+            raise ModelError(
+                f"{self.name}: {dof} degrees of freedom: {self.nv} joint coordinates and "
+                f"{self.n_constraints} independent closure rows ({listed}); the closures "
+                f"leave nothing free to move (a rigid structure, e.g. a weld loop on a "
+                f"four-bar): a mechanism to plan needs at least one")
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -632,7 +799,9 @@ class Mechanism:
     def from_mjcf(cls, path: str | Path, actuated: Sequence[str] | None = None,
                   gravity: Sequence[float] | None = None, keyframe: str | int | None = None,
                   fixed_base: bool = False, lock: Sequence[str] = (),
-                  ignore: Sequence[str] = (), **_unused) -> "Mechanism":
+                  ignore: Sequence[str] = (), strict_inertia: bool = False,
+                  q_check: np.ndarray | None = None, coincidence_tol: float | None = None,
+                  **unknown) -> "Mechanism":
         """Load an MJCF file (:mod:`fivebar_pin.formats.mjcf`): ``<connect>`` point loops,
         ``<weld>`` loops, ``<motor>`` actuators with gears, limits, springs, damping,
         armature, keyframes; ball joints as three revolute joints
@@ -650,12 +819,33 @@ class Mechanism:
             lock: joints fixed at their reference value (e.g. idle spins,
                 :attr:`idle_joints`).
             ignore: elements to drop knowingly (:func:`~fivebar_pin.formats.mjcf.read_mjcf`).
+            strict_inertia: accepted as by :meth:`from_urdf`; an MJCF file's inertias are
+                always checked as MuJoCo checks them (principal moments that violate the
+                triangle inequality, or a body with joints and no mass or inertia, are
+                refused, as MuJoCo refuses them), so it changes nothing.
+            q_check, coincidence_tol: as by :meth:`from_urdf`: given either, every closure
+                is checked at ``q_check`` (default q = 0) against ``coincidence_tol`` [m]
+                (default 1e-6 m).
 
         Raises:
-            ModelError: naming the file, the line, the element and the value.
+            ModelError: naming the file, the line, the element and the value; also for a
+                keyword argument that is not one of these (named, e.g. a misspelt
+                ``fixd_base``).
         """
         from .formats.mjcf import build_mjcf_model, read_mjcf
 
+        if unknown:
+            import difflib
+
+            known = ("actuated", "gravity", "keyframe", "fixed_base", "lock", "ignore",
+                     "strict_inertia", "q_check", "coincidence_tol")
+            names = []
+            for key in sorted(unknown):
+                close = difflib.get_close_matches(key, known, n=1)
+                names.append(key + (f" (did you mean {close[0]}?)" if close else ""))
+            raise ModelError(f"{path}: {', '.join(names)}: not an option of an MJCF file "
+                             f"(options: {', '.join(known)})")
+        del strict_inertia  # always strict (above)
         spec = read_mjcf(path, ignore=ignore)
         _warn_ignored(path, spec.ignored)
         built = build_mjcf_model(spec, fixed_base=fixed_base, keyframe=keyframe)
@@ -687,6 +877,8 @@ class Mechanism:
                 raise ModelError(f"{path}: {exc}") from None
 
         mech = make(model, passive, np.array(built.q_home))
+        if q_check is not None or coincidence_tol is not None:
+            mech._check_closed(spec, q_check, coincidence_tol)
         return mech._locked(lock, make, path)._with_gravity_reason(choice.reason)
 
     @classmethod
@@ -733,14 +925,21 @@ class Mechanism:
 
         Raises:
             ModelError: naming the file, the line, the element and the value, also when the
-                loops cannot be closed from q = 0.
+                loops cannot be closed from q = 0, when closure rows are dependent at every
+                configuration of the open tree (a loop declared twice, a loop joint on a tree
+                joint's axis) or leave 0 or fewer degrees of freedom, when a planar loop's
+                dropped out-of-plane rows are not 0 (:meth:`_check_out_of_plane`), and for a
+                keyword argument that is no option of a URDF file (``keyframe``, or a
+                misspelt one).
         """
-        if _root_tag(path) == "mujoco":
+        if _root_tag(path) == "mujoco":  # from_mjcf refuses what it does not take
             return cls.from_mjcf(path, actuated=actuated, ignore=ignore, fixed_base=fixed_base,
-                                 lock=lock, gravity=gravity, **mjcf_options)
+                                 lock=lock, gravity=gravity, strict_inertia=strict_inertia,
+                                 q_check=q_check, coincidence_tol=coincidence_tol,
+                                 **mjcf_options)
         if mjcf_options:
-            raise ModelError(f"{path}: {', '.join(sorted(mjcf_options))}: options of MJCF "
-                             "files only")
+            _refuse_options(path, mjcf_options, _option_names(cls.from_urdf),
+                            _option_names(cls.from_mjcf))
         spec = read_urdfplus(path, ignore=ignore, strict_inertia=strict_inertia,
                              fixed_base=fixed_base)
         _warn_ignored(path, spec.ignored)
@@ -773,6 +972,7 @@ class Mechanism:
         mech = make(model, passive, None)
         _warn_inertia(spec, mech.is_planar)
         mech._check_closed(spec, q_check, coincidence_tol)
+        mech._check_out_of_plane(spec, coincidence_tol)
         return mech._locked(lock, make, path)._with_gravity_reason(choice.reason)
 
     def _with_gravity_reason(self, reason: str) -> "Mechanism":
@@ -842,6 +1042,54 @@ class Mechanism:
             if (gap := abs(float(cs.coefficients @ q))) > tol:
                 raise ModelError(f"{_spec_where(spec, cs.name)}: its residual is {gap:.6g} rad "
                                  f"{at}")
+
+    def _check_out_of_plane(self, spec: UrdfPlus, coincidence_tol) -> None:
+        """Refuse a planar mechanism's loop whose dropped rows are not 0.
+
+        A planar mechanism keeps only the in-plane rows of a loop (:func:`loop_rows`); the
+        others, the gap between the two frames along the plane normal [m] and, for a revolute,
+        prismatic or fixed loop, the tilt of the successor's frame out of the plane [1, the
+        sine of the angle], are the same at every configuration, so a nonzero one is a wrong
+        file (a <loop_constraint> gap is refused the same way by :meth:`_check_closed`).
+        Checked at the reference configuration, tolerance ``coincidence_tol`` (default
+        1e-6; ``math.inf`` accepts any).
+        """
+        normal = self._plane_normal
+        if normal is None or not self.loops:
+            return
+        tol = DEFAULT_COINCIDENCE_TOL if coincidence_tol is None else float(coincidence_tol)
+        try:
+            q = self.reference_configuration()
+        except ModelError:
+            return  # not assembled: _locked says so, naming the file
+        pin.forwardKinematics(self._model, self._data, q)
+        axes = {lc.name: lc.axis for lc in spec.loops}
+        at = (f"at the reference configuration q = {np.array2string(q, precision=4)}, "
+              f"tolerance {tol:g}")
+        plane = f"of this planar mechanism (normal {np.round(normal, 6).tolist()})"
+        for lc in self.loops:
+            r1, p1 = self._frame_pose(lc.joint1, lc.placement1)
+            r2, p2 = self._frame_pose(lc.joint2, lc.placement2)
+            gap = float(normal @ (p1 - p2))
+            if abs(gap) > tol:
+                raise ModelError(
+                    f"{_spec_where(spec, lc.name)}: its two points are {abs(gap):.6g} m apart "
+                    f"along the normal {plane}, {at} m: the planar closure keeps only the "
+                    f"in-plane rows, so this gap would be ignored; correct the origins (the "
+                    f"points must coincide)")
+            if lc.loop_type is LoopType.POINT:
+                continue
+            spatial = loop_rows(lc.loop_type, axes.get(lc.name, (1.0, 0.0, 0.0)), None, r1)
+            tilt = float(np.linalg.norm(loop_residual(
+                LoopRows(np.zeros((3, 0)), rotation=spatial.rotation), r1, p1, r2, p2)))
+            if tilt > tol:
+                what = ("axis" if lc.loop_type is LoopType.REVOLUTE else "frame")
+                raise ModelError(
+                    f"{_spec_where(spec, lc.name)}: the successor's loop {what} is tilted out "
+                    f"of the plane {plane} relative to the predecessor's (rotation residual "
+                    f"{tilt:.6g}, the sine of the angle), {at}: the planar closure keeps only "
+                    f"the rotation about the normal, so the tilt would be ignored; correct the "
+                    f"rpy of the <origin>s")
 
     # ------------------------------------------------------------------ properties
     @property

@@ -63,3 +63,27 @@ def rod(tmp_path: Path, old: str = "", new: str = "", name: str = "rod") -> Path
         assert old in text, old
         text = text.replace(old, new, 1)
     return write(tmp_path, name, text)
+
+
+# A pendulum: one hinge about y at the origin, gravity -z (MuJoCo's default), the body's
+# geoms, inertials and the <default> block given by the test. At q = 0 its generalized
+# gravity is -9.81 * sum(m x) and its mass matrix the moment of inertia about the y axis.
+PENDULUM = """<mujoco model="pendulum">
+  <compiler angle="degree"{compiler}/>
+  <default>{defaults}</default>
+  <worldbody>
+    <body name="arm"{body}>
+      <joint name="hinge" axis="0 1 0"{joint}/>
+      {inside}
+    </body>{more}
+  </worldbody>
+  <actuator><motor joint="hinge"/></actuator>
+</mujoco>
+"""
+
+
+def pendulum(tmp_path: Path, name: str, inside: str, defaults: str = "", body: str = "",
+             joint: str = "", compiler: str = "", more: str = "") -> Path:
+    """The pendulum (PENDULUM) with the given pieces, written to ``tmp_path / name.xml``."""
+    return write(tmp_path, name, PENDULUM.format(inside=inside, defaults=defaults, body=body,
+                                                 joint=joint, compiler=compiler, more=more))

@@ -137,13 +137,13 @@ def test_other_errors_name_the_element(tmp_path):
         (('range="-3 3"', 'range="3 -3"'), "lower > upper"),
         (('damping="0.02"', 'damping="nan"'), "not a finite number"),
         (('0.05"/>\n  </keyframe>', '"/>\n  </keyframe>'), "qpos has 5 numbers"),
-        (('<inertial pos="0 -0.1 0" mass="0.4" diaginertia="0.002 0.001 0.002"/>', ''), None),
+        # inertia from the rocker's geom, which has mass="0": MuJoCo refuses a moving body
+        # without mass ("mass and inertia of moving bodies must be larger than mjMINVAL")
+        (('<inertial pos="0 -0.1 0" mass="0.4" diaginertia="0.002 0.001 0.002"/>', ''),
+         'body "rocker" has joints but mass 0 kg'),
     ]
     for k, ((old, new), match) in enumerate(cases):
         path = mm.rod(tmp_path, old, new, f"case{k}")
-        if match is None:  # inertia from the primitive geom: loads
-            Mechanism.from_file(path)
-            continue
         with pytest.raises(ModelError, match=match) as exc:
             Mechanism.from_file(path)
         assert str(path) in str(exc.value) and ", line " in str(exc.value)

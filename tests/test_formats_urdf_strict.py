@@ -103,6 +103,36 @@ def test_coupling_ratio_zero_is_refused(tmp_path):
            "value='0': a ratio of 0 transmits nothing" in msg
 
 
+@pytest.mark.parametrize("old, new, message", [
+    # the audit's cheetah_knee_typo.urdf: the knee gear's predecessor "shank" written "thigh"
+    ('<predecessor link="shank"/>', '<predecessor link="thigh"/>',
+     '<coupling name="knee_transmission">: the predecessor "thigh" is an ancestor of the '
+     'successor "knee_rotor" (tree path thigh -> thigh_to_knee_rotor_j -> knee_rotor): '),
+    ('<successor link="hip_rotor"/>', '<successor link="abduct"/>',
+     '<coupling name="hip_transmission">: the successor "abduct" is an ancestor of the '
+     'predecessor "thigh" (tree path abduct -> abduct_to_thigh_j -> thigh): '),
+])
+def test_coupling_between_a_link_and_its_ancestor_is_refused(tmp_path, old, new, message):
+    """A coupling gears the joints from the two links' nearest common ancestor down to each
+    link; with one link above the other that side has no joint, and the row held the other
+    side's joint at 0 (every configuration then an input singularity), as the refused ratio 0
+    does. The URDF+ reference parser has no branch on that side either."""
+    path = mutated(tmp_path, shared("published/mini_cheetah_leg.urdf"), old, new)
+    msg = refusal(path)
+    assert msg.startswith(f"{path}, line {line_of(path, message.split('>')[0])}: {message}"), msg
+    knee = "knee" in message
+    locked = "thigh_to_knee_rotor_j" if knee else "abduct_to_thigh_j"
+    assert f'would lock joint "{locked}" at 0, as a ratio of 0 would' in msg
+    # the link the typo meant is named
+    assert ('below "thigh", "shank"' if knee else 'below "abduct", "hip_rotor"') in msg
+
+
+def test_the_published_couplings_still_load():
+    spec = read_urdfplus(shared("published/mini_cheetah_leg.urdf"))
+    assert [(c.predecessor_link, c.successor_link) for c in spec.couplings] == [
+        ("abduct", "abduct_rotor"), ("thigh", "hip_rotor"), ("shank", "knee_rotor")]
+
+
 # ---------------------------------------------------------------------- 4. allow-list
 BALL = ('<drake:ball_constraint><drake:ball_constraint_body_A name="link2"{extra}/>'
         '<drake:ball_constraint_p_AP value="0.2 0.2 0"/>'
@@ -258,3 +288,19 @@ def test_statics_refuses_with_exit_2_and_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1, err
     assert str(path) in err[0] and "damping='-5' must be >= 0" in err[0]
+
+
+def test_statics_refuses_a_redundant_closure_with_exit_2(tmp_path, capsys):
+    """The audit's fourbar_dup.urdf: models/fourbar.urdf with loop_B declared twice had exited
+    0 with "1 actuators for -1 degrees of freedom"; now exit 2, one line, the file and both
+    loops named."""
+    text = FOURBAR.read_text()
+    start = text.index("<loop_constraint")
+    block = text[start:text.index("</loop_constraint>") + len("</loop_constraint>")]
+    path = mutated(tmp_path, FOURBAR, "</robot>",
+                   block.replace('name="loop_B"', 'name="loop_B2"') + "</robot>")
+    code = main(["statics", "--urdf", str(path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert str(path) in err[0] and '<loop_constraint name="loop_B2">' in err[0]
+    assert 'not independent of those of <loop_constraint name="loop_B">' in err[0]

@@ -3,6 +3,8 @@ value; the real URDF+ files and the paper's five-bar loaded with the right struc
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -278,3 +280,148 @@ def test_other_indices_is_the_sorted_complement(n, indices):
     got = other_indices(n, indices)
     np.testing.assert_array_equal(got, np.setdiff1d(np.arange(n), indices))
     assert got.dtype.kind == "i"
+
+
+# ---------------------------------------------------------------------- closure structure
+# Mechanism._check_closure_structure: the closure Jacobian's rank is the largest over the
+# file's configuration and 3 seeded random configurations of the open tree, singular values
+# below 1e-8 x max(1, |J|) (J dimensionless) counted as 0. The refused files below have
+# singular values of 0 to 1e-16 there; every shipped model has its smallest one >= 0.19
+# (test_shipped_closures_are_independent_with_a_wide_margin).
+SECOND_LOOP = ('<loop_constraint name="loop2"><parent link="link2"/><parent_origin xyz="0.2 0.2 0"/>'
+               '<child link="link3"/><child_origin xyz="0 0.2 0"/></loop_constraint>')
+ON_J2 = ('<loop name="on_j2" type="revolute"><predecessor link="link1"><origin xyz="0.1 0 0"/>'
+         '</predecessor><successor link="link2"/><axis xyz="0 0 1"/></loop>')
+ON_J1 = ('<loop name="on_j1" type="continuous"><predecessor link="base"/>'
+         '<successor link="link1"/><axis xyz="0 0 1"/></loop>')
+
+
+def line_in(path, needle: str) -> int:
+    text = path.read_text()
+    return text[:text.index(needle)].count("\n") + 1
+
+
+def test_a_loop_declared_twice_is_refused_naming_both(fourbar_file):
+    """The audit's fourbar_dup.urdf: 4 rows of which 2 are independent; it had loaded with
+    "1 actuators for -1 degrees of freedom"."""
+    from conftest import TRANSMISSION_J1
+
+    path = fourbar_file(transmission=TRANSMISSION_J1 + SECOND_LOOP)  # after the first loop
+    msg = load_error(path)
+    assert msg.startswith(f"{path}: small_fourbar: ")
+    assert (f'<loop_constraint name="loop2"> (line {line_in(path, "loop2")}): its 2 closure rows '
+            f'are not independent of those of <loop_constraint name="loop"> (line '
+            f'{line_in(path, "name=" + chr(34) + "loop" + chr(34))})') in msg
+    assert "together they remove 2 motions, not 4" in msg and "tolerance 1e-8" in msg
+
+
+@pytest.mark.parametrize("loop,joint", [(ON_J2, "j2"), (ON_J1, "j1")])
+def test_a_loop_on_a_tree_joint_is_refused_naming_the_joint(fourbar_file, loop, joint):
+    """A revolute loop at a tree joint's own point and axis: its rows are 0 at every
+    configuration (the audit's loop_dup_joint.urdf and loop_on_joint2.urdf)."""
+    path = fourbar_file(extra=loop)
+    name = loop.split('"')[1]
+    msg = load_error(path)
+    assert str(path) in msg and f'<loop name="{name}"> (line {line_in(path, name)})' in msg
+    assert f'tree joints between its links ("{joint}")' in msg
+    assert "repeats a tree joint" in msg
+
+
+def test_a_weld_that_makes_the_four_bar_rigid_is_refused(fourbar_file):
+    """A planar fixed loop has 3 rows: 3 joints - 3 rows = 0 degrees of freedom (the audit's
+    loop_fixed_rigid.urdf reported a holding torque for it)."""
+    path = open_published_fourbar(fourbar_file, "0 0.2 0")
+    path.write_text(path.read_text().replace('type="revolute"', 'type="fixed"'))
+    msg = load_error(path)
+    assert (f'small_fourbar: 0 degrees of freedom: 3 joint coordinates and 3 independent '
+            f'closure rows (<loop name="loop"> (line {line_in(path, "<loop ")}): 3)') in msg
+
+
+def test_locking_the_last_degree_of_freedom_is_refused(fourbar_file):
+    msg = load_error(fourbar_file(), lock=["j2"])
+    assert "0 degrees of freedom: 2 joint coordinates and 2 independent closure rows" in msg
+
+
+def test_singular_mechanisms_and_redundant_actuation_keep_loading(urdfplus_dir):
+    """Rank-deficient only where the mechanism is singular is not a redundant closure: the
+    published parallelogram four-bar is collinear at its reference q = 0, the earlier
+    four_bar.urdf (0.1 + 0.2 = 0.3 m) at every assembled configuration; the dual Panda has 14
+    actuators for 8 degrees of freedom."""
+    for path in (urdfplus_dir / "published" / "four_bar.urdf", urdfplus_dir / "four_bar.urdf"):
+        mech = Mechanism.from_urdf(path, actuated=["joint1"])
+        q = mech.reference_configuration()
+        assert np.linalg.matrix_rank(mech.closure_jacobian(q), tol=1e-12) == 1
+        assert (mech.nv, mech.n_constraints) == (3, 2)
+    panda = Mechanism.from_urdf(Path(__file__).resolve().parents[1] / "models" / "dual_panda.urdf")
+    assert (panda.nv, panda.n_constraints, panda.n_actuated) == (14, 6, 14)
+
+
+def shipped_models():
+    repo = Path(__file__).resolve().parents[1]
+    from conftest import URDFPLUS_DIR
+
+    return (sorted((repo / "models").glob("*.urdf")) + sorted(URDFPLUS_DIR.glob("*.urdf"))
+            + sorted(URDFPLUS_DIR.glob("published/*.urdf")))
+
+
+ACTUATED = {"four_bar.urdf": ["joint1"], "planar_leg_linkage.urdf": ["base_to_thigh"],
+            "mini_cheetah_leg.urdf": ["base_to_abduct", "abduct_to_thigh_j", "thigh_to_knee_j"]}
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")  # the Mini Cheetah's inertias
+@pytest.mark.parametrize("path", shipped_models(), ids=lambda p: p.parent.name + "/" + p.name)
+def test_shipped_closures_are_independent_with_a_wide_margin(path):
+    """The structure check's samples: every shipped model's smallest singular value, relative
+    to max(1, |J|), is >= 0.1 at one sample at least (measured 0.19, the dual Panda, to 0.98),
+    seven orders above the tolerance 1e-8."""
+    mech = Mechanism.from_urdf(path, actuated=ACTUATED.get(path.name))
+    best = max(np.linalg.svd(jac, compute_uv=False)[-1] / max(1.0, np.linalg.norm(jac, 2))
+               for jac in mech._structure_jacobians())
+    assert best >= 0.1 and mech.nv - mech.n_constraints >= 1
+
+
+# ---------------------------------------------------------------------- out-of-plane gaps
+def test_planar_loop_gap_along_the_normal_is_refused(fourbar_file):
+    """A <loop> whose successor origin is 0.3 m out of the plane (the audit's new_z_gap.urdf):
+    the planar rows are closed, the dropped one is not; refused as the <loop_constraint> form
+    refuses its gap (tolerance coincidence_tol, default 1e-6 m). coincidence_tol=inf accepts
+    it knowingly."""
+    import math
+
+    path = open_published_fourbar(fourbar_file, "0 0.2 0.3")
+    msg = load_error(path)
+    assert msg.startswith(f'{path}, line {line_in(path, "<loop ")}: <loop name="loop">: its two '
+                          'points are 0.3 m apart along the normal of this planar mechanism '
+                          '(normal [0.0, 0.0, 1.0])')
+    assert "tolerance 1e-06 m" in msg
+    assert Mechanism.from_urdf(path, coincidence_tol=math.inf).n_constraints == 2
+    # 1e-7 m out of the plane is within the tolerance
+    assert Mechanism.from_urdf(open_published_fourbar(fourbar_file, "0 0.2 1e-7", "ok.urdf"))
+
+
+def test_planar_loop_axis_tilted_out_of_the_plane_is_refused(fourbar_file):
+    """The successor's loop frame turned 0.2 rad about x: its axis leaves the plane normal by
+    sin(0.2) = 0.199 (the revolute loop's dropped rows), refused at tolerance 1e-6."""
+    path = open_published_fourbar(fourbar_file, "0 0.2 0")
+    path.write_text(path.read_text().replace('<origin xyz="0 0.2 0"/></successor>',
+                                             '<origin xyz="0 0.2 0" rpy="0.2 0 0"/></successor>'))
+    msg = load_error(path)
+    assert '<loop name="loop">: the successor\'s loop axis is tilted out of the plane' in msg
+    assert f"rotation residual {np.sin(0.2):.6g}" in msg
+
+
+# ---------------------------------------------------------------------- keyword options
+def test_a_misspelt_option_is_named_as_no_option(fourbar_file, tmp_path):
+    """fixd_base= had been called "an option of MJCF files only"; it is no option at all."""
+    path = fourbar_file()
+    msg = load_error(path, fixd_base=True)
+    assert msg == (f"{path}: fixd_base=True is not an option (did you mean 'fixed_base'?); the "
+                   "options for a URDF file: actuated, gravity, q_check, coincidence_tol, "
+                   "ignore, strict_inertia, fixed_base, lock")
+    assert "keyframe: an option of MJCF files only" in load_error(path, keyframe="home")
+    from mjcf_models import rod
+
+    # an MJCF file given to from_urdf goes to from_mjcf with every option, and is refused
+    # there, not dropped (from_mjcf names its own options)
+    with pytest.raises(ModelError, match="fixd_base"):
+        Mechanism.from_urdf(rod(tmp_path), fixd_base=True)

@@ -425,3 +425,22 @@ def test_drake_ball_constraint_checks(fourbar_file):
     assert 'unknown link "ghost"' in model_error(fourbar_file(
         name="c.urdf", extra=ball.replace('name="link3"', 'name="ghost"')
         .replace('value="0.2 0.2"', 'value="0.2 0.2 0"')))
+
+
+def test_drake_ball_constraint_out_of_the_plane_is_refused(fourbar_file):
+    """A point loop of a planar mechanism keeps its 2 in-plane rows; a gap along the normal
+    (here 0.05 m) is a wrong file, refused at tolerance 1e-6 m as a <loop_constraint> gap."""
+    ball = ('<drake:ball_constraint><drake:ball_constraint_body_A name="link2"/>'
+            '<drake:ball_constraint_p_AP value="0.2 0.2 0"/>'
+            '<drake:ball_constraint_body_B name="link3"/>'
+            '<drake:ball_constraint_p_BQ value="0 0.2 0.05"/></drake:ball_constraint>')
+    path = fourbar_file(extra=ball)
+    text = path.read_text()
+    start, end = text.index("<loop_constraint"), text.index("</loop_constraint>") + 18
+    path.write_text(text[:start] + text[end:])
+    with pytest.raises(ModelError) as info:
+        Mechanism.from_urdf(path)
+    msg = str(info.value)
+    assert msg.startswith(f"{path}, line {line_of(path, '<drake:ball_constraint>')}: "
+                          '<drake:ball_constraint name="ball_constraint_1">: its two points are '
+                          "0.05 m apart along the normal of this planar mechanism"), msg

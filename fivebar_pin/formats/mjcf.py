@@ -1,11 +1,32 @@
 """Read an MJCF (MuJoCo XML) file: the tree through Pinocchio, the rest by our own XML pass.
 
-Pinocchio (``pin.buildModelFromMJCF``) builds the kinematic tree and the inertias (body
-poses in every MJCF form, ``<default>`` classes, ``compiler angle``, inertia from primitive
-geoms). It reads only the first body under ``<worldbody>``: a file with several top-level
-bodies is handed to it with those bodies wrapped in one jointless body (welded to the world),
-and the wrapper is recorded in :attr:`MjcfSpec.wrapped`. What Pinocchio does not give is read
-here, with line numbers (expat, :mod:`._xml`) and ``<default>`` classes resolved:
+The file is checked (:mod:`.mjcf_schema`: MuJoCo's schema, numbers, physics that is not
+modelled) and read here, with line numbers (expat, :mod:`._xml`), as MuJoCo's compiler
+reads it: ``<default>`` classes (the main one, named or not, nested classes, ``class`` and
+``childclass``) resolved for every attribute of every joint, geom and site, including
+``pos``, the orientation (the nearest of the element and its classes that gives one) and a
+partly given ``size``; orientations in every form (``quat`` normalised, ``axisangle`` with
+its axis normalised, ``xyaxes``, ``zaxis``, ``euler`` in ``<compiler eulerseq>`` order, upper
+case about fixed axes, all in ``<compiler angle>`` units), ``fromto``; and every body's
+inertia (:func:`_body_inertia`): an ``<inertial>``, or, with ``<compiler inertiafromgeom>``
+true or auto without one, the sum of the body's geoms in ``<compiler inertiagrouprange>``
+(default 0 5; visual geoms count, as in MuJoCo) with mass or density (default 1000 kg/m^3),
+solid or ``shellinertia``, by MuJoCo's formulas for spheres, capsules, cylinders, ellipsoids
+and boxes. What MuJoCo refuses is refused with the file, line, element and value:
+principal moments that violate the triangle inequality, a body with joints and no mass or
+inertia (unless a jointless child carries them), a plane in a moving body, ``pos`` with
+``fromto``, a size <= 0, an ``<inertial>`` without ``pos`` or ``mass``.
+
+Pinocchio (``pin.buildModelFromMJCF``) is handed only the result, written out
+(:func:`_for_pinocchio`): bodies with ``pos`` and ``quat`` and an explicit ``<inertial pos
+mass fullinertia>``, joints with a unit ``axis`` and ``pos`` and their ``ref`` folded into
+the placements (:func:`_fold_refs`), sites with ``pos`` and ``quat``; no geom, no
+``<default>``, no ``class``, so that none of its own reading of these (which dropped default
+masses and joint positions, misread ``class="main"`` and non-unit ``axisangle`` axes, left
+visual geoms out, and folded ``ref`` wrongly in a body with several joints) is used. It
+reads only the first body under ``<worldbody>``: a file with several top-level bodies is
+handed to it with those bodies wrapped in one jointless, massless body (welded to the
+world), recorded in :attr:`MjcfSpec.wrapped`. The rest is read here:
 
 =====================================  =====================================================
 MJCF                                   becomes
@@ -41,10 +62,10 @@ Never silent: anything that may describe a closure or a coupling and is not unde
 <flex>``, any other equality, a ``<tendon>``, a ``<connect>``/``<weld>`` between sites, an
 inactive equality), an actuator other than a joint ``<motor>``, ``<include>``, ``<frame>``,
 ``<replicate>``, ``<attach>``, ``<composite>``, ``<flexcomp>``, ``<plugin>``, an unknown
-element, a body whose inertia would come from mesh geoms, stops the load with a ModelError
-naming the file, line and element; ``ignore=("tag", "parent/tag", ...)`` drops elements
-knowingly (listed in :attr:`MjcfSpec.ignored`). Meshes are never read: mesh and height-field
-geoms, materials and ``<asset>`` are removed from the copy handed to Pinocchio.
+element (also inside ``<default>``), a body whose inertia would come from mesh geoms (or a
+geom fitted to a mesh), stops the load with a ModelError naming the file, line and element;
+``ignore=("tag", "parent/tag", ...)`` drops elements knowingly (listed in
+:attr:`MjcfSpec.ignored`). Meshes are never read.
 """
 
 from __future__ import annotations
@@ -59,6 +80,7 @@ import numpy as np
 
 from ..errors import ModelError
 from ._xml import XmlDocument, parse_float, parse_vector3, parse_xml
+from .inertial import RELATIVE_TOLERANCE
 from .mjcf_schema import check_schema
 from .specs import IgnoredElement, Vector3
 
@@ -92,6 +114,8 @@ class MjcfJoint:
     armature: float = 0.0  # [kg m^2 or kg]
     frictionloss: float = 0.0  # [N m or N], Coulomb friction: ignored with a warning
     force_bound: float | None = None  # actuatorfrcrange: |joint torque| <= this [N m or N]
+    pos: Vector3 = (0.0, 0.0, 0.0)  # [m], in the body frame
+    axis: Vector3 = (0.0, 0.0, 1.0)  # unit, in the body frame
 
     @property
     def nq(self) -> int:
@@ -146,7 +170,7 @@ class MjcfSpec:
 
     path: str
     model_name: str
-    pinocchio_xml: str  # the file as handed to Pinocchio (wrapped, meshes removed)
+    pinocchio_xml: str  # the tree as handed to Pinocchio (_for_pinocchio: explicit values)
     bodies: tuple[str, ...]  # file order
     joints: tuple[MjcfJoint, ...]  # file order = qpos order
     equalities: tuple[MjcfEquality, ...]
@@ -165,7 +189,8 @@ class MjcfSpec:
 
     @property
     def tree_xml(self) -> str:
-        """Not a URDF: the MJCF text as handed to Pinocchio (for a viewer that reads MJCF)."""
+        """Not a URDF: the MJCF text as handed to Pinocchio (bodies, joints, sites and
+        inertias; no geoms: a viewer should read :attr:`path`)."""
         return self.pinocchio_xml
 
     @property
@@ -210,17 +235,29 @@ class _Defaults:
             else:
                 attrs.setdefault(child.tag, {}).update(child.attrib)
 
+    def chain(self, cls: str) -> list[str]:
+        """``cls`` and its ancestors, nearest first (the last is "main")."""
+        out: list[str] = []
+        current: str | None = cls
+        while current is not None and current not in out:  # a chain is at most every class
+            out.append(current)
+            current = self.classes.get(current, (None, {}))[0]
+        return out
+
+    def sources(self, cls: str, tags: tuple[str, ...]) -> list[dict[str, str]]:
+        """The ``<default>`` attributes of ``tags`` along the chain of ``cls``, nearest
+        first."""
+        out = []
+        for name in self.chain(cls):
+            attrs = self.classes.get(name, (None, {}))[1]
+            out += [attrs[tag] for tag in tags if tag in attrs]
+        return out
+
     def get(self, cls: str, tags: tuple[str, ...], key: str) -> str | None:
         """The value of ``key`` for the first of ``tags`` set in ``cls`` or its ancestors."""
-        current: str | None = cls
-        for _ in range(len(self.classes) + 1):  # a chain is at most every class long
-            if current is None:
-                break
-            parent, attrs = self.classes.get(current, (None, {}))
-            for tag in tags:
-                if key in attrs.get(tag, {}):
-                    return attrs[tag][key]
-            current = parent
+        for attrs in self.sources(cls, tags):
+            if key in attrs:
+                return attrs[key]
         return None
 
 
@@ -238,6 +275,11 @@ class _Reader:
         self.degree = angle == "degree"
         self.autolimits = compiler.get("autolimits", "true") == "true"
         self.inertiafromgeom = compiler.get("inertiafromgeom", "auto")
+        if self.inertiafromgeom not in ("true", "false", "auto"):
+            raise ModelError(f"{doc.path}: <compiler inertiafromgeom=\"{self.inertiafromgeom}\">"
+                             ": expected true, false or auto")
+        self.eulerseq = compiler.get("eulerseq", "xyz")
+        self.group_range = _group_range(doc, compiler.get("inertiagrouprange", "0 5"))
 
     # attribute of an element, through its class
     def cls(self, elem: ET.Element) -> str:
@@ -250,9 +292,19 @@ class _Reader:
         node = self.doc.parent(elem)
         while node is not None:
             if node.tag == "body" and node.get("childclass"):
-                return node.get("childclass")
+                name = node.get("childclass")
+                if name not in self.defaults.classes:
+                    raise ModelError(f"{self.doc.where(node)}: childclass=\"{name}\" is not a "
+                                     "<default> class")
+                return name
             node = self.doc.parent(node)
         return "main"
+
+    def sources(self, elem: ET.Element, tags: tuple[str, ...] | None = None
+                ) -> list[dict[str, str]]:
+        """The attributes that set ``elem``'s values, nearest first: its own, then its class's
+        and the class's ancestors' (``<default>`` elements of ``tags``, default its tag)."""
+        return [dict(elem.attrib)] + self.defaults.sources(self.cls(elem), tags or (elem.tag,))
 
     def attr(self, elem: ET.Element, key: str, tags: tuple[str, ...] | None = None):
         if key in elem.attrib:
@@ -379,7 +431,6 @@ def _bodies_and_joints(reader: _Reader) -> tuple[list[str], list[MjcfJoint]]:
                 raise ModelError(f"{doc.where(body, name)}: a second body named \"{name}\"")
             body.set("name", name)
             bodies.append(name)
-            _check_inertia_source(reader, body, name)
             count = 0
             for elem in body:
                 if elem.tag not in ("joint", "freejoint"):
@@ -399,19 +450,471 @@ def _bodies_and_joints(reader: _Reader) -> tuple[list[str], list[MjcfJoint]]:
     return bodies, joints
 
 
-def _check_inertia_source(reader: _Reader, body: ET.Element, name: str) -> None:
+# ---------------------------------------------------------------------- frames, inertias
+# MuJoCo's compiler (user_objects.cc) computed here, so that Pinocchio is handed every body's
+# pose as a quaternion and its inertia as an explicit <inertial> (and no geom, no class).
+MJ_MINVAL = 1e-15  # MuJoCo's mjMINVAL: least mass [kg] and principal moment [kg m^2] of a
+#                    moving body
+MJ_EPS = 1e-14  # MuJoCo's mjEPS: least geom mass [kg] counted, least geom volume [m^3]
+DEFAULT_DENSITY = 1000.0  # [kg/m^3] a geom's density when none is given (MuJoCo's)
+_ORIENTATIONS = ("quat", "axisangle", "xyaxes", "zaxis", "euler")
+_SIZE_COUNT = {"sphere": 1, "capsule": 2, "cylinder": 2, "ellipsoid": 3, "box": 3, "plane": 3}
+_FROMTO_TYPES = ("capsule", "cylinder", "ellipsoid", "box")
+_GEOM_TYPES = ("plane", "hfield", "sphere", "capsule", "ellipsoid", "cylinder", "box", "mesh",
+               "sdf")
+
+
+@dataclass(frozen=True)
+class BodyInertia:
+    """A body's mass [kg], centre of mass [m] and inertia about it [kg m^2], in the body
+    frame, as MuJoCo compiles them (``source``: "inertial", "geoms" or "none")."""
+
+    mass: float
+    com: Vector3
+    inertia: tuple[tuple[float, float, float], ...]  # 3x3
+    source: str
+
+    @property
+    def moments(self) -> np.ndarray:
+        return np.linalg.eigvalsh(np.array(self.inertia, float))
+
+
+def _group_range(doc: XmlDocument, text: str) -> tuple[int, int]:
+    parts = text.split()
+    if len(parts) != 2 or not all(p.lstrip("+-").isdigit() and p.isascii() for p in parts):
+        compiler = [c for c in doc.root.findall("compiler") if c.get("inertiagrouprange")]
+        where = doc.where(compiler[-1]) if compiler else doc.path
+        raise ModelError(f"{where}: inertiagrouprange={text!r} is not two integers")
+    return int(parts[0]), int(parts[1])
+
+
+def _first(sources: list[dict[str, str]], key: str) -> str | None:
+    for attrs in sources:
+        if key in attrs:
+            return attrs[key]
+    return None
+
+
+def _numbers(where: str, key: str, text: str, count: int) -> np.ndarray:
+    parts = text.split()
+    if len(parts) != count:
+        raise ModelError(f"{where}: {key}={text!r} is not {count} numbers")
+    return np.array([parse_float(p, where, key) for p in parts])
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def quat_matrix(q) -> np.ndarray:
+    """The rotation of a quaternion (w, x, y, z), normalised first."""
+    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def _z2quat(vec: np.ndarray) -> np.ndarray:
+    """MuJoCo's mjuu_z2quat: the least rotation taking z to the unit vector ``vec``."""
+    axis = np.cross([0.0, 0.0, 1.0], vec)
+    s = float(np.linalg.norm(axis))
+    axis = np.array([1.0, 0.0, 0.0]) if s < 1e-10 else axis / s
+    angle = math.atan2(s, vec[2])
+    return np.r_[math.cos(angle / 2), math.sin(angle / 2) * axis]
+
+
+def _frame2quat(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """MuJoCo's mjuu_frame2quat: the quaternion of the frame with axes x, y, z."""
+    m = (x, y, z)  # m[column][row]
+    if m[0][0] + m[1][1] + m[2][2] > 0:
+        w = 0.5 * math.sqrt(1 + m[0][0] + m[1][1] + m[2][2])
+        q = [w, 0.25 * (m[1][2] - m[2][1]) / w, 0.25 * (m[2][0] - m[0][2]) / w,
+             0.25 * (m[0][1] - m[1][0]) / w]
+    elif m[0][0] > m[1][1] and m[0][0] > m[2][2]:
+        a = 0.5 * math.sqrt(1 + m[0][0] - m[1][1] - m[2][2])
+        q = [0.25 * (m[1][2] - m[2][1]) / a, a, 0.25 * (m[1][0] + m[0][1]) / a,
+             0.25 * (m[2][0] + m[0][2]) / a]
+    elif m[1][1] > m[2][2]:
+        a = 0.5 * math.sqrt(1 - m[0][0] + m[1][1] - m[2][2])
+        q = [0.25 * (m[2][0] - m[0][2]) / a, 0.25 * (m[1][0] + m[0][1]) / a, a,
+             0.25 * (m[2][1] + m[1][2]) / a]
+    else:
+        a = 0.5 * math.sqrt(1 - m[0][0] - m[1][1] + m[2][2])
+        q = [0.25 * (m[0][1] - m[1][0]) / a, 0.25 * (m[2][0] + m[0][2]) / a,
+             0.25 * (m[2][1] + m[1][2]) / a, a]
+    q = np.array(q)
+    return q / np.linalg.norm(q)
+
+
+def _orientation_quat(reader: _Reader, where: str, key: str, text: str) -> np.ndarray:
+    """One orientation attribute as MuJoCo's ResolveOrientation reads it: axes normalised,
+    angles in ``<compiler angle>`` units, Euler angles in ``<compiler eulerseq>`` order."""
+    to_rad = math.pi / 180.0 if reader.degree else 1.0
+    if key == "quat":
+        q = _numbers(where, key, text, 4)
+        if not np.linalg.norm(q) > 0:
+            raise ModelError(f"{where}: quat={text!r} is not a direction")
+        return q / np.linalg.norm(q)
+    if key == "axisangle":
+        v = _numbers(where, key, text, 4)
+        norm = float(np.linalg.norm(v[:3]))
+        if norm < MJ_EPS:
+            raise ModelError(f"{where}: axisangle={text!r}: the axis is too small")
+        half = v[3] * to_rad / 2
+        return np.r_[math.cos(half), math.sin(half) * v[:3] / norm]
+    if key == "xyaxes":
+        v = _numbers(where, key, text, 6)
+        x, y = v[:3], v[3:]
+        if np.linalg.norm(x) < MJ_EPS:
+            raise ModelError(f"{where}: xyaxes={text!r}: the x axis is too small")
+        x = x / np.linalg.norm(x)
+        y = y - x * float(x @ y)
+        if np.linalg.norm(y) < MJ_EPS:
+            raise ModelError(f"{where}: xyaxes={text!r}: the two axes are parallel")
+        y = y / np.linalg.norm(y)
+        z = np.cross(x, y)
+        return _frame2quat(x, y, z / np.linalg.norm(z))
+    if key == "zaxis":
+        v = _numbers(where, key, text, 3)
+        if np.linalg.norm(v) < MJ_EPS:
+            raise ModelError(f"{where}: zaxis={text!r} is not a direction")
+        return _z2quat(v / np.linalg.norm(v))
+    angles = _numbers(where, key, text, 3) * to_rad  # euler
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    for angle, axis in zip(angles, reader.eulerseq, strict=True):
+        rot = np.zeros(4)
+        rot[0], rot[1 + "xyz".index(axis.lower())] = math.cos(angle / 2), math.sin(angle / 2)
+        q = _quat_mul(q, rot) if axis.islower() else _quat_mul(rot, q)  # moving / fixed axes
+    return q / np.linalg.norm(q)
+
+
+def _frame(reader: _Reader, elem: ET.Element, sources: list[dict[str, str]]
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """(pos [m], quat) of ``elem`` in its parent's frame; the orientation is the nearest of
+    ``sources`` (the element, then its classes) that gives one, as in MuJoCo."""
+    where = reader.doc.where(elem)
+    pos_text = _first(sources, "pos")
+    pos = np.zeros(3) if pos_text is None else _numbers(where, "pos", pos_text, 3)
+    for attrs in sources:
+        given = [k for k in _ORIENTATIONS if k in attrs]
+        if len(given) > 1:
+            raise ModelError(f"{where}: {given[0]}= and {given[1]}= both give the orientation "
+                             "(MuJoCo refuses more than one)")
+        if given:
+            return pos, _orientation_quat(reader, where, given[0], attrs[given[0]])
+    return pos, np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def _geom_kind(reader: _Reader, geom: ET.Element) -> str:
+    kind = reader.attr(geom, "type") or ("mesh" if reader.attr(geom, "mesh") else "sphere")
+    if kind not in _GEOM_TYPES:
+        raise ModelError(f"{reader.doc.where(geom)}: type={kind!r} is not a MuJoCo geom type "
+                         f"({', '.join(_GEOM_TYPES)})")
+    return kind
+
+
+def _geom_frame(reader: _Reader, geom: ET.Element, kind: str, sources, tag="geom"
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(size, pos, quat) of a geom or site as MuJoCo compiles them: ``size`` entries a class
+    sets and the element does not are the class's; ``fromto`` sets the position, the
+    orientation (z from the second point to the first) and the length."""
+    where = reader.doc.where(geom)
+    size = np.zeros(3)
+    for attrs in reversed(sources):  # the farthest class first: later ones overwrite
+        if "size" in attrs:
+            values = [parse_float(p, where, "size") for p in attrs["size"].split()]
+            size[:len(values[:3])] = values[:3]
+    pos, quat = _frame(reader, geom, sources)
+    fromto_text = _first(sources, "fromto")
+    if fromto_text is None:
+        return size, pos, quat
+    if kind not in _FROMTO_TYPES:
+        raise ModelError(f"{where}: fromto={fromto_text!r} with type=\"{kind}\": fromto needs a "
+                         f"capsule, cylinder, box or ellipsoid (MuJoCo refuses it too)")
+    if np.any(pos != 0):
+        raise ModelError(f"{where}: pos={_first(sources, 'pos')!r} and fromto={fromto_text!r} "
+                         f"are both given (MuJoCo refuses both pos and fromto in a {tag})")
+    ends = _numbers(where, "fromto", fromto_text, 6)
+    vec = ends[:3] - ends[3:]
+    half = float(np.linalg.norm(vec)) / 2
+    if half < MJ_EPS:
+        raise ModelError(f"{where}: fromto={fromto_text!r}: the two points coincide")
+    size[1] = half
+    if kind in ("ellipsoid", "box"):
+        size[2], size[1] = half, size[0]
+    return size, (ends[:3] + ends[3:]) / 2, _z2quat(vec / (2 * half))
+
+
+def _geom_volume(kind: str, size: np.ndarray, shell: bool) -> float:
+    """MuJoCo's mjCGeom::GetVolume [m^3] (shell: the surface area [m^2])."""
+    r, h = size[0], 2 * size[1]
+    if kind == "sphere":
+        return 4 * math.pi * r * r if shell else 4 * math.pi * r ** 3 / 3
+    if kind == "capsule":
+        return (4 * math.pi * r * r + 2 * math.pi * r * h) if shell else \
+            math.pi * (r * r * h + 4 * r ** 3 / 3)
+    if kind == "cylinder":
+        return (2 * math.pi * r * r + 2 * math.pi * r * h) if shell else math.pi * r * r * h
+    if kind == "ellipsoid":
+        if shell:  # Thomsen's approximation, as MuJoCo
+            p = 1.6075
+            a, b, c = size
+            return 4 * math.pi * (((a * b) ** p + (b * c) ** p + (c * a) ** p) / 3) ** (1 / p)
+        return 4 * math.pi * float(np.prod(size)) / 3
+    if kind == "box":
+        a, b, c = size
+        return 8 * (a * b + b * c + c * a) if shell else 8 * a * b * c
+    return 0.0  # plane
+
+
+def _geom_moments(kind: str, size: np.ndarray, mass: float, shell: bool) -> np.ndarray:
+    """MuJoCo's mjCGeom::SetInertia: the principal moments [kg m^2] in the geom frame."""
+    s0, s1, s2 = size * size
+    if kind == "sphere":
+        return np.full(3, (2 / 3 if shell else 2 / 5) * mass * s0)
+    if kind == "capsule":
+        r, hh = size[0], size[1]
+        h = 2 * hh
+        if shell:
+            a_sphere, a_cyl = 4 * math.pi * r * r, 2 * math.pi * r * h
+            m_sphere = mass * a_sphere / (a_sphere + a_cyl)
+            m_cyl = mass - m_sphere
+            ixx = m_cyl * (6 * r * r + h * h) / 12
+            izz = m_cyl * r * r
+            i_sphere = 2 * m_sphere * r * r / 3
+            hs_com, hs_pos = r / 2, hh + r / 2
+            ixx += i_sphere + m_sphere * (hs_pos * hs_pos - hs_com * hs_com)
+            return np.array([ixx, ixx, izz + i_sphere])
+        m_sphere = mass * 4 * r / (4 * r + 3 * h)
+        m_cyl = mass - m_sphere
+        ixx = m_cyl * (3 * r * r + h * h) / 12
+        izz = m_cyl * r * r / 2
+        i_sphere = 2 * m_sphere * r * r / 5
+        ixx += i_sphere + m_sphere * h * (3 * r + 2 * h) / 8
+        return np.array([ixx, ixx, izz + i_sphere])
+    if kind == "cylinder":
+        r, hh = size[0], size[1]
+        h = 2 * hh
+        if shell:
+            a_disk, a_cyl = math.pi * r * r, 2 * math.pi * r * h
+            m_disk = mass * a_disk / (2 * a_disk + a_cyl)
+            m_cyl = mass - 2 * m_disk
+            ixx = m_cyl * (6 * r * r + h * h) / 12 + 2 * (m_disk * r * r / 4 + m_disk * hh * hh)
+            return np.array([ixx, ixx, m_cyl * r * r + 2 * m_disk * r * r / 2])
+        ixx = mass * (3 * r * r + h * h) / 12
+        return np.array([ixx, ixx, mass * r * r / 2])
+    if kind == "ellipsoid":
+        if shell:  # the difference of two solids, as MuJoCo
+            eps = 1e-6
+            a, b, c = size
+            ae, be, ce = a + eps, b + eps, c + eps
+            va, vb = 4 * math.pi * a * b * c / 3, 4 * math.pi * ae * be * ce / 3
+            density = mass / (vb - va)
+            ma, mb = va * density, vb * density
+            return np.array([mb * (be * be + ce * ce) / 5 - ma * (s1 + s2) / 5,
+                             mb * (ae * ae + ce * ce) / 5 - ma * (s0 + s2) / 5,
+                             mb * (ae * ae + be * be) / 5 - ma * (s0 + s1) / 5])
+        return mass * np.array([s1 + s2, s0 + s2, s0 + s1]) / 5
+    if kind == "box":
+        if shell:
+            lx, ly, lz = 2 * size
+            a0, a1, a2 = lx * ly, ly * lz, lz * lx
+            total = 2 * (a0 + a1 + a2)
+            m0, m1, m2 = mass * a0 / total, mass * a1 / total, mass * a2 / total
+            ix = (m0 * ly * ly + m1 * (ly * ly + lz * lz) + m2 * lz * lz) / 12
+            iy = (m0 * lx * lx + m1 * lz * lz + m2 * (lx * lx + lz * lz)) / 12
+            iz = (m0 * (lx * lx + ly * ly) + m1 * ly * ly + m2 * lx * lx) / 12
+            return 2 * np.array([m0 * s2 + m2 * s1 + ix, m0 * s2 + m1 * s0 + iy,
+                                 m1 * s0 + m2 * s1 + iz])
+        return mass * np.array([s1 + s2, s0 + s2, s0 + s1]) / 3
+    return np.zeros(3)  # plane
+
+
+def _geom_inertia(reader: _Reader, geom: ET.Element, counted: bool
+                  ) -> tuple[float, np.ndarray, np.ndarray]:
+    """(mass [kg], pos [m], inertia about its centre [kg m^2] in the body frame) of a geom, as
+    MuJoCo's compiler makes them; every geom is checked as MuJoCo checks it, ``counted`` ones
+    (their mass enters the body's) must be computable here."""
     doc = reader.doc
-    has_inertial = body.find("inertial") is not None
-    if has_inertial and reader.inertiafromgeom != "true":
-        return
-    if reader.inertiafromgeom == "false":
-        return
+    where = doc.where(geom)
+    kind = _geom_kind(reader, geom)
+    sources = reader.sources(geom)
+    shell_text = _first(sources, "shellinertia") or "false"
+    if shell_text not in ("true", "false"):
+        raise ModelError(f"{where}: shellinertia={shell_text!r}: expected true or false")
+    shell = shell_text == "true"
+    mass_text = _first(sources, "mass")
+    density_text = _first(sources, "density")
+    mass = None if mass_text is None else parse_float(mass_text, where, "mass")
+    density = DEFAULT_DENSITY if density_text is None else parse_float(density_text, where,
+                                                                       "density")
+    massless = mass == 0.0 or (mass is None and density == 0.0)
+    if kind in _MESH_GEOMS or reader.attr(geom, "mesh"):
+        if counted and not massless:
+            body = doc.parent(geom)
+            what = f"{kind} geom" + ("" if kind in _MESH_GEOMS else " fitted to a mesh")
+            raise ModelError(f"{where}: the inertia of body \"{body.get('name')}\" would come "
+                             f"from this {what}, and meshes are not read: give the body an "
+                             "<inertial> (or the geom mass=\"0\", or a group outside <compiler "
+                             "inertiagrouprange>)")
+        return 0.0, np.zeros(3), np.zeros((3, 3))
+    size, pos, quat = _geom_frame(reader, geom, kind, sources)
+    count = _SIZE_COUNT[kind]
+    text = _first(sources, "size")
+    given = "no size" if text is None else f"size={text!r}"
+    if kind == "plane" and not size[2] > 0:
+        raise ModelError(f"{where}: {given}: a plane's third size must be > 0 (MuJoCo refuses "
+                         "it)")
+    if kind != "plane" and not np.all(size[:count] > 0):
+        raise ModelError(f"{where}: {given}: a {kind} needs {count} size"
+                         f"{'s' if count > 1 else ''} > 0 (MuJoCo refuses it)")
+    if not counted or massless:
+        return 0.0, pos, np.zeros((3, 3))
+    volume = _geom_volume(kind, size, shell)
+    if mass is not None:
+        if volume <= MJ_EPS:  # MuJoCo keeps no mass for a geom this small
+            return 0.0, pos, np.zeros((3, 3))
+    else:
+        mass = density * volume
+    rot = quat_matrix(quat)
+    return mass, pos, rot @ np.diag(_geom_moments(kind, size, mass, shell)) @ rot.T
+
+
+def _explicit_inertial(reader: _Reader, inertial: ET.Element
+                       ) -> tuple[float, np.ndarray, np.ndarray]:
+    """(mass, centre of mass, inertia in the body frame) of an ``<inertial>``."""
+    where = reader.doc.where(inertial)
+    for key in ("pos", "mass"):
+        if inertial.get(key) is None:
+            raise ModelError(f"{where}: needs {key}= (MuJoCo requires it)")
+    if inertial.get("fullinertia") is not None:
+        if inertial.get("diaginertia") is not None:
+            raise ModelError(f"{where}: diaginertia= and fullinertia= are both given (MuJoCo "
+                             "refuses it)")
+        given = [k for k in _ORIENTATIONS if k in inertial.attrib]
+        if given:
+            raise ModelError(f"{where}: fullinertia= with {given[0]}=: MuJoCo refuses an "
+                             "orientation with a full inertia")
+        ixx, iyy, izz, ixy, ixz, iyz = _numbers(where, "fullinertia",
+                                                inertial.get("fullinertia"), 6)
+        inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+        pos = _numbers(where, "pos", inertial.get("pos"), 3)
+    else:
+        pos, quat = _frame(reader, inertial, [dict(inertial.attrib)])
+        text = inertial.get("diaginertia")
+        diag = np.zeros(3) if text is None else _numbers(where, "diaginertia", text, 3)
+        rot = quat_matrix(quat)
+        inertia = rot @ np.diag(diag) @ rot.T
+    return parse_float(inertial.get("mass"), where, "mass"), pos, inertia
+
+
+def _body_inertia(reader: _Reader, body: ET.Element) -> tuple[BodyInertia, ET.Element]:
+    """The body's inertia as MuJoCo compiles it (``<compiler inertiafromgeom
+    inertiagrouprange>``: geoms in the group range count, visual ones too; an explicit
+    ``<inertial>`` wins unless inertiafromgeom="true"), and the element it comes from."""
+    doc = reader.doc
+    inertials = body.findall("inertial")
+    if len(inertials) > 1:
+        raise ModelError(f"{doc.where(inertials[1])}: a second <inertial> in body "
+                         f"\"{body.get('name')}\" (MuJoCo refuses it)")
+    explicit = inertials[0] if inertials else None
+    from_geoms = reader.inertiafromgeom == "true" or (reader.inertiafromgeom == "auto"
+                                                      and explicit is None)
+    lo, hi = reader.group_range
+    parts = []
     for geom in body.findall("geom"):
-        kind = reader.attr(geom, "type") or ("mesh" if reader.attr(geom, "mesh") else "sphere")
-        if kind in _MESH_GEOMS:
-            raise ModelError(f"{doc.where(body, name)}: its inertia would come from the "
-                             f"{kind} geom on line {doc.line(geom)}, and meshes are not read: "
-                             "give the body an <inertial>")
+        group_text = reader.attr(geom, "group") or "0"
+        group = int(parse_float(group_text, doc.where(geom), "group"))
+        counted = (explicit is None or reader.inertiafromgeom == "true") and lo <= group <= hi
+        mass, pos, inertia = _geom_inertia(reader, geom, counted and from_geoms)
+        if mass > MJ_EPS:
+            parts.append((mass, pos, inertia))
+    if from_geoms and parts:
+        total = sum(m for m, _, _ in parts)
+        com = sum(m * p for m, p, _ in parts) / total
+        inertia = np.zeros((3, 3))
+        for m, p, i in parts:
+            d = p - com
+            inertia += i + m * (float(d @ d) * np.eye(3) - np.outer(d, d))
+        return BodyInertia(float(total), tuple(float(x) for x in com),
+                           tuple(tuple(float(x) for x in row) for row in inertia),
+                           "geoms"), body
+    if explicit is not None:
+        mass, com, inertia = _explicit_inertial(reader, explicit)
+        return BodyInertia(mass, tuple(float(x) for x in com),
+                           tuple(tuple(float(x) for x in row) for row in inertia),
+                           "inertial"), explicit
+    return BodyInertia(0.0, (0.0, 0.0, 0.0), ((0.0,) * 3,) * 3, "none"), body
+
+
+def _moving(body: ET.Element) -> bool:
+    return any(e.tag in ("joint", "freejoint") for e in body)
+
+
+def _inertias(reader: _Reader) -> dict[str, BodyInertia]:
+    """Every body's inertia (:func:`_body_inertia`) checked as MuJoCo checks it: the
+    principal moments obey the triangle inequality, a body with joints has mass and inertia
+    (itself or a jointless child), a plane geom sits only in a body welded to the world."""
+    doc = reader.doc
+    out: dict[str, BodyInertia] = {}
+    origin: dict[str, ET.Element] = {}
+    for world in doc.root.findall("worldbody"):
+        for geom in world.findall("geom"):
+            _geom_inertia(reader, geom, counted=False)  # checked as MuJoCo does
+        for body in world.iter("body"):
+            name = body.get("name")
+            out[name], origin[name] = _body_inertia(reader, body)
+            moments = out[name].moments
+            tol = RELATIVE_TOLERANCE * max(abs(moments).max(), np.finfo(float).tiny)
+            if moments[0] + moments[1] < moments[2] - tol:
+                elem = origin[name]
+                value = next((f" {k}={elem.get(k)!r}" for k in ("diaginertia", "fullinertia")
+                              if elem.get(k) is not None), "")
+                raise ModelError(
+                    f"{doc.where(elem)}:{value} principal moments "
+                    f"({', '.join(f'{m:.6g}' for m in moments)}) kg m^2 of body \"{name}\" "
+                    "violate the triangle inequality I1 + I2 >= I3: no rigid body has this "
+                    "inertia (MuJoCo refuses it: \"inertia must satisfy A + B >= C\")")
+    for world in doc.root.findall("worldbody"):
+        for body in world.iter("body"):
+            moving = _moving(body) or any(_moving(a) for a in _ancestors(doc, body))
+            for geom in body.findall("geom"):
+                if moving and _geom_kind(reader, geom) == "plane":
+                    raise ModelError(f"{doc.where(geom)}: type=\"plane\" in the moving body "
+                                     f"\"{body.get('name')}\": MuJoCo allows a plane only in "
+                                     "a body welded to the world")
+            if _moving(body) and not _has_mass(body, out):
+                b = out[body.get("name")]
+                raise ModelError(
+                    f"{doc.where(origin[body.get('name')])}: body \"{body.get('name')}\" has "
+                    f"joints but mass {b.mass:.6g} kg and principal moments "
+                    f"({', '.join(f'{m:.6g}' for m in b.moments)}) kg m^2: MuJoCo refuses it "
+                    f"(mass and inertia of moving bodies must be at least {MJ_MINVAL:g}); give "
+                    "it an <inertial> or geoms with mass, or weld a jointless body with mass "
+                    "to it")
+    return out
+
+
+def _ancestors(doc: XmlDocument, body: ET.Element) -> list[ET.Element]:
+    out = []
+    node = doc.parent(body)
+    while node is not None and node.tag == "body":
+        out.append(node)
+        node = doc.parent(node)
+    return out
+
+
+def _has_mass(body: ET.Element, inertias: dict[str, BodyInertia]) -> bool:
+    """MuJoCo's CheckBodyMassInertia: the body's mass and principal moments are at least
+    mjMINVAL, or those of a jointless child (recursively) are."""
+    b = inertias[body.get("name")]
+    if b.mass >= MJ_MINVAL and np.all(b.moments >= MJ_MINVAL):
+        return True
+    return any(_has_mass(child, inertias) for child in body.findall("body")
+               if not _moving(child))
 
 
 def _read_joint(reader: _Reader, elem: ET.Element, body: str, count: int) -> MjcfJoint:
@@ -450,7 +953,19 @@ def _read_joint(reader: _Reader, elem: ET.Element, body: str, count: int) -> Mjc
         ref=reader.number(elem, "ref", 0.0) * scale,
         armature=reader.number(elem, "armature", 0.0, nonnegative=True),
         frictionloss=reader.number(elem, "frictionloss", 0.0, nonnegative=True),
-        force_bound=reader.symmetric_bound(elem, "actuatorfrcrange", "actuatorfrclimited"))
+        force_bound=reader.symmetric_bound(elem, "actuatorfrcrange", "actuatorfrclimited"),
+        pos=_vector(reader, elem, "pos", 3, (0.0, 0.0, 0.0)),
+        axis=_unit(reader, elem, "axis", (0.0, 0.0, 1.0)))
+
+
+def _unit(reader: _Reader, elem, key: str, default) -> Vector3:
+    """A direction normalised as MuJoCo does (a zero one is refused by the schema check)."""
+    v = np.array(_vector(reader, elem, key, 3, default), float)
+    norm = float(np.linalg.norm(v))
+    if norm < MJ_EPS:
+        raise ModelError(f"{reader.doc.where(elem)}: {key}={reader.attr(elem, key)!r} is not a "
+                         "direction")
+    return tuple(float(x) for x in v / norm)  # type: ignore[return-value]
 
 
 def _is_number(text: str) -> bool:
@@ -592,50 +1107,117 @@ def _gravity(doc: XmlDocument) -> tuple[Vector3, str]:
 
 
 # ---------------------------------------------------------------------- Pinocchio's copy
-def _for_pinocchio(reader: _Reader) -> tuple[str, tuple[str, ...]]:
-    """The XML Pinocchio reads: one top-level body, no meshes, no assets, no elements it
-    would misread (we read equalities, actuators and keyframes ourselves)."""
+def _num(values) -> str:
+    return " ".join(repr(float(v)) for v in values)
+
+
+def _joint_motion(j: MjcfJoint, value: float, pos=None, axis=None) -> np.ndarray:
+    """The 4x4 motion of a hinge (rotation by ``value`` about the line through ``pos`` along
+    ``axis``) or a slide (translation by ``value`` along ``axis``), in the body frame."""
+    pos = np.asarray(j.pos if pos is None else pos, float)
+    axis = np.asarray(j.axis if axis is None else axis, float)
+    out = np.eye(4)
+    if j.type == "slide":
+        out[:3, 3] = value * axis
+    elif j.type == "hinge":
+        half = value / 2
+        rot = quat_matrix(np.r_[math.cos(half), math.sin(half) * axis])
+        out[:3, :3], out[:3, 3] = rot, pos - rot @ pos
+    return out
+
+
+def _fold_refs(joints: list[MjcfJoint]
+               ) -> tuple[np.ndarray | None, list[tuple[np.ndarray, np.ndarray]]]:
+    """MuJoCo moves a body by its joints in file order, each by qpos - ref about its own line
+    in the body frame as the previous joints left it: pose(q) = P J1(q1 - r1) J2(q2 - r2) ...
+    The same pose with no ``ref``: P C K1(q1) K2(q2) ..., C = D1 D2 ..., Dk = Jk(-rk), Kk = Jk
+    about the line C^-1 D1 ... D(k-1) carries joint k's to. Returns C and the (pos, axis) of
+    every Kk (C None: no ref; Pinocchio's own folding of ``ref`` is right for one joint in a
+    body only)."""
+    if not any(j.ref != 0.0 and j.type in ("hinge", "slide") for j in joints):
+        return None, [(np.asarray(j.pos, float), np.asarray(j.axis, float)) for j in joints]
+    carried = []
+    e = np.eye(4)
+    for j in joints:
+        carried.append((e[:3, :3] @ np.asarray(j.pos, float) + e[:3, 3],
+                        e[:3, :3] @ np.asarray(j.axis, float)))
+        e = e @ _joint_motion(j, -j.ref)
+    inv = np.linalg.inv(e)
+    return e, [(inv[:3, :3] @ p + inv[:3, 3], inv[:3, :3] @ a) for p, a in carried]
+
+
+def _for_pinocchio(reader: _Reader, joints: list[MjcfJoint],
+                   inertias: dict[str, BodyInertia]) -> tuple[str, tuple[str, ...]]:
+    """The XML Pinocchio reads, written out from what MuJoCo's compiler would make of the file
+    (module docstring): one top-level body; every body with its ``pos`` and ``quat`` and an
+    explicit ``<inertial pos mass fullinertia>``; every joint with its name, type, ``pos``,
+    unit ``axis``, ``armature`` and ``damping``, and each joint's ``ref`` folded into the
+    body's placement and the joint lines (:func:`_fold_refs`); every site with its ``pos``
+    and ``quat``. No geom, no ``<default>``, no ``class``, no ``ref``: nothing is left for
+    Pinocchio to resolve."""
     doc = reader.doc
-    root = ET.fromstring(ET.tostring(doc.root))  # a copy; line numbers are not needed
-    # resolved geom types, before classes are dropped: mesh geoms go
-    geoms_to_drop = set()
-    for i, geom in enumerate(doc.root.iter("geom")):
-        parent = doc.parent(geom)
-        if parent is None or parent.tag not in ("body", "worldbody"):
-            continue
-        kind = reader.attr(geom, "type") or ("mesh" if reader.attr(geom, "mesh") else "sphere")
-        if kind in _MESH_GEOMS:
-            geoms_to_drop.add(i)
-    parents = {child: parent for parent in root.iter() for child in parent}
-    body_geoms = [g for g in root.iter("geom") if parents.get(g) is not None
-                  and parents[g].tag in ("body", "worldbody")]
-    for i, geom in enumerate(body_geoms):
-        if i in geoms_to_drop:
-            parents[geom].remove(geom)
-    for elem in list(root):
-        if elem.tag in ("asset", "equality", "actuator", "sensor", "keyframe", "tendon",
-                        "contact", "visual", "extension", "custom", "deformable"):
-            root.remove(elem)
-    for elem in root.iter():
-        for key in ("material", "mesh", "hfield", "texture"):
-            elem.attrib.pop(key, None)
-        if elem.tag == "geom" and elem.get("type") in _MESH_GEOMS:
-            elem.set("type", "sphere")  # a <default> mesh type on a geom that stays
-    for compiler in root.findall("compiler"):
-        for key in ("meshdir", "texturedir", "assetdir"):
-            compiler.attrib.pop(key, None)
-    wrapped: tuple[str, ...] = ()
-    for world in root.findall("worldbody"):
-        tops = world.findall("body")
-        if len(tops) > 1:
-            wrapped = tuple(b.get("name") for b in tops)
-            wrapper = ET.Element("body", name=WRAPPER_BODY)
-            for b in tops:
-                world.remove(b)
-                wrapper.append(b)
-            world.append(wrapper)
-    if len(root.findall("worldbody")) > 1:
+    if len(doc.root.findall("worldbody")) > 1:
         raise ModelError(f"{doc.path}: several <worldbody> elements: merge them")
+    by_name = {j.name: j for j in joints}
+    root = ET.Element("mujoco", model=doc.root.get("model", "mjcf"))
+    ET.SubElement(root, "compiler", angle="radian", inertiafromgeom="false")
+    world = ET.SubElement(root, "worldbody")
+
+    def inertial(parent, b: BodyInertia) -> None:
+        i = b.inertia
+        ET.SubElement(parent, "inertial", pos=_num(b.com), mass=repr(float(b.mass)),
+                      fullinertia=_num((i[0][0], i[1][1], i[2][2], i[0][1], i[0][2], i[1][2])))
+
+    def write(body: ET.Element, parent: ET.Element) -> None:
+        pos, quat = _frame(reader, body, [dict(body.attrib)])
+        mine = [by_name[e.get("name")] for e in body if e.tag == "joint"]
+        shift, lines = _fold_refs(mine)
+        if shift is not None:
+            placement = np.eye(4)
+            placement[:3, :3], placement[:3, 3] = quat_matrix(quat), pos
+            placement = placement @ shift
+            rot = placement[:3, :3]
+            pos, quat = placement[:3, 3], _frame2quat(rot[:, 0], rot[:, 1], rot[:, 2])
+        out = ET.SubElement(parent, "body", name=body.get("name"), pos=_num(pos),
+                            quat=_num(quat))
+        inertial(out, inertias[body.get("name")])
+        for elem in body:
+            if elem.tag == "freejoint":
+                ET.SubElement(out, "freejoint", name=elem.get("name"))
+            elif elem.tag == "joint":
+                j = by_name[elem.get("name")]
+                jpos, jaxis = lines[mine.index(j)]
+                attrs = {"name": j.name, "type": j.type}
+                if j.type != "free":  # (MuJoCo ignores a free joint's pos)
+                    attrs["pos"] = _num(jpos)
+                if j.type in ("hinge", "slide"):
+                    attrs["axis"] = _num(jaxis)
+                if j.type != "free":  # (as the reader's, for a model built from this text)
+                    attrs.update(armature=repr(float(j.armature)),
+                                 damping=repr(float(j.damping)))
+                ET.SubElement(out, "joint", attrs)
+            elif elem.tag == "site":
+                sources = reader.sources(elem)
+                kind = _first(sources, "type") or "sphere"
+                _, spos, squat = _geom_frame(reader, elem, kind if kind in _FROMTO_TYPES
+                                             else "sphere", sources, tag="site")
+                attrs = {"pos": _num(spos), "quat": _num(squat)}
+                if elem.get("name"):
+                    attrs["name"] = elem.get("name")
+                ET.SubElement(out, "site", attrs)
+            elif elem.tag == "body":
+                write(elem, out)
+
+    tops = [b for w in doc.root.findall("worldbody") for b in w.findall("body")]
+    wrapped: tuple[str, ...] = ()
+    parent = world
+    if len(tops) > 1:
+        wrapped = tuple(b.get("name") for b in tops)
+        parent = ET.SubElement(world, "body", name=WRAPPER_BODY, pos="0 0 0",
+                               quat="1 0 0 0")
+        inertial(parent, BodyInertia(0.0, (0.0, 0.0, 0.0), ((0.0,) * 3,) * 3, "none"))
+    for body in tops:
+        write(body, parent)
     return ET.tostring(root, encoding="unicode"), wrapped
 
 
@@ -660,12 +1242,13 @@ def read_mjcf(path: str | Path, ignore: Iterable[str] = ()) -> MjcfSpec:
     bodies, joints = _bodies_and_joints(reader)
     if not bodies:
         raise ModelError(f"{path}: no <body> under <worldbody>")
+    inertias = _inertias(reader)
     equalities = _equalities(reader, bodies)
     motors = _motors(reader, joints)
     nq = sum(j.nq for j in joints)
     keyframes = _keyframes(reader, nq)
     gravity, source = _gravity(doc)
-    xml, wrapped = _for_pinocchio(reader)
+    xml, wrapped = _for_pinocchio(reader, joints, inertias)
     return MjcfSpec(path=str(path), model_name=doc.root.get("model", Path(path).stem),
                     pinocchio_xml=xml, bodies=tuple(bodies), joints=tuple(joints),
                     equalities=tuple(equalities), motors=tuple(motors),

@@ -5,7 +5,11 @@ so a misspelt attribute (``dampin="0.05"``) is an error there; here too. The att
 below are MuJoCo 3's schema for the elements that shape the multibody model (bodies, joints,
 inertials, geoms and sites, equalities, motors, keyframes, compiler and option, and their
 ``<default>`` forms); elements that cannot change the dynamics (``<visual>``, ``<asset>``
-children, sensors, contact pairs) are not checked attribute by attribute.
+children, sensors, contact pairs) are not checked attribute by attribute. Inside
+``<default>`` only the elements MuJoCo allows there (:data:`DEFAULT_CHILDREN`), each once
+per class, are accepted: a misspelt ``<jiont damping="5"/>`` would otherwise set nothing.
+More than one orientation (``quat``, ``axisangle``, ``xyaxes``, ``zaxis``, ``euler``) on one
+element is refused, as MuJoCo refuses it.
 
 Three more checks, because Pinocchio's MJCF parser would accept the value silently:
 
@@ -15,12 +19,14 @@ Three more checks, because Pinocchio's MJCF parser would accept the value silent
   negative mass), a full inertia positive semi-definite, directions and quaternions nonzero;
 * settings that change the physics and are not modelled (a total-mass rescale, gravity
   compensation, mocap bodies, disabled springs, limits or equalities, fluid forces,
-  actuator-level damping, armature or delay, an extrinsic ``eulerseq``) are refused, naming
-  the file, the line, the element and the value.
+  actuator-level damping, armature or delay) are refused, naming the file, the line, the
+  element and the value. (``<compiler eulerseq>`` of any case and ``inertiagrouprange`` are
+  honoured by :mod:`.mjcf`.)
 """
 
 from __future__ import annotations
 
+import difflib
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -89,6 +95,15 @@ DEFAULT_ATTRIBUTES: dict[str, tuple[str, ...]] = {
                                  "biastype", "dynprm", "gainprm", "biasprm", "actearly"),
     "default": ("class",),
 }
+#: the elements MuJoCo's schema allows inside ``<default>``, each at most once per class;
+#: those without an attribute list above are not checked attribute by attribute (meshes,
+#: materials and contact pairs do not shape the multibody model; tendons and the other
+#: actuators are refused where they are used)
+DEFAULT_CHILDREN = ("mesh", "material", "joint", "geom", "site", "camera", "light", "pair",
+                    "equality", "tendon", "general", "motor", "position", "velocity",
+                    "intvelocity", "orientation", "pid", "damper", "cylinder", "muscle",
+                    "adhesion", "dcmotor", "default")
+_ORIENTATIONS = ("quat", "axisangle", "xyaxes", "zaxis", "euler")
 
 #: attribute -> allowed counts of numbers, where Pinocchio or this reader reads them
 _COUNTS = {"pos": (3,), "quat": (4,), "axisangle": (4,), "xyaxes": (6,), "zaxis": (3,),
@@ -183,14 +198,12 @@ def _not_modelled(doc: XmlDocument, elem: ET.Element) -> None:
         if elem.get("alignfree", "false") != "false":
             _refuse_value(doc, elem, "alignfree", "aligning free bodies is not modelled")
         seq = elem.get("eulerseq")
-        if seq is not None and (len(seq) != 3 or any(c not in "xyz" for c in seq)):
-            _refuse_value(doc, elem, "eulerseq", "only an intrinsic sequence of three "
-                          "lower-case axes (e.g. xyz, zyx) is read; upper-case (extrinsic) "
-                          "sequences are not")
+        if seq is not None and (len(seq) != 3 or any(c not in "xyzXYZ" for c in seq)):
+            _refuse_value(doc, elem, "eulerseq", "expected three axes, each x, y or z "
+                          "(lower case: rotating axes) or X, Y or Z (upper case: fixed axes)")
         if elem.get("inertiagrouprange") is not None and \
-                tuple(_numbers(doc, elem, "inertiagrouprange")) != (0.0, 5.0):
-            _refuse_value(doc, elem, "inertiagrouprange", "inertia from only some geom "
-                          "groups is not modelled (every geom counts)")
+                not np.all(np.mod(_numbers(doc, elem, "inertiagrouprange"), 1) == 0):
+            _refuse_value(doc, elem, "inertiagrouprange", "expected two integers")
     elif tag == "option":
         for key in ("density", "viscosity"):
             _not_zero(doc, elem, key, "fluid forces are not modelled")
@@ -233,6 +246,7 @@ def check_schema(doc: XmlDocument) -> None:
         parent = parents.get(id(elem))
         in_default = parent is not None and parent.tag == "default"
         if in_default:
+            _check_default_child(doc, elem, parent)
             allowed = DEFAULT_ATTRIBUTES.get(elem.tag)
             context = " inside <default>"
         elif elem.tag in ("body", "inertial", "joint", "freejoint", "geom", "site", "camera",
@@ -252,4 +266,25 @@ def check_schema(doc: XmlDocument) -> None:
         _check_attributes(doc, elem, allowed, context)
         if elem.tag in (_NUMERIC_DEFAULTS if in_default else _NUMERIC_TAGS):
             _check_values(doc, elem)
+        given = [k for k in _ORIENTATIONS if k in elem.attrib]
+        if len(given) > 1:
+            _refuse_value(doc, elem, given[1], f"{given[0]}= gives the orientation already "
+                          "(MuJoCo refuses more than one of quat, axisangle, xyaxes, zaxis, "
+                          "euler)")
         _not_modelled(doc, elem)
+
+
+def _check_default_child(doc: XmlDocument, elem: ET.Element, parent: ET.Element) -> None:
+    """An element MuJoCo allows in ``<default>``, once per class (a misspelt ``<jiont>`` would
+    otherwise set nothing, silently)."""
+    if elem.tag not in DEFAULT_CHILDREN:
+        close = difflib.get_close_matches(elem.tag, DEFAULT_CHILDREN, n=1)
+        hint = f"did you mean <{close[0]}>? " if close else ""
+        raise ModelError(f"{doc.where(elem)}: <{elem.tag}> is not an element of <default> in "
+                         f"MJCF ({hint}MuJoCo refuses it too; allowed: "
+                         f"{', '.join(DEFAULT_CHILDREN)})")
+    if elem.tag != "default":
+        first = next(c for c in parent if c.tag == elem.tag)
+        if first is not elem:
+            raise ModelError(f"{doc.where(elem)}: a second <{elem.tag}> in one <default> (the "
+                             f"first is on line {doc.line(first)}; MuJoCo refuses it)")

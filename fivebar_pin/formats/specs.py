@@ -94,7 +94,9 @@ class CouplingSpec:
     """A URDF+ ``<coupling type="rolling">`` (a gear): with q_pred, q_succ the sums of the
     joint coordinates on the tree paths from the two links' nearest common ancestor down to
     the predecessor and the successor link, ``q_succ = ratio * q_pred`` (rotor = ratio x
-    joint, the convention of the URDF+ reference parser)."""
+    joint, the convention of the URDF+ reference parser). Neither link is an ancestor of the
+    other (the reader refuses it: one side would have no joint, and the row would lock the
+    other side at 0)."""
 
     name: str
     type: str

@@ -49,7 +49,8 @@ loaded with a :class:`~fivebar_pin.formats.specs.ModelWarning` (one per kind and
 Also validated, because Pinocchio would accept it silently or refuse it without a name: a
 closing ``<joint>`` whose child already has a parent (a corrupted model without error), links
 not connected to the root, non-finite numbers, a negative ``<limit effort|velocity>`` or
-``<dynamics damping|friction>``, a ``<coupling>`` ratio of 0, a ``<mechanicalReduction>``
+``<dynamics damping|friction>``, a ``<coupling>`` ratio of 0 or a coupling whose one link is
+an ancestor of the other (both lock a joint at 0), a ``<mechanicalReduction>``
 other than 1 (a transmission is gear 1: the reduction is not modelled), and the physical data
 of every ``<inertial>`` (:mod:`fivebar_pin.formats.inertial`). Continuous joints are handed to
 Pinocchio as unbounded revolute joints, so that every configuration coordinate is an angle
@@ -581,6 +582,54 @@ def _closures(doc: XmlDocument, links: list[str]) -> tuple[list[LoopSpec], list[
     return loops, couplings
 
 
+def _check_coupling_branches(doc: XmlDocument, couplings: list[CouplingSpec],
+                             joints: list[JointSpec]) -> None:
+    """Refuse a coupling whose one link is an ancestor of the other.
+
+    A coupling gears the joints on the tree paths from the two links' nearest common ancestor
+    down to each link (``q_succ = ratio * q_pred``, :class:`CouplingSpec`). With one link above
+    the other, the upper one is that ancestor: its side has no joint, and the row would hold
+    the other side's joints at 0, as the refused ratio 0 does. The reference parser
+    (urdfdom's ``initTree``, mit-biomimetics) has no branch on that side either (it reads past
+    the end of the upper link's chain).
+    """
+    parent_joint = {j.child: j for j in joints}
+
+    def chain(link: str) -> list[JointSpec]:  # the joints from the root down to link
+        out = []
+        while link in parent_joint:
+            out.append(parent_joint[link])
+            link = parent_joint[link].parent
+        return out[::-1]
+
+    for cs in couplings:
+        for upper, lower, role_up, role_low in (
+                (cs.predecessor_link, cs.successor_link, "predecessor", "successor"),
+                (cs.successor_link, cs.predecessor_link, "successor", "predecessor")):
+            down = chain(lower)
+            above = [k for k, j in enumerate(down) if j.parent == upper]
+            if not above:
+                continue
+            path = down[above[0]:]
+            moving = [j.name for j in path if j.type != "fixed"]
+            if not moving:
+                continue  # one rigid body: refused by the mechanism ("nothing to couple")
+            others = [j.child for j in joints if j.parent == upper and j.child != path[0].child]
+            listed = ", ".join('"' + o + '"' for o in others)
+            hint = (f"; below \"{upper}\", {listed} {'is' if len(others) == 1 else 'are'} on "
+                    "another branch" if others else "")
+            locked = ", ".join(f"\"{n}\"" for n in moving)
+            raise ModelError(
+                f"{doc.path}, line {cs.line}: <coupling name=\"{cs.name}\">: the {role_up} "
+                f"\"{upper}\" is an ancestor of the {role_low} \"{lower}\" (tree path "
+                f"{' -> '.join([upper] + [j.name for j in path] + [lower])}): a coupling gears "
+                f"the joints from the two links' nearest common ancestor down to each link "
+                f"(q_succ = ratio * q_pred), so here the {role_up}'s side has no joint and the "
+                f"coupling would lock joint{'s' if len(moving) > 1 else ''} {locked} at 0, as "
+                f"a ratio of 0 would; a gear couples two links on different branches below a "
+                f"common link, such as a rotor and the link it drives{hint}")
+
+
 def _check_reduction(doc: XmlDocument, transmission: ET.Element, red: ET.Element) -> None:
     """A <mechanicalReduction> must be 1: the actuator torque is the joint torque."""
     owner = doc.parent(red)
@@ -655,7 +704,8 @@ def read_urdfplus(path: str | Path, ignore: Iterable[str] = (),
             or not XML, the root is not ``<robot>``, an element or attribute is not in the
             allow-list, a joint type is unsupported, a joint closes a loop, a closure is not
             understood or names an unknown link, a number is not finite, a bound or
-            coefficient that must be >= 0 is negative, a coupling ratio is 0, a transmission
+            coefficient that must be >= 0 is negative, a coupling ratio is 0 or one of a
+            coupling's links is an ancestor of the other, a transmission
             reduction is not 1, an inertial is not physical (see the module docstring).
 
     Warns:
@@ -674,6 +724,7 @@ def read_urdfplus(path: str | Path, ignore: Iterable[str] = (),
         raise ModelError(issues[0].describe(str(path)))
     joints = _joints(doc, links, fixed_base)
     loops, couplings = _closures(doc, links)
+    _check_coupling_branches(doc, couplings, joints)
     return UrdfPlus(
         path=str(path),
         robot_name=doc.root.get("name", Path(path).stem),
