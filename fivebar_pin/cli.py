@@ -729,8 +729,9 @@ def _add_model_args(p) -> None:
                    help="model elements to drop knowingly (otherwise an element describing a "
                         "closure, coupling or mimic that is not understood stops the load)")
     p.add_argument("--strict-inertia", action="store_true",
-                   help="refuse a link whose principal moments break the triangle inequality "
-                        "(default: a warning for spatial mechanisms)")
+                   help="refuse a URDF link whose principal moments break the triangle "
+                        "inequality (default: a warning for spatial mechanisms; an MJCF "
+                        "file's are always refused, as MuJoCo refuses them)")
 
 
 #: the PI study's defaults (Eq. 21, the paper's gains; no joint damping)
