@@ -49,7 +49,14 @@ def test_atlas_cells_have_the_documented_quantities(atlas3):
     cells = atlas_json(atlas)["cells"]
     assert len(cells) == 9
     assert set(cells[0]) == {"x", "y", "holding_power_W", "best_mode", "switch_energy_J",
-                             "payback_s"}
+                             "payback_s", "start_mode"}
+    # the start mode (the payback's no-switch alternative, payback 0) is in the JSON, and an
+    # unreachable mode is absent from the per-mode dicts, not null (docs/conventions.md)
+    assert {c["start_mode"] for c in cells} == {"+-"}
+    for c, full in zip(cells, atlas["cells"], strict=True):
+        reachable = {m for m, ok in full["reachable"].items() if ok}
+        for key in ("holding_power_W", "switch_energy_J", "payback_s"):
+            assert set(c[key]) == reachable, (key, c)
     xs = sorted({c["x"] for c in cells})
     assert len(xs) == 3 and [c["x"] for c in cells[:3]] == xs  # row by row, x inner
     full = atlas["cells"]

@@ -290,3 +290,270 @@ def test_an_interrupt_while_the_figures_are_written_names_those_that_landed(
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert code == 130 and "2 figure files had been written before the interrupt" in err, err
     assert str(tmp_path / "cli" / "atlas_holding_power_W.png") in err
+
+
+# ------------------------------------------------------------------ stop 16's atlas audit
+REPO_MODELS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                           "models")
+
+
+def _timed_out(problem, settings, **kw):
+    """plan_switch as on a busy machine: every solve stopped by its wall-time limit."""
+    import types
+
+    return types.SimpleNamespace(accepted=False, summary={"status": "Maximum_WallTime_Exceeded"},
+                                 rejection_reasons=["IPOPT: Maximum_WallTime_Exceeded"])
+
+
+def _accepted(problem, settings, **kw):
+    """plan_switch on an idle machine (a fixed energy: the cells stay fast)."""
+    import types
+
+    return types.SimpleNamespace(accepted=True, summary={"joule_energy_J": 0.25},
+                                 rejection_reasons=[])
+
+
+def test_retry_failed_computes_again_the_cells_whose_switch_solves_failed(
+        tmp_path, capsys, monkeypatch, in_process):
+    """The audit: `atlas --time-limit 0.05` failed 10 switch solves at the wall-time limit;
+    with --retry-failed it said "0 computed, 4 from the store", the same 10 failures, exit 1,
+    for good (docs/reliability.md promised --retry-failed computes it again). A rerun still
+    reuses those cells (and says --retry-failed computes them again); --retry-failed
+    computes exactly the cells with a failed switch solve again."""
+    import fivebar_pin.planner as planner
+
+    args = _atlas_args(tmp_path, "--grid", "2")
+    monkeypatch.setattr(planner, "plan_switch", _timed_out)
+    assert atlas_mod.cmd_atlas(args) == 1
+    first = json.loads((tmp_path / "out" / "atlas.json").read_text())
+    failing = sum(bool(c.get("switch_reason")) for c in first["cells"])
+    assert first["stats"]["switch_failed"] == first["stats"]["switch_solves"] > 0
+    assert 0 < failing < 4 and "Maximum_WallTime_Exceeded" in json.dumps(first["cells"])
+    capsys.readouterr()
+    monkeypatch.setattr(planner, "plan_switch", _accepted)
+    assert atlas_mod.cmd_atlas(args) == 1  # reused: not computed again unasked
+    out = capsys.readouterr().out
+    assert "0 computed, 4 from the store" in out
+    assert (f"the {first['stats']['switch_failed']} failed switch solves reused from the store "
+            "were not computed again: --retry-failed") in out
+    args.retry_failed = True
+    assert atlas_mod.cmd_atlas(args) == 0
+    out = capsys.readouterr().out
+    assert (f"{failing} computed ({failing} of them cells of the store whose switch solves had "
+            f"failed, computed again), {4 - failing} from the store, 0 failed") in out
+    doc = json.loads((tmp_path / "out" / "atlas.json").read_text())
+    assert doc["stats"]["switch_failed"] == 0 and doc["stats"]["retried_switch"] == failing
+    assert all(e == 0.25 for c in doc["cells"] for e in c["switch_energy_J"].values())
+    assert not any(rec.get("switch_reason") for rec in
+                   map(TaskStore(tmp_path / "store", "cells").get,
+                       TaskStore(tmp_path / "store", "cells").keys()))  # stored as computed
+
+
+def _no_work(*args, **kwargs):
+    raise AssertionError("a task ran (a cluster was started) for a refused input")
+
+
+@pytest.mark.parametrize("model, what", [
+    ("delta.urdf", "delta is spatial, 3 degrees of freedom, task coordinates (x, y, z)"),
+    ("fourbar.urdf", "fourbar is planar, 1 degree of freedom, no output frame"),
+])
+def test_a_mechanism_the_atlas_cannot_map_is_refused_up_front(model, what, tmp_path, capsys,
+                                                                monkeypatch):
+    """The audit: `atlas --model models/delta.urdf` (and fourbar.urdf) computed every cell,
+    exit 0, empty heat maps and `{}` cells, the reason ("task coordinates need 3 values",
+    "no output frame") only inside the store. Now a ProblemError from run_atlas (library
+    users get it too) and exit 2 from the command, before any task or cluster."""
+    from fivebar_pin import cli
+    from fivebar_pin.mechanism import Mechanism
+
+    monkeypatch.setattr(atlas_mod, "run_tasks", _no_work)
+    path = os.path.join(REPO_MODELS, model)
+    mech = Mechanism.from_file(path)
+    with pytest.raises(ProblemError, match="the atlas maps a 2-DOF planar closed chain with an "
+                                           "output frame") as exc:
+        run_atlas(mech, np.zeros(mech.nv), 2, None, THREADS, STATICS,
+                  x_range=(-0.05, 0.05), y_range=(-0.05, 0.05), quiet=True)
+    assert what in str(exc.value)
+    code = cli.main(["atlas", "--model", path, "--grid", "2", "--x-range", "-0.05", "0.05",
+                     "--y-range", "-0.05", "0.05", "--store", str(tmp_path / "store"),
+                     "--out", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith(f"fivebar-pin atlas: error: --model {path}: ") and what in err[0]
+    assert not (tmp_path / "store").exists() and not (tmp_path / "out").exists()
+
+
+def test_a_store_that_is_not_a_store_is_refused_up_front(fivebar, tmp_path, capsys,
+                                                          monkeypatch):
+    """The audit: `--store D` with D/cells a file failed with "File exists (D/cells)", exit
+    1, after the first cell had been computed. Now refused before any work, exit 2, naming
+    --store and the file (run_atlas: a ProblemError); so is a --store that is a file."""
+    from fivebar_pin import cli
+
+    monkeypatch.setattr(atlas_mod, "run_tasks", _no_work)
+    (tmp_path / "cellsfile").mkdir()
+    (tmp_path / "cellsfile" / "cells").write_text("not a directory")
+    (tmp_path / "afile").write_text("not a directory")
+    for store, bad in (("cellsfile", "cellsfile/cells"), ("afile", "afile"),
+                       ("afile/sub", "afile")):
+        where = tmp_path / store
+        with pytest.raises(ProblemError, match=f"not a store of atlas cells: {tmp_path / bad} "
+                                               "exists and is not a directory"):
+            run_atlas(fivebar, np.zeros(4), 2, where, THREADS, STATICS, quiet=True)
+        code = cli.main(["atlas", "--grid", "2", "--no-switch", "--quiet", "--store",
+                         str(where), "--out", str(tmp_path / "out")])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(err) == 1, err
+        assert err[0].startswith(f"fivebar-pin atlas: error: --store {where}: not a store of "
+                                 f"atlas cells: {tmp_path / bad} exists and is not a directory")
+    assert (tmp_path / "cellsfile" / "cells").read_text() == "not a directory"
+
+
+def test_a_read_only_store_is_read_back_when_it_holds_every_record(tmp_path, capsys,
+                                                                   monkeypatch, in_process):
+    """The audit: a read-only --store (an archived atlas) was refused, exit 2, even when it
+    held every record. Now it is read back (exit 0, nothing computed); only when a cell
+    needs computing is it refused, exit 2, before any work, saying how many and why. (The
+    tests run as root, where a mode bit does not stop a write: the file system's refusal
+    is simulated where the probes ask it, tempfile.TemporaryFile inside the store.)"""
+    import errno
+    import tempfile
+
+    from fivebar_pin import cli
+
+    args = _atlas_args(tmp_path, "--grid", "2", "--no-switch")
+    assert atlas_mod.cmd_atlas(args) == 0
+    store = tmp_path / "store"
+    real = tempfile.TemporaryFile
+
+    def read_only(*a, dir=None, **kw):
+        if dir is not None and str(dir).startswith(str(store)):
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS))
+        return real(*a, dir=dir, **kw)
+
+    monkeypatch.setattr(tempfile, "TemporaryFile", read_only)
+    capsys.readouterr()
+    assert atlas_mod.cmd_atlas(args) == 0
+    assert "0 computed, 4 from the store, 0 failed" in capsys.readouterr().out
+    monkeypatch.setattr(atlas_mod, "run_tasks", _no_work)
+    code = cli.main(["atlas", "--grid", "3", "--no-switch", "--quiet", "--workers", "1",
+                     "--store", str(store), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert (f"--store) {store}: cannot write in {store / 'cells'} (Read-only file system); "
+            "9 of the 9 cells need computing (9 without a record)") in err[0]
+
+
+def test_no_switch_writes_only_the_maps_it_computed(fivebar, tmp_path, capsys, in_process):
+    """The audit: --no-switch wrote empty switch-energy and payback maps and said "4 heat
+    maps". Now only the holding power and the best mode (the page and the summary say so),
+    and the switch maps an earlier atlas had left in --out are removed (they would describe
+    another atlas beside this one's atlas.json)."""
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ("atlas_switch_energy_J.png", "atlas_payback_s.svg"):
+        (out / name).write_bytes(b"an earlier atlas's map")
+    assert atlas_mod.cmd_atlas(_atlas_args(tmp_path, "--grid", "2", "--no-switch")) == 0
+    printed = capsys.readouterr().out
+    assert "atlas.html (2 heat maps)\n" in printed
+    assert ("holding power and best mode only: no switch solves (--no-switch), so no "
+            "switch-energy or payback maps") in printed
+    assert "removed 2 switch-energy and payback map files of an earlier atlas" in printed
+    assert sorted(p.name for p in out.iterdir()) == [
+        "atlas.html", "atlas.json", "atlas_best_mode.png", "atlas_best_mode.svg",
+        "atlas_holding_power_W.png", "atlas_holding_power_W.svg"]
+    html = (out / "atlas.html").read_text()
+    assert html.count("data:image/png;base64,") == 2 and "no switch-energy or payback maps" in html
+
+
+@pytest.fixture(scope="module")
+def faked_switch_atlas(fivebar):
+    """A 3 x 3 switch atlas whose solves are faked (fast): accepted with 0.25 J, except the
+    solves into "--", refused at their time limit."""
+    import fivebar_pin.planner as planner
+
+    def plan(problem, settings, **kw):
+        from fivebar_pin.modes import mode_kinematics
+
+        labels = mode_kinematics(fivebar).labels(np.asarray(problem.x_goal)[:fivebar.nv])
+        return (_timed_out if labels.working == (-1, -1) else _accepted)(problem, settings)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(planner, "plan_switch", plan)
+        return run_atlas(fivebar, np.zeros(4), 3, None, THREADS, NO_ITER, quiet=True)
+
+
+def test_every_empty_cell_of_a_map_is_explained(faked_switch_atlas):
+    """The audit: white meant unreachable, unknown and undefined alike, with no legend, and
+    the start mode's payback panel was a constant 0 on a +-0.1 colour scale. Now the start
+    mode's payback is a category (no values, no colour scale), and each figure's legend
+    names every category its cells show."""
+    from fivebar_pin.batch.atlas import CATEGORIES, _category, _grid_values, map_figure
+
+    atlas = faked_switch_atlas
+    m0 = atlas["cells"][0]["start_mode"]
+    assert np.isnan(_grid_values(atlas, "payback_s", m0)).all()
+    seen = set()
+    for what in ("holding_power_W", "switch_energy_J", "payback_s"):
+        fig = map_figure(atlas, what)
+        legend = {t.get_text() for lg in fig.legends for t in lg.get_texts()}
+        modes = sorted({m for c in atlas["cells"] for m in c["reachable"]})
+        for mode in modes:
+            for c in atlas["cells"]:
+                cat = _category(c, what, mode)
+                if cat is None:
+                    assert isinstance((c[what] or {}).get(mode), float)
+                else:
+                    seen.add(cat)
+                    assert CATEGORIES[cat][1] in legend, (what, mode, cat)
+        n_bars = len(fig.axes) - len(modes)
+        if what == "payback_s":  # no colour bar for the start mode's panel
+            assert n_bars == len(modes) - 1 - sum(
+                np.isnan(_grid_values(atlas, what, m)).all() for m in modes if m != m0)
+    assert {"unreachable", "unknown", "start", "no_saving"} <= seen
+
+
+def test_colour_bar_labels_keep_clear_of_the_next_panel(faked_switch_atlas):
+    """The audit: the colour bars' labels (W, J, s) and tick labels overlapped the next
+    panel's tick labels (the old layout, redrawn, overlaps in each of the three maps)."""
+    from fivebar_pin.batch.atlas import map_figure
+
+    for what in ("holding_power_W", "switch_energy_J", "payback_s"):
+        fig = map_figure(faked_switch_atlas, what)
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        bars = [ax for ax in fig.axes if ax.get_label() == "<colorbar>"]
+        panels = [ax for ax in fig.axes if ax not in bars]
+        assert bars, what
+        for bar in bars:
+            for text in [bar.yaxis.label, *bar.get_yticklabels()]:
+                if not text.get_text():
+                    continue
+                box = text.get_window_extent(renderer)
+                for ax in panels:
+                    assert not box.overlaps(ax.get_window_extent(renderer)), (what, text)
+                    for tick in ax.get_yticklabels():
+                        if tick.get_text():
+                            assert not box.overlaps(tick.get_window_extent(renderer)), \
+                                (what, text, tick)
+
+
+def test_ctrl_c_before_any_record_says_nothing_was_stored(tmp_path, capsys, monkeypatch):
+    """The audit: Ctrl-C before any record existed said the records were "kept in --store
+    sj", with no store there. Now it says nothing was written; once the store holds records
+    it still names them."""
+    from fivebar_pin import cli
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(atlas_mod, "run_atlas", interrupted)
+    argv = ["atlas", "--grid", "2", "--no-switch", "--quiet", "--out", str(tmp_path / "out"),
+            "--store", str(tmp_path / "sj")]
+    assert cli.main(argv) == 130
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "kept in --store" not in err and err.endswith("nothing was written"), err
+    TaskStore(tmp_path / "sj", "cells").put("k" * 32, {"status": "ok"})
+    assert cli.main(argv) == 130
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert f"the records finished so far are kept in --store {tmp_path / 'sj'}" in err, err

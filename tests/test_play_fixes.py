@@ -420,8 +420,9 @@ def test_detached_server_stops_when_idle(mech, monkeypatch, capsys):
 
 # ---------------------------------------------------------------------- 8. atlas count
 def test_atlas_counts_figures_not_files(tmp_path, monkeypatch, capsys):
-    """4 heat maps (3 quantities and the best mode), each written as PNG and SVG: "(4 heat
-    maps)", not 8."""
+    """--no-switch: 2 heat maps (the holding power and the best mode; no switch-energy or
+    payback maps without switch solves), each written as PNG and SVG: "(2 heat maps)", not
+    4."""
     from fivebar_pin.batch import atlas as atlas_mod
     from fivebar_pin.batch.engine import Engine
 
@@ -434,7 +435,7 @@ def test_atlas_counts_figures_not_files(tmp_path, monkeypatch, capsys):
                                 "--quiet")
     assert code == 0, err
     pngs, svgs = sorted(out.glob("*.png")), sorted(out.glob("*.svg"))
-    assert len(pngs) == len(svgs) == 4
+    assert len(pngs) == len(svgs) == 2
     (line,) = [ln for ln in stdout.splitlines() if ln.startswith("figures")]
     assert line.endswith(f"atlas.html ({len(pngs)} heat maps)"), line
 

@@ -18,6 +18,8 @@ import hashlib
 import io
 import json
 import math
+import os
+import tempfile
 from dataclasses import asdict
 from pathlib import Path
 
@@ -115,6 +117,45 @@ class TaskStore:
 
     def __contains__(self, key: str) -> bool:
         return self.get(key) is not None
+
+    def layout_problem(self) -> str | None:
+        """Why ``root`` cannot hold this kind's records, or None (it can, or nothing of it
+        exists yet: it is made on the first write): ``root``, ``root/kind`` or the nearest
+        existing directory on the way is a file (or a dangling symbolic link). Nothing is
+        created or read here."""
+        for path in (self.root, self.directory):
+            if path.is_symlink() and not path.exists():
+                return f"{path} is a dangling symbolic link"
+            if path.exists() and not path.is_dir():
+                return (f"{path} exists and is not a directory (a store keeps its records in "
+                        f"{self.root / self.kind}/)")
+        probe = _nearest_existing(self.directory)
+        if not probe.is_dir():
+            return f"{probe} exists and is not a directory"
+        return None
+
+    def write_problem(self) -> str | None:
+        """Why a record could not be written now, or None: :meth:`layout_problem`, or no file
+        can be created in ``root/kind`` (before it exists: in the nearest existing directory
+        on the way, where it would be made), e.g. a read-only file system or directory.
+        Probed with an anonymous temporary file; nothing is left behind."""
+        problem = self.layout_problem()
+        if problem is not None:
+            return problem
+        probe = _nearest_existing(self.directory)
+        try:
+            with tempfile.TemporaryFile(dir=probe):
+                pass
+        except OSError as exc:
+            return f"cannot write in {probe} ({exc.strerror or exc})"
+        return None
+
+
+def _nearest_existing(path: Path) -> Path:
+    """``path`` or its nearest existing ancestor (where a missing directory will be made)."""
+    while not os.path.lexists(path) and path.parent != path:
+        path = path.parent
+    return path
 
 
 def finite_or_none(value):
