@@ -5,7 +5,9 @@ CasADi's function construction are counted as a user sees them) of NLP build, gu
 the whole `fivebar-pin switch` command (process start to saved, verified result), iterations,
 time per iteration, peak resident memory; and the ratios to the targets of issue 12
 (Example 1: whole command <= 1.0 s, IPOPT <= 0.25 s, Case I guess <= 0.1 s; Example 2:
-<= 30 s). The header gives the machine's load average (compare runs at similar load).
+<= 30 s). The header gives the machine's load average (compare runs at similar load),
+and each row the share of CPU time the host stole during its runs (a virtual machine's
+slow phases, docs/performance.md).
 
 --replan measures replanning in one process (fivebar_pin.replan.Replanner): Example 1 on
 N elements is solved once, then its goal's end-effector point is moved by --replan-mm
@@ -116,6 +118,25 @@ def one_run(example: int, N: int, extra_args=(), env=None, cold_cache: bool = Fa
             "joule_J": s["joule_energy_J"]}
 
 
+def cpu_ticks() -> tuple[int, int] | None:
+    """(steal, total) clock ticks of all CPUs so far (/proc/stat; None off Linux). Steal is
+    the time a virtual machine's CPUs were ready to run but the host ran something else: the
+    host's slow phases of docs/performance.md, which no load average shows."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(v) for v in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
+
+
+def steal_percent(before, after) -> str:
+    """The share of CPU time the host stole between two :func:`cpu_ticks` [%], as text."""
+    if before is None or after is None or after[1] <= before[1]:
+        return "n/a"
+    return f"{100.0 * (after[0] - before[0]) / (after[1] - before[1]):.0f} %"
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
@@ -166,10 +187,13 @@ def main(argv=None) -> int:
     for k in args.examples:
         if not (args.cold_cache or args.no_warmup):
             one_run(k, args.N, extra, env)  # fills the element cache and the bytecode cache
+        ticks = cpu_ticks()
         runs = [one_run(k, args.N, extra, env, args.cold_cache) for _ in range(args.runs)]
+        steal = steal_percent(ticks, cpu_ticks())
         med = {c: statistics.median(r[c] for r in runs) for c in cols}
         print(f"{k:<8d} " + " ".join(f"{med[c]:13.3f}" for c in cols)
-              + f"  {all(r['accepted'] for r in runs)!s:8s}  {runs[0]['joule_J']:.4f}")
+              + f"  {all(r['accepted'] for r in runs)!s:8s}  {runs[0]['joule_J']:.4f}"
+              + f"  (CPU steal during the runs: {steal})")
         if args.N == 100:
             for c, target in TARGETS[k].items():
                 print(f"         {c}: median {med[c]:.3f} s / target {target} s = "
@@ -214,6 +238,7 @@ def bench_replan(runs: int, N: int, move_mm: float) -> int:
     planner = Replanner(first)
     planner.replan(base)  # builds and caches the NLP (counted once, as in a loop)
     rows = []
+    ticks = cpu_ticks()
     for _ in range(runs):
         for problem in (moved, base):
             r = planner.replan(problem)
@@ -233,7 +258,8 @@ def bench_replan(runs: int, N: int, move_mm: float) -> int:
           f"{cold.summary['time_solve_s']:.3f} s, {cold.summary['joule_energy_J']:.6f} J")
     print(f"replan (median): IPOPT {solve:.3f} s, whole call {call:.3f} s, iterations "
           f"{statistics.median(row[3] for row in to_moved):g}, strategy {to_moved[0][6]}, "
-          f"all accepted {all(row[5] for row in rows)}, max |J / J_cold - 1| = {rel:.1e}")
+          f"all accepted {all(row[5] for row in rows)}, max |J / J_cold - 1| = {rel:.1e}; "
+          f"CPU steal during the replans {steal_percent(ticks, cpu_ticks())}")
     print(f"         IPOPT: median {solve:.3f} s / target {REPLAN_TARGET_S} s = "
           f"{solve / REPLAN_TARGET_S:.2f}x")
     return 0

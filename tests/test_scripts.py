@@ -64,6 +64,7 @@ def test_bench_small(example):
     assert lines[1].split()[:3] == ["example", "wall_s", "time_build_s"]
     row = lines[2].split()
     assert row[0] == str(example) and all(float(x) > 0 for x in row[1:5])
+    assert "(CPU steal during the runs: " in lines[2]  # the host's share, or n/a off Linux
 
 
 def test_bench_ab_small():
