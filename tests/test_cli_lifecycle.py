@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +22,7 @@ from fivebar_pin.ocp.transcription import TranscriptionSettings
 from fivebar_pin.planner import plan_switch
 from fivebar_pin.result import TrajectoryResult
 from test_cli import assert_one_line_error, run
-from conftest import example1_problem
+from conftest import default_sigint, example1_problem
 
 
 @pytest.fixture(scope="module")
@@ -129,6 +131,33 @@ def _interrupted_before_start(capsys, monkeypatch):
         assert err.strip().splitlines() == [
             f"fivebar-pin switch: interrupted ({signal.Signals(signum).name}) before the "
             "command started; nothing was written"]
+
+
+# A command that ends with 0, then a SIGINT in the interpreter's module teardown (sent by an
+# object of __main__ as it is finalized, after Python has given the signals back).
+_SIGINT_IN_TEARDOWN = """
+import os, signal, sys, types
+from fivebar_pin import _entry
+
+class Late:
+    def __del__(self):
+        os.kill(os.getpid(), signal.SIGINT)
+        os.write(2, b"survived\\n")
+
+late = Late()
+sys.modules["fivebar_pin.cli"] = types.SimpleNamespace(main=lambda argv=None: 0)
+sys.exit(_entry.run())
+"""
+
+
+def test_an_interrupt_in_the_interpreters_teardown_keeps_the_exit_code():
+    """Ctrl-C just after `atlas` had printed its result killed the process (return code -2):
+    the interpreter's garbage collection and module teardown (0.3-0.5 s there) run after
+    Python has reset SIGINT to the system's default. The console script ignores SIGINT and
+    SIGTERM for that last part: the command's exit code stands."""
+    proc = subprocess.run([sys.executable, "-c", _SIGINT_IN_TEARDOWN], capture_output=True,
+                          text=True, timeout=120, preexec_fn=default_sigint)
+    assert (proc.returncode, proc.stderr) == (0, "survived\n")
 
 
 def test_an_interrupt_after_the_save_placed_the_file_names_it(solved, tmp_path, monkeypatch):

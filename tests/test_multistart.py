@@ -1,14 +1,18 @@
 """Multi-start on Dask (fivebar_pin.batch.multistart), the engine and the task store.
 
 Every test that runs Dask starts its own LocalCluster (threads: processes=False, or one
-small process cluster through the CLI) and closes it; solves are on coarse meshes.
+small process cluster through the CLI or a child process) and closes it; solves are on coarse
+meshes.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -20,6 +24,7 @@ from fivebar_pin.batch.store import TaskStore
 from fivebar_pin.examples import example_configurations, load_fivebar
 from fivebar_pin.ocp.problem import SwitchProblem
 from fivebar_pin.ocp.transcription import TranscriptionSettings
+from conftest import default_sigint
 
 THREADS = dict(processes=False)
 
@@ -146,6 +151,71 @@ def test_interrupt_cancels_pending_tasks(tmp_path):
                   progress=stop)
     assert store.keys() == ["0"]
     assert time.perf_counter() - t0 < 8.0
+
+
+# A process that starts a LocalCluster of processes (Engine.connect) and waits in it; exit
+# 128 + the signal on an interrupt (SIGTERM raises Interrupted, as in the CLI).
+_CONNECT_AND_WAIT = """
+import signal, sys, time
+import distributed  # imported before the clock starts: the signal lands in the start
+from fivebar_pin.batch.engine import Engine
+from fivebar_pin.errors import Interrupted
+
+def stop(signum, frame):
+    raise Interrupted(signum)
+
+signal.signal(signal.SIGTERM, stop)
+print("starting", flush=True)
+try:
+    with Engine(workers=1).connect():
+        print("started", flush=True)
+        time.sleep(60)
+except KeyboardInterrupt as exc:
+    sys.exit(128 + getattr(exc, "signum", signal.SIGINT))
+"""
+
+
+def _alive_in_group(pgid: int) -> list[str]:
+    """The processes of a process group that have not exited (zombies waiting for init to
+    reap them are not counted)."""
+    ps = subprocess.run(["ps", "-o", "pid=,stat=", "-g", str(pgid)], capture_output=True,
+                        text=True).stdout.split("\n")
+    return [line.split()[0] for line in ps if line.strip() and "Z" not in line.split()[1]]
+
+
+def test_an_interrupt_while_the_cluster_starts_is_one_clean_stop():
+    """Ctrl-C while a LocalCluster was starting printed, 1.5-2.5 s into `switch --starts 8`,
+    distributed's "Exception ignored in atexit callback ... AssertionError: Status.init"
+    (at times also "Nanny failed to start" tracebacks): the interrupt cancelled the start
+    with a Nanny still starting, and nothing closed the half-made cluster but distributed's
+    exit-time close, which fails on such a Nanny. Now the start runs to its end and the
+    cluster is closed whole, then the interrupt stops the process: 130 (143 for SIGTERM),
+    nothing on stderr, no process left. A race: the signal is sent at several times of the
+    start (the old code failed in 31 of 32 such runs, so in every run of this test)."""
+    for delay, signum in ((0.1, signal.SIGINT), (0.3, signal.SIGINT), (0.6, signal.SIGINT),
+                          (0.3, signal.SIGTERM)):
+        proc = subprocess.Popen([sys.executable, "-c", _CONNECT_AND_WAIT],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                start_new_session=True, preexec_fn=default_sigint)
+        try:
+            assert proc.stdout.readline() == "starting\n"
+            time.sleep(delay)
+            proc.send_signal(signum)
+            sent = time.monotonic()
+            out, err = proc.communicate(timeout=60)
+            took = time.monotonic() - sent
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        where = f"{signal.Signals(signum).name} {delay} s into the start"
+        assert proc.returncode == 128 + signum, (where, proc.returncode, err)
+        assert "Traceback" not in err and "Error" not in err, (where, err)
+        assert took < 30, (where, took)
+        deadline = time.monotonic() + 10  # the worker process ended with the cluster's close
+        while (left := _alive_in_group(proc.pid)) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert left == [], (where, f"processes left behind: {left}")
 
 
 _LONG_SOLVE: list = []  # what _long_solve did, for the test in this (in-process) cluster

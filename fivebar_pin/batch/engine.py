@@ -113,13 +113,91 @@ class Engine:
             if self.processes:
                 kwargs["env"] = dict(WORKER_ENV)
                 kwargs["preload"] = [__name__]  # dask_setup below: SIGINT ignored there
-            cluster = LocalCluster(**kwargs)
-            client = Client(cluster)
+            cluster = client = None
             try:
+                # distributed can close neither a LocalCluster interrupted while it starts
+                # (its workers are left starting, and the exit-time close fails on them)
+                # nor one whose close was interrupted: both run to their end, an interrupt
+                # meanwhile is acted on just after (_HeldInterrupts)
+                with _HeldInterrupts():
+                    cluster = LocalCluster(**kwargs)
+                    client = Client(cluster)
                 yield client
             finally:
-                client.close()
-                cluster.close()
+                with _HeldInterrupts():
+                    if client is not None:
+                        client.close()
+                    if cluster is not None:
+                        cluster.close()
+
+
+class _HeldInterrupts:
+    """Context manager (main thread): SIGINT and SIGTERM, when a Python handler takes them
+    (Ctrl-C's KeyboardInterrupt; the CLI's SIGTERM), are held while the block runs, and the
+    first one that arrived is raised again at its end, to its own handler. A signal ignored
+    or left to the system is not touched; in another thread (where no signal handler runs)
+    nothing is done.
+
+    Around the start and the close of a LocalCluster. Ctrl-C inside ``LocalCluster()``
+    cancels its ``_correct_state`` task (``distributed.utils.sync``) while the Nannies it
+    created are still starting: they are never added to ``cluster.workers``, the cluster is
+    never returned (nothing can close it but distributed's exit-time ``close_clusters``,
+    whose ``SpecCluster._close`` then fails on ``assert w.status in {closing, closed,
+    failed}`` for a Nanny left in ``Status.init``: an "Exception ignored in atexit
+    callback" traceback, and "Nanny failed to start" ones when a start then fails on the
+    closed scheduler). Ctrl-C inside ``cluster.close()`` cancels ``_close`` with the
+    cluster left in ``Status.closing``: ``close_clusters`` then waits its 10 s timeout for
+    a close that never ends. Held, the start (or the close) runs to its end, and the
+    interrupt is acted on just after, the cluster being whole: closed the way distributed
+    supports. Another signal while one is held is dropped (the first one already stops the
+    run), unless the first has been held for ``patience_s``: then a start or a close that
+    hangs is interrupted at once, as without the hold. An exception already leaving the
+    block that is an interrupt itself is not replaced."""
+
+    _SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, patience_s: float = 5.0):
+        self.patience_s = patience_s
+        self.previous: dict[int, object] = {}
+        self.held: list[int] = []
+        self.first_held_at = 0.0
+
+    def _hold(self, signum, frame) -> None:
+        if not self.held:
+            self.first_held_at = time.monotonic()
+        elif time.monotonic() - self.first_held_at >= self.patience_s:
+            handler = self.previous[signum]
+            self._restore()
+            handler(signum, frame)  # raises (KeyboardInterrupt, Interrupted) in the block
+            return
+        self.held.append(signum)
+
+    def _restore(self) -> None:
+        while self.previous:
+            signum, handler = self.previous.popitem()
+            signal.signal(signum, handler)
+
+    def __enter__(self):
+        import threading
+
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        try:
+            for signum in self._SIGNALS:
+                handler = signal.getsignal(signum)
+                if callable(handler):  # not SIG_IGN, SIG_DFL or None (set outside Python)
+                    self.previous[signum] = handler
+                    signal.signal(signum, self._hold)
+        except BaseException:
+            self._restore()
+            raise
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        self._restore()
+        if self.held and not (exc_type is not None and issubclass(exc_type, KeyboardInterrupt)):
+            signal.raise_signal(self.held[0])  # its handler runs now: KeyboardInterrupt, ...
+        return False
 
 
 def dask_setup(worker) -> None:
