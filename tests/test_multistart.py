@@ -127,6 +127,32 @@ def test_failed_task_is_recorded_not_retried(tmp_path):
     assert records2["b"]["reason"] == records["b"]["reason"]
 
 
+def test_an_internal_error_says_so_and_is_reused_only_by_the_same_code(tmp_path):
+    """A RuntimeError is none of our errors: a bug. The audit: the task-space guess's
+    AttributeError was stored as an ordinary failed start, and the store (keyed by the
+    inputs, not the code) would have reused it after the fix. Its record now says it is an
+    internal error and carries the code version; another version computes it again."""
+    from fivebar_pin.batch import engine
+    from fivebar_pin.disk_cache import code_version
+    from fivebar_pin.errors import ProblemError
+
+    store = TaskStore(tmp_path, "t")
+    records, _ = run_tasks(_fails, {"b": "boom"}, store, Engine(workers=1, **THREADS))
+    rec = records["b"]
+    assert rec["reason"] == (engine.INTERNAL_ERROR
+                             + "RuntimeError: this task always fails")
+    assert rec["internal_error_code_version"] == code_version()
+    _, same = run_tasks(_fails, {"b": "boom"}, store, Engine(workers=1, **THREADS))
+    assert (same["reused"], same["computed"]) == (1, 0)
+    stored = store.get("b")
+    store.put("b", dict(stored, internal_error_code_version="another version"))
+    _, other = run_tasks(_fails, {"b": "boom"}, store, Engine(workers=1, **THREADS))
+    assert (other["reused"], other["computed"]) == (0, 1)
+    ours = engine.failure_record("c", ProblemError("no assembly"))  # an expected failure
+    assert ours["reason"] == "ProblemError: no assembly"
+    assert "internal_error_code_version" not in ours
+
+
 def _slow(task):
     import time
 
@@ -477,3 +503,17 @@ def test_the_text_output_names_the_kept_start_and_the_goals_turns():
         "start A0+2pi)",
         "starts      kept auto@A0+2pi of 4 (2 accepted, 1 failed; 3 computed, 1 from the store)"]
     assert _format_starts({"winding": {"goal_shift_rad": [0.0] * 4}}) == []
+
+
+def test_a_run_with_everything_stored_starts_no_cluster_and_says_so(tmp_path, capsys):
+    """The audit: a repeated `switch --starts 4 --store DIR` said "4 starts on 2 local
+    worker(s)" although every start came from the store and no cluster started. The engine
+    announces what it found before connecting; with nothing to compute it never connects
+    (the second run's scheduler address has nothing listening)."""
+    store = TaskStore(tmp_path, "t")
+    seen = []
+    run_tasks(_fails, {"a": "fine"}, store, Engine(workers=1, **THREADS),
+              announce=lambda reused, todo: seen.append((reused, todo)))
+    _, stats = run_tasks(_fails, {"a": "fine"}, store, Engine(address="tcp://127.0.0.1:9"),
+                         announce=lambda reused, todo: seen.append((reused, todo)))
+    assert seen == [(0, 1), (1, 0)] and stats["reused"] == 1

@@ -12,7 +12,9 @@ input is one task), and collected with ``as_completed``. The engine:
 - records a task that raised, or whose worker died (``KilledWorker`` after
   ``allowed_failures`` reschedulings), as ``{"status": "failed", "reason": ...}``: it is
   never lost and never retried forever (a later run reuses its record and counts it as
-  failed, unless ``retry_failed`` asks to compute it again); a task stopped by a
+  failed, unless ``retry_failed`` asks to compute it again), and an exception that is none
+  of our errors as an internal error (a bug: its record is reused only by the same version
+  of the package, :func:`failure_record`); a task stopped by a
   cancellation (its solve's ``Cancelled``, or distributed's ``FutureCancelledError`` when
   another client or a closing scheduler cancelled it) is counted as failed but not stored,
   since it says nothing about the task;
@@ -278,8 +280,24 @@ def _refuse_unreachable(address: str) -> None:
         raise _cannot_connect(address, exc) from None
 
 
+#: how a record of an internal error (a bug) begins, as the command line says it
+INTERNAL_ERROR = "internal error (a bug, please report it): "
+
+
 def failure_record(key: str, exc: BaseException) -> dict:
-    """The record of a task that raised (or whose worker died)."""
+    """The record of a task that raised (or whose worker died).
+
+    A task's expected failures are our own errors (:class:`~fivebar_pin.errors.
+    FivebarPinError`: bad input, no assembly, a refused solve); the task functions catch
+    those and return a failed record themselves. Any other exception but a dead worker
+    (``KilledWorker``) or a cancellation is an internal error: its reason says so
+    (:data:`INTERNAL_ERROR`) and the record carries the package's code version
+    (:func:`~fivebar_pin.disk_cache.code_version`), so that a store reuses it only under the
+    same code (the audit: an AttributeError of the task-space guess, stored as a failed
+    start, would have been reused after the fix)."""
+    from ..disk_cache import code_version
+    from ..errors import FivebarPinError
+
     reason = f"{type(exc).__name__}: {exc}".strip()
     tb = "".join(traceback.format_exception_only(type(exc), exc)).strip()
     record = {"key": key, "status": "failed", "reason": reason[:2000], "traceback": tb[:4000]}
@@ -287,12 +305,25 @@ def failure_record(key: str, exc: BaseException) -> dict:
     # shared scheduler, a scheduler closing): nothing about the task, so not stored
     if isinstance(exc, (Cancelled, concurrent.futures.CancelledError)):
         record["cancelled"] = True
+    elif not isinstance(exc, FivebarPinError) and type(exc).__name__ != "KilledWorker":
+        record["reason"] = (INTERNAL_ERROR + reason)[:2000]
+        record["internal_error_code_version"] = code_version()
     return record
+
+
+def _reusable(record: dict) -> bool:
+    """Whether a stored record stands for this code: every record but an internal error
+    recorded by another version of the package (:func:`failure_record`)."""
+    from ..disk_cache import code_version
+
+    version = record.get("internal_error_code_version")
+    return version is None or version == code_version()
 
 
 def run_tasks(fn: Callable[[object], dict], tasks: dict[str, object], store: TaskStore | None,
               engine: Engine, progress: Callable[[str, dict, int, int], None] | None = None,
               prefix: str = "task", retry_failed: bool = False,
+              announce: Callable[[int, int], None] | None = None,
               ) -> tuple[dict[str, dict], dict]:
     """Run ``fn(task)`` for every ``tasks[key]`` not in ``store``; returns (records by key,
     stats).
@@ -304,6 +335,8 @@ def run_tasks(fn: Callable[[object], dict], tasks: dict[str, object], store: Tas
 
     ``retry_failed``: compute again the tasks whose stored record is failed (by default they
     are reused, and counted as failed, like any other record: a rerun computes nothing done).
+    ``announce(reused, to_compute)``: called once the store is read, before any cluster
+    starts (nothing to compute: none starts).
 
     ``fn`` must be a pure module-level function of its one argument returning a
     JSON/Parquet-ready dict (its own failures, if it catches them, as
@@ -315,7 +348,7 @@ def run_tasks(fn: Callable[[object], dict], tasks: dict[str, object], store: Tas
     if store is not None:
         for key in tasks:
             rec = store.get(key)
-            if rec is None:
+            if rec is None or not _reusable(rec):
                 continue
             if retry_failed and is_failed(rec):
                 retried += 1
@@ -326,6 +359,8 @@ def run_tasks(fn: Callable[[object], dict], tasks: dict[str, object], store: Tas
     stats = {"tasks": len(tasks), "reused": len(records), "computed": 0,
              "failed": failed_reused, "failed_reused": failed_reused, "failed_computed": 0,
              "retried": retried}
+    if announce is not None:
+        announce(len(records), len(todo))
     if todo:
         from distributed import as_completed
 

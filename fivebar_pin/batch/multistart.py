@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .engine import Engine, run_tasks, stderr_progress
+from .engine import INTERNAL_ERROR, Engine, run_tasks, stderr_progress
 from .store import TaskStore, finite_or_none, task_key
 from .winding import choose_winding, goal_windings
 
@@ -417,11 +417,23 @@ def multistart(problem, settings, k: int, engine: Engine | None = None,
         tasks[task.key()] = task
     store = TaskStore(store_dir, "starts") if store_dir is not None else None
     progress = None if quiet else stderr_progress("start", _describe)
-    if not quiet:
+
+    def announce(reused: int, todo: int) -> None:
+        if quiet:
+            return
         where = engine.address or f"{engine.workers or os.cpu_count()} local worker(s)"
-        print(f"multi-start: {len(tasks)} starts on {where}", file=sys.stderr, flush=True)
+        stored = f" ({reused} from the store {store_dir})" if reused else ""
+        print(f"multi-start: {len(tasks)} starts{stored}"
+              + (f", {todo} to solve on {where}" if todo else ", nothing to solve"),
+              file=sys.stderr, flush=True)
+
     records, stats = run_tasks(solve_start, tasks, store, engine, progress, prefix="start",
-                               retry_failed=bool(retry_failed))
+                               retry_failed=bool(retry_failed), announce=announce)
+    if not quiet:
+        for rec in records.values():
+            if str(rec.get("reason", "")).startswith(INTERNAL_ERROR):
+                print(f"multi-start: start {rec.get('label')}: {rec['reason'][:300]}",
+                      file=sys.stderr, flush=True)
     if stats["failed_reused"] and not quiet:
         print(f"multi-start: {stats['failed_reused']} failed start record(s) reused from the "
               "store, not computed again (retry_failed / --retry-failed computes them again)",
