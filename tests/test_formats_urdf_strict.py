@@ -304,3 +304,27 @@ def test_statics_refuses_a_redundant_closure_with_exit_2(tmp_path, capsys):
     assert code == 2 and len(err) == 1, err
     assert str(path) in err[0] and '<loop_constraint name="loop_B2">' in err[0]
     assert 'not independent of those of <loop_constraint name="loop_B">' in err[0]
+
+
+@pytest.mark.parametrize("limit, range_text", [
+    ('<limit effort="10" velocity="100"/>',
+     "the range is [0, 0] (lower and upper not given: URDF's default is 0)"),
+    ('<limit lower="0.5" upper="0.5" effort="10" velocity="100"/>', "the range is [0.5, 0.5]:"),
+])
+def test_a_limit_range_that_locks_the_joint_is_a_warning(tmp_path, limit, range_text):
+    """The audit: a crank's <limit effort velocity> without lower and upper loaded without a
+    word, although URDF's defaults make its range [0, 0]; only a later `switch` refused the
+    start, without naming the file. Valid URDF, so a warning naming the joint and the line."""
+    text = FOURBAR.read_text()
+    old = '<limit lower="-1e3" upper="1e3" effort="10" velocity="100"/>'
+    path = tmp_path / "locked.urdf"
+    path.write_text(text.replace(old, limit, 1))
+    with pytest.warns(specs.ModelWarning) as caught:
+        Mechanism.from_file(path)
+    messages = [str(w.message) for w in caught if "cannot move" in str(w.message)]
+    assert len(messages) == 1
+    assert f'{path}, line ' in messages[0] and '<joint name="crank"> <limit>: ' in messages[0]
+    assert range_text in messages[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", specs.ModelWarning)
+        Mechanism.from_file(FOURBAR)  # [-1e3, 1e3]: no warning

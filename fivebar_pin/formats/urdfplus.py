@@ -379,6 +379,17 @@ def _check_joint_numbers(doc: XmlDocument, elem: ET.Element, kind: str, where: s
         if values.get("lower", 0.0) > values.get("upper", 0.0) and kind != "continuous":
             raise ModelError(f"{where} <limit>: lower={values['lower']:g} > upper="
                              f"{values['upper']:g}")
+        if kind in ("revolute", "prismatic") and values.get("lower", 0.0) == values.get(
+                "upper", 0.0):
+            missing = [k for k in ("lower", "upper") if k not in values]
+            warnings.warn(
+                f"{where} <limit>: the range is [{values.get('lower', 0.0):g}, "
+                f"{values.get('upper', 0.0):g}]"
+                + (f" ({' and '.join(missing)} not given: URDF's default is 0)" if missing
+                   else "")
+                + ": the joint cannot move within its limits (a start or goal elsewhere is "
+                  "refused, statics names the breach); give lower and upper, or "
+                  "type=\"continuous\" for an unbounded joint", ModelWarning, stacklevel=4)
     for tag, attr, revolute_unit, prismatic_unit in _NONNEGATIVE:
         sub = elem.find(tag)
         text = None if sub is None else sub.get(attr)
