@@ -258,8 +258,8 @@ def bench_replan(runs: int, N: int, move_mm: float) -> int:
           f"{cold.summary['time_solve_s']:.3f} s, {cold.summary['joule_energy_J']:.6f} J")
     print(f"replan (median): IPOPT {solve:.3f} s, whole call {call:.3f} s, iterations "
           f"{statistics.median(row[3] for row in to_moved):g}, strategy {to_moved[0][6]}, "
-          f"all accepted {all(row[5] for row in rows)}, max |J / J_cold - 1| = {rel:.1e}; "
-          f"CPU steal during the replans {steal_percent(ticks, cpu_ticks())}")
+          f"all accepted {all(row[5] for row in rows)}, max |J / J_cold - 1| = {rel:.1e}")
+    print(f"CPU steal during the replans: {steal_percent(ticks, cpu_ticks())}")
     print(f"         IPOPT: median {solve:.3f} s / target {REPLAN_TARGET_S} s = "
           f"{solve / REPLAN_TARGET_S:.2f}x")
     return 0
