@@ -144,10 +144,14 @@ def _with_limits(mechanism: Mechanism, report: dict) -> dict:
            limits.state_violations(np.r_[q, np.zeros_like(q)], "the configuration")]
     if report.get("tau") is not None:
         tau = np.asarray(report["tau"], float)
+        # under redundant actuation these are the minimum-norm torques, one of many that hold
+        kind = "minimum-norm holding torque" if report.get("minimum_norm") else "holding torque"
         for i in np.flatnonzero(outside_limits(tau, -limits.tau_max, limits.tau_max)):
-            out.append(f"the holding torque of {limits.actuated_joints[i]}, {tau[i]:.6g}, is "
+            out.append(f"the {kind} of {limits.actuated_joints[i]}, {tau[i]:.6g}, is "
                        f"{abs(tau[i]) / limits.tau_max[i]:.3g} times its effort limit "
-                       f"{limits.tau_max[i]:.6g} (the model file's)")
+                       f"{limits.tau_max[i]:.6g} (the model file's)"
+                       + ("; other torques that hold the mechanism may stay within it"
+                          if report.get("minimum_norm") else ""))
     report["limit_violations"] = out
     return report
 
