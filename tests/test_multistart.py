@@ -148,9 +148,10 @@ def test_an_internal_error_says_so_and_is_reused_only_by_the_same_code(tmp_path)
     store.put("b", dict(stored, internal_error_code_version="another version"))
     _, other = run_tasks(_fails, {"b": "boom"}, store, Engine(workers=1, **THREADS))
     assert (other["reused"], other["computed"]) == (0, 1)
-    ours = engine.failure_record("c", ProblemError("no assembly"))  # an expected failure
-    assert ours["reason"] == "ProblemError: no assembly"
-    assert "internal_error_code_version" not in ours
+    for exc in (ProblemError("no assembly"), OSError(28, "No space left on device")):
+        ours = engine.failure_record("c", exc)  # an expected failure, or the machine's
+        assert not ours["reason"].startswith(engine.INTERNAL_ERROR)
+        assert "internal_error_code_version" not in ours
 
 
 def _slow(task):

@@ -289,12 +289,12 @@ def failure_record(key: str, exc: BaseException) -> dict:
 
     A task's expected failures are our own errors (:class:`~fivebar_pin.errors.
     FivebarPinError`: bad input, no assembly, a refused solve); the task functions catch
-    those and return a failed record themselves. Any other exception but a dead worker
-    (``KilledWorker``) or a cancellation is an internal error: its reason says so
-    (:data:`INTERNAL_ERROR`) and the record carries the package's code version
-    (:func:`~fivebar_pin.disk_cache.code_version`), so that a store reuses it only under the
-    same code (the audit: an AttributeError of the task-space guess, stored as a failed
-    start, would have been reused after the fix)."""
+    those and return a failed record themselves. Any other exception but the machine's (a
+    dead worker, ``KilledWorker``; OSError, MemoryError) or a cancellation is an internal
+    error: its reason says so (:data:`INTERNAL_ERROR`) and the record carries the package's
+    code version (:func:`~fivebar_pin.disk_cache.code_version`), so that a store reuses it
+    only under the same code (the audit: an AttributeError of the task-space guess, stored as
+    a failed start, would have been reused after the fix)."""
     from ..disk_cache import code_version
     from ..errors import FivebarPinError
 
@@ -305,7 +305,8 @@ def failure_record(key: str, exc: BaseException) -> dict:
     # shared scheduler, a scheduler closing): nothing about the task, so not stored
     if isinstance(exc, (Cancelled, concurrent.futures.CancelledError)):
         record["cancelled"] = True
-    elif not isinstance(exc, FivebarPinError) and type(exc).__name__ != "KilledWorker":
+    elif not isinstance(exc, (FivebarPinError, OSError, MemoryError)) \
+            and type(exc).__name__ != "KilledWorker":  # the machine's failures are not bugs
         record["reason"] = (INTERNAL_ERROR + reason)[:2000]
         record["internal_error_code_version"] = code_version()
     return record
