@@ -50,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .engine import Engine, is_failed, run_tasks, stderr_progress
+from .engine import Engine, is_failed, reusable, run_tasks, stderr_progress
 from .multistart import ModelSpec
 from .store import TaskStore, finite_or_none, task_key
 
@@ -363,7 +363,7 @@ class _CellStore(TaskStore):
     def load(self, keys, retry_failed: bool) -> None:
         for key in keys:
             rec = TaskStore.get(self, key)
-            if rec is None:
+            if rec is None or not reusable(rec):  # none, or another code's internal error
                 self.missing.append(key)
                 continue
             self.read[key] = rec

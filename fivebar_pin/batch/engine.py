@@ -312,7 +312,7 @@ def failure_record(key: str, exc: BaseException) -> dict:
     return record
 
 
-def _reusable(record: dict) -> bool:
+def reusable(record: dict) -> bool:
     """Whether a stored record stands for this code: every record but an internal error
     recorded by another version of the package (:func:`failure_record`)."""
     from ..disk_cache import code_version
@@ -349,7 +349,7 @@ def run_tasks(fn: Callable[[object], dict], tasks: dict[str, object], store: Tas
     if store is not None:
         for key in tasks:
             rec = store.get(key)
-            if rec is None or not _reusable(rec):
+            if rec is None or not reusable(rec):
                 continue
             if retry_failed and is_failed(rec):
                 retried += 1
