@@ -545,11 +545,12 @@ def _option_names(reader) -> list[str]:
             if n != "path" and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
 
 
-def _refuse_options(path, given: dict, valid: Sequence[str], mjcf: Sequence[str]) -> None:
-    """ModelError for keyword options :meth:`Mechanism.from_urdf` does not take for a URDF
-    file: an option of MJCF files only (``keyframe``), or no option at all (a misspelt
-    keyword such as ``fixd_base``, named with the nearest option), rather than dropping
-    them."""
+def _refuse_options(path, given: dict, valid: Sequence[str], kind: str,
+                    other: Sequence[str] = ()) -> None:
+    """ModelError for keyword options a loader does not take for a file of ``kind`` ("a
+    URDF file", "an MJCF file"): an option of MJCF files only (``other``: ``keyframe`` given
+    for a URDF file), or no option at all (a misspelt keyword such as ``fixd_base``, named
+    with the nearest option), rather than dropping them."""
     bad = [k for k in given if k not in valid]
     if not bad:
         return
@@ -557,13 +558,13 @@ def _refuse_options(path, given: dict, valid: Sequence[str], mjcf: Sequence[str]
 
     parts = []
     for k in bad:
-        if k in mjcf:
+        if k in other:
             parts.append(f"{k}: an option of MJCF files only")
             continue
-        close = difflib.get_close_matches(k, list(valid) + list(mjcf), n=1, cutoff=0.6)
+        close = difflib.get_close_matches(k, list(valid) + list(other), n=1, cutoff=0.6)
         parts.append(f"{k}={given[k]!r:.40} is not an option"
                      + (f" (did you mean {close[0]!r}?)" if close else ""))
-    raise ModelError(f"{path}: {'; '.join(parts)}; the options for a URDF file: "
+    raise ModelError(f"{path}: {'; '.join(parts)}; the options for {kind}: "
                      f"{', '.join(valid)}")
 
 
@@ -834,17 +835,7 @@ class Mechanism:
         """
         from .formats.mjcf import build_mjcf_model, read_mjcf
 
-        if unknown:
-            import difflib
-
-            known = ("actuated", "gravity", "keyframe", "fixed_base", "lock", "ignore",
-                     "strict_inertia", "q_check", "coincidence_tol")
-            names = []
-            for key in sorted(unknown):
-                close = difflib.get_close_matches(key, known, n=1)
-                names.append(key + (f" (did you mean {close[0]}?)" if close else ""))
-            raise ModelError(f"{path}: {', '.join(names)}: not an option of an MJCF file "
-                             f"(options: {', '.join(known)})")
+        _refuse_options(path, unknown, _option_names(cls.from_mjcf), "an MJCF file")
         del strict_inertia  # always strict (above)
         spec = read_mjcf(path, ignore=ignore)
         _warn_ignored(path, spec.ignored)
@@ -938,7 +929,7 @@ class Mechanism:
                                  q_check=q_check, coincidence_tol=coincidence_tol,
                                  **mjcf_options)
         if mjcf_options:
-            _refuse_options(path, mjcf_options, _option_names(cls.from_urdf),
+            _refuse_options(path, mjcf_options, _option_names(cls.from_urdf), "a URDF file",
                             _option_names(cls.from_mjcf))
         spec = read_urdfplus(path, ignore=ignore, strict_inertia=strict_inertia,
                              fixed_base=fixed_base)
