@@ -82,6 +82,7 @@ from ..errors import ModelError
 from ._xml import XmlDocument, parse_float, parse_vector3, parse_xml
 from .inertial import RELATIVE_TOLERANCE
 from .mjcf_schema import check_schema
+from .spherical import quaternion_rotation
 from .specs import IgnoredElement, Vector3
 
 MUJOCO_GRAVITY = (0.0, 0.0, -9.81)  # [m/s^2], <option gravity> when absent
@@ -509,14 +510,6 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
 
 
-def quat_matrix(q) -> np.ndarray:
-    """The rotation of a quaternion (w, x, y, z), normalised first."""
-    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
 def _z2quat(vec: np.ndarray) -> np.ndarray:
     """MuJoCo's mjuu_z2quat: the least rotation taking z to the unit vector ``vec``."""
     axis = np.cross([0.0, 0.0, 1.0], vec)
@@ -779,7 +772,7 @@ def _geom_inertia(reader: _Reader, geom: ET.Element, counted: bool
             return 0.0, pos, np.zeros((3, 3))
     else:
         mass = density * volume
-    rot = quat_matrix(quat)
+    rot = quaternion_rotation(*quat)
     return mass, pos, rot @ np.diag(_geom_moments(kind, size, mass, shell)) @ rot.T
 
 
@@ -806,7 +799,7 @@ def _explicit_inertial(reader: _Reader, inertial: ET.Element
         pos, quat = _frame(reader, inertial, [dict(inertial.attrib)])
         text = inertial.get("diaginertia")
         diag = np.zeros(3) if text is None else _numbers(where, "diaginertia", text, 3)
-        rot = quat_matrix(quat)
+        rot = quaternion_rotation(*quat)
         inertia = rot @ np.diag(diag) @ rot.T
     return parse_float(inertial.get("mass"), where, "mass"), pos, inertia
 
@@ -1121,7 +1114,7 @@ def _joint_motion(j: MjcfJoint, value: float, pos=None, axis=None) -> np.ndarray
         out[:3, 3] = value * axis
     elif j.type == "hinge":
         half = value / 2
-        rot = quat_matrix(np.r_[math.cos(half), math.sin(half) * axis])
+        rot = quaternion_rotation(*np.r_[math.cos(half), math.sin(half) * axis])
         out[:3, :3], out[:3, 3] = rot, pos - rot @ pos
     return out
 
@@ -1174,7 +1167,7 @@ def _for_pinocchio(reader: _Reader, joints: list[MjcfJoint],
         shift, lines = _fold_refs(mine)
         if shift is not None:
             placement = np.eye(4)
-            placement[:3, :3], placement[:3, 3] = quat_matrix(quat), pos
+            placement[:3, :3], placement[:3, 3] = quaternion_rotation(*quat), pos
             placement = placement @ shift
             rot = placement[:3, :3]
             pos, quat = placement[:3, 3], _frame2quat(rot[:, 0], rot[:, 1], rot[:, 2])
@@ -1357,7 +1350,7 @@ def build_mjcf_model(spec: MjcfSpec, fixed_base: bool = False, keyframe=None) ->
             i = offsets[spec.joints.index(joint)]
             pos, quat = qpos[i:i + 3], qpos[i + 3:i + 7]
             weld[jid] = (model.jointPlacements[jid] if label == "qpos0" else
-                         pin.SE3(spherical.quaternion_rotation(*quat), np.array(pos, float)))
+                         pin.SE3(quaternion_rotation(*quat), np.array(pos, float)))
     new, expanded = spherical.expand_model(model, weld, composite, names)
     nv = new.nv
     stiffness, springref, damping = np.zeros(nv), np.zeros(nv), np.zeros(nv)
@@ -1460,8 +1453,6 @@ def _loops(spec: MjcfSpec, model, q_qpos0: np.ndarray) -> list:
         if e.relpose is None:
             rel = m1.actInv(m2)
         else:
-            from .spherical import quaternion_rotation
-
             rel = pin.SE3(quaternion_rotation(*e.relpose[3:]), np.asarray(e.relpose[:3], float))
         frame1 = rel * frame2
         out.append(LoopSpec(e.name, LoopType.FIXED, e.body1, tuple(frame1.translation),
