@@ -973,10 +973,7 @@ def _vector(reader: _Reader, elem, key: str, size: int, default) -> tuple[float,
     text = reader.attr(elem, key)
     if text is None:
         return default
-    parts = text.split()
-    if len(parts) != size:
-        raise ModelError(f"{reader.doc.where(elem)}: {key}={text!r} is not {size} numbers")
-    return tuple(parse_float(p, reader.doc.where(elem), key) for p in parts)
+    return tuple(float(v) for v in _numbers(reader.doc.where(elem), key, text, size))
 
 
 def _equalities(reader: _Reader, bodies: list[str]) -> list[MjcfEquality]:
