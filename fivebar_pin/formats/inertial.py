@@ -23,6 +23,17 @@ RELATIVE_TOLERANCE = 1e-9  # of the largest principal moment, for PSD and the tr
 _ENTRIES = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
 
 
+def _tolerance(moments: np.ndarray) -> float:
+    """RELATIVE_TOLERANCE of the largest principal moment [kg m^2]."""
+    return RELATIVE_TOLERANCE * max(float(np.abs(moments).max()), np.finfo(float).tiny)
+
+
+def violates_triangle(moments: np.ndarray) -> bool:
+    """Whether ascending principal moments I1 <= I2 <= I3 [kg m^2] break I1 + I2 >= I3
+    beyond :data:`RELATIVE_TOLERANCE` (no rigid body has such an inertia)."""
+    return bool(moments[0] + moments[1] < moments[2] - _tolerance(moments))
+
+
 def _inertia_matrix(inertia: ET.Element, where: str) -> np.ndarray:
     missing = [k for k in _ENTRIES if k not in inertia.attrib]
     if missing:
@@ -70,10 +81,9 @@ def check_inertial(doc: XmlDocument, link: ET.Element) -> InertiaIssue | None:
     if inertia is None:
         raise ModelError(f"{where}: <inertial> has no <inertia .../>")
     moments = np.linalg.eigvalsh(_inertia_matrix(inertia, where))
-    tol = RELATIVE_TOLERANCE * max(abs(moments).max(), np.finfo(float).tiny)
-    if moments[0] < -tol:
+    if moments[0] < -_tolerance(moments):
         raise ModelError(f"{where}: the inertia tensor is not positive semi-definite "
                          f"(principal moments {np.array2string(moments, precision=6)} kg m^2)")
-    if moments[0] + moments[1] < moments[2] - tol:
+    if violates_triangle(moments):
         return InertiaIssue(name, tuple(float(m) for m in moments), doc.line(link))
     return None

@@ -80,7 +80,7 @@ import numpy as np
 
 from ..errors import ModelError
 from ._xml import XmlDocument, parse_float, parse_vector3, parse_xml
-from .inertial import RELATIVE_TOLERANCE
+from .inertial import violates_triangle
 from .mjcf_schema import check_schema
 from .spherical import quaternion_rotation
 from .specs import IgnoredElement, Vector3
@@ -861,8 +861,7 @@ def _inertias(reader: _Reader) -> dict[str, BodyInertia]:
             name = body.get("name")
             out[name], origin[name] = _body_inertia(reader, body)
             moments = out[name].moments
-            tol = RELATIVE_TOLERANCE * max(abs(moments).max(), np.finfo(float).tiny)
-            if moments[0] + moments[1] < moments[2] - tol:
+            if violates_triangle(moments):
                 elem = origin[name]
                 value = next((f" {k}={elem.get(k)!r}" for k in ("diaginertia", "fullinertia")
                               if elem.get(k) is not None), "")
