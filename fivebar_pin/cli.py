@@ -1099,6 +1099,8 @@ def _after_interrupt(args, exc: BaseException) -> str:
         return (f"the result {_one_line(written)} had been written, complete, before the "
                 "interrupt")
     store = getattr(args, "store", None)
+    if store and not _store_has_records(getattr(args, "command", None), store):
+        store = None  # no record had finished, and none was there: nothing is kept
     files = getattr(exc, "files_written", None) or []
     kept = (f"the records finished so far are kept in --store {_one_line(store)} (the same "
             "command resumes from them)") if store else ""
@@ -1110,6 +1112,21 @@ def _after_interrupt(args, exc: BaseException) -> str:
     if kept:
         return kept + "; nothing else was written"
     return "nothing was written"
+
+
+#: the kind of records each command keeps in its --store (batch.store.TaskStore)
+_STORE_KINDS = {"atlas": "cells", "switch": "starts"}
+
+
+def _store_has_records(command: str | None, store) -> bool:
+    """Whether ``--store`` holds any record of ``command``'s kind (True when unknown)."""
+    from .batch.store import TaskStore
+
+    kind = _STORE_KINDS.get(command)
+    try:
+        return kind is None or bool(TaskStore(store, kind).keys())
+    except OSError:
+        return True
 
 
 def _one_line(text) -> str:

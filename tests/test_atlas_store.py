@@ -557,3 +557,9 @@ def test_ctrl_c_before_any_record_says_nothing_was_stored(tmp_path, capsys, monk
     assert cli.main(argv) == 130
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert f"the records finished so far are kept in --store {tmp_path / 'sj'}" in err, err
+    # the message is the CLI's for every command with a store: a multi-start's, too
+    args = cli.build_parser().parse_args(["switch", "--example", "1", "--starts", "2",
+                                          "--store", str(tmp_path / "ms")])
+    assert cli._after_interrupt(args, KeyboardInterrupt()) == "nothing was written"
+    TaskStore(tmp_path / "ms", "starts").put("k" * 32, {"status": "ok"})
+    assert "kept in --store" in cli._after_interrupt(args, KeyboardInterrupt())

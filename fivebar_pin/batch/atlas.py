@@ -796,18 +796,6 @@ def cmd_atlas(args) -> int:
     ``switch_reason``; ``--retry-failed`` computes its cell again); 2 for bad input, before
     any cluster starts (a mechanism the atlas cannot map, a ``--store`` that is not a store
     or cannot be written to while some cell needs computing)."""
-    try:
-        return _atlas_command(args)
-    except KeyboardInterrupt:
-        if getattr(args, "store", None) and not TaskStore(args.store, "cells").keys():
-            # no record in the store (none had finished, none was there): the interrupt's
-            # message (cli._after_interrupt, which names args.store) must not say that
-            # records are "kept in --store"; without a store it says "nothing was written"
-            args.store = None
-        raise
-
-
-def _atlas_command(args) -> int:
     from ..cli import EXIT_OK, EXIT_REJECTED, _mechanism, _print_json, writable_directory
     from ..errors import ProblemError
     from ..result import atomic_write, json_default
